@@ -1,0 +1,6 @@
+"""Dataset and run-log format: zarr v3 stores written sample by sample (layout in README.md)."""
+from recordings.dataset import Dataset, open_dataset
+from recordings.specs import ArraySpec, align_spec, insert_spec
+from recordings.writer import DatasetWriter
+
+__all__ = ["ArraySpec", "Dataset", "DatasetWriter", "align_spec", "insert_spec", "open_dataset"]

@@ -1,0 +1,76 @@
+"""Per-array specifications (shape, dtype, unit, frame) and the standard specs of the two datasets."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+#: Tactile image orientation, as in ``drivers.protocol.TactileSensor.read``.
+TACTILE_IMAGE_FRAME = "tactile image: rows along +z of F_G, columns along +x of F_G"
+#: Wrist camera image, as in ``drivers.protocol.WristCamera``.
+CAMERA_IMAGE_FRAME = "wrist camera image (optical frame F_C, pose T_G_C in the metadata)"
+
+
+@dataclass(frozen=True)
+class ArraySpec:
+    """Shape of one sample (without the sample axis), dtype, unit, frame and a one-line description."""
+
+    shape: tuple
+    dtype: str
+    unit: str
+    frame: str
+    description: str
+
+    def __post_init__(self):
+        object.__setattr__(self, "shape", tuple(int(s) for s in self.shape))
+        object.__setattr__(self, "dtype", np.dtype(self.dtype).name)
+
+    def to_json(self) -> dict:
+        """A JSON-able dict (shape as a list)."""
+        d = asdict(self)
+        d["shape"] = list(self.shape)
+        return d
+
+    @staticmethod
+    def from_json(d: dict) -> "ArraySpec":
+        """Inverse of :meth:`to_json`."""
+        return ArraySpec(**d)
+
+
+def _scalar(unit: str, frame: str, description: str, dtype: str = "float64") -> ArraySpec:
+    return ArraySpec((), dtype, unit, frame, description)
+
+
+def align_spec(tactile_hw: tuple = (240, 320)) -> dict:
+    """Alignment set (paper Sec. IV-B-2): tactile image and the grasp offset (x, z, beta) in F_G."""
+    h, w = tactile_hw
+    return {
+        "tactile_rgb": ArraySpec((h, w, 3), "uint8", "intensity 0-255", TACTILE_IMAGE_FRAME,
+                                 "median of 5 consecutive tactile frames"),
+        "x_m": _scalar("m", "F_G", "grasp offset x (label of pi_tac)"),
+        "z_m": _scalar("m", "F_G", "grasp offset z (label of pi_tac)"),
+        "beta_rad": _scalar("rad", "F_G", "grasp offset rotation about y (label of pi_tac)"),
+        "T_R_G": ArraySpec((4, 4), "float64", "m", "F_R <- F_G", "gripper pose in the base frame"),
+        "wrench_G": ArraySpec((6,), "float64", "N (fx, fy, fz), N·m (tx, ty, tz)", "F_G at the TCP",
+                              "tared wrench the tool exerts on the environment"),
+        "grasp_width_m": _scalar("m", "fingers", "opening between the fingers after the grasp"),
+        "grasp_id": _scalar("1", "-", "grasp index; samples of one grasp share it", "int64"),
+    }
+
+
+def insert_spec(camera_hw: tuple = (480, 640)) -> dict:
+    """Insertion set (paper Sec. IV-B-3): wrist image, gripper pose in F_h, action back to the target."""
+    h, w = camera_hw
+    return {
+        "camera_rgb": ArraySpec((h, w, 3), "uint8", "intensity 0-255", CAMERA_IMAGE_FRAME,
+                                "wrist camera frame at the sampled gripper pose"),
+        "T_R_G": ArraySpec((4, 4), "float64", "m", "F_R <- F_G", "gripper pose in the base frame"),
+        "x_h_m": _scalar("m", "F_h", "gripper x relative to the grasp's target (input of pi_vis)"),
+        "y_h_m": _scalar("m", "F_h", "gripper y relative to the grasp's target (input of pi_vis)"),
+        "z_h_m": _scalar("m", "F_h", "gripper height relative to the grasp's target"),
+        "beta_h_rad": _scalar("rad", "F_h", "gripper rotation about y (input of pi_vis)"),
+        "dx_m": _scalar("m", "F_R", "action back to the target: translation x (label of pi_vis)"),
+        "dy_m": _scalar("m", "F_R", "action back to the target: translation y (label of pi_vis)"),
+        "dbeta_rad": _scalar("rad", "F_R", "action back to the target: rotation about y (label)"),
+        "grasp_id": _scalar("1", "-", "grasp index; samples of one grasp share it", "int64"),
+    }
