@@ -1,0 +1,99 @@
+"""Decorators that keep a subtree safe: WrenchGuard (wrench limit) and CellTimeout (cell-clock timeout).
+
+WrenchGuard reads the arm's wrench *before* ticking its child, so a crossing seen in this tick stops the
+child (and with it the arm, through the motion leaf's ``terminate``) in this same tick. CellTimeout is
+py_trees' Timeout on the cell clock, so simulated runs stay deterministic and as fast as the CPU allows.
+"""
+from __future__ import annotations
+
+import math
+import typing
+
+import py_trees
+from py_trees.common import Status
+
+from drivers.protocol import Wrench, WrenchLimit
+
+
+class WrenchGuard(py_trees.decorators.Decorator):
+    """Tick the child only while the arm's wrench is within ``limit``; else stop it and FAIL.
+
+    A non-finite or unreadable wrench counts as a violation (fail safe). ``limit`` is public: the
+    static guard check reads it.
+    """
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, arm, limit: WrenchLimit):
+        super().__init__(name=name, child=child)
+        if not isinstance(limit, WrenchLimit):
+            raise TypeError(f"{name}: limit must be a drivers.protocol.WrenchLimit, got {type(limit).__name__}")
+        self.arm = arm
+        self.limit = limit
+        self.tripped_wrench: typing.Optional[Wrench] = None
+
+    def initialise(self) -> None:
+        self.tripped_wrench = None
+        self.feedback_message = ""
+
+    def _violation(self) -> typing.Optional[str]:
+        try:
+            w = self.arm.wrench()
+        except Exception as e:  # noqa: BLE001
+            return f"could not read the wrench ({type(e).__name__}: {e})"
+        if not isinstance(w, Wrench):
+            return f"arm.wrench() returned {type(w).__name__}, not a Wrench"
+        if not w.is_finite():
+            self.tripped_wrench = w
+            return f"non-finite wrench {w}"
+        if self.limit.exceeded_by(w):
+            self.tripped_wrench = w
+            return f"measured {w} exceeds {self.limit}"
+        return None
+
+    def tick(self) -> typing.Iterator[py_trees.behaviour.Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        why = self._violation()
+        if why is not None:
+            self.feedback_message = f"guard tripped: {why}"
+            self.logger.debug(f"{self.__class__.__name__}.tick() {self.feedback_message}")
+            # Decorator.stop stops a RUNNING child with INVALID: its terminate stops the arm now.
+            self.stop(Status.FAILURE)
+            yield self
+            return
+        yield from self.decorated.tick()
+        new_status = self.decorated.status
+        self.feedback_message = f"ok: {self.decorated.feedback_message}" if self.decorated.feedback_message else "ok"
+        if new_status != Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
+
+    def update(self) -> Status:  # not used by tick(); defined for completeness
+        return self.decorated.status
+
+
+class CellTimeout(py_trees.decorators.Decorator):
+    """Fail (stopping the child) when it has run longer than ``duration_s`` of *cell* time."""
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, clock, duration_s: float):
+        super().__init__(name=name, child=child)
+        if not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"{name}: duration_s must be a positive number, got {duration_s!r}")
+        self.clock, self.duration_s = clock, float(duration_s)
+        self.finish_time_s = 0.0
+
+    def initialise(self) -> None:
+        self.finish_time_s = self.clock.now() + self.duration_s
+        self.feedback_message = ""
+
+    def update(self) -> Status:
+        now = self.clock.now()
+        if self.decorated.status == Status.RUNNING and now >= self.finish_time_s:
+            self.feedback_message = f"timed out after {self.duration_s:g} s of cell time"
+            self.decorated.stop(Status.INVALID)
+            return Status.FAILURE
+        if self.decorated.status == Status.RUNNING:
+            self.feedback_message = f"{self.finish_time_s - now:.3f} s left"
+        else:
+            self.feedback_message = self.decorated.feedback_message
+        return self.decorated.status

@@ -1,0 +1,95 @@
+"""The safe-retreat subtree and ``guarded(procedure)``: every procedure ends done or in the safe state.
+
+``safe_retreat``: stop the arm, then back off along the insertion axis (-z of F_G) at low stiffness by
+``RetreatParams.distance_m``, under its own WrenchGuard and a cell-clock timeout.
+
+``guarded(procedure)``: Selector(memory) [procedure, OnFailure[NoteFailure, SafeRetreat, ProcedureFailed]].
+When the procedure succeeds, so does the root. When it fails (guard trip or any failure), the arm
+retreats and the root still reports FAILURE with the procedure's cause, so nobody mistakes a
+retreat for success.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import py_trees
+from py_trees.common import Status
+
+from drivers import frames
+from drivers.protocol import Frame
+
+from . import params
+from .guards import CellTimeout, WrenchGuard
+from .introspect import deepest_failure, path_of
+from .motion import MoveBy, StopArm
+
+
+def safe_retreat(arm, clock, retreat: params.RetreatParams = params.RetreatParams(),
+                 name: str = "SafeRetreat") -> py_trees.behaviour.Behaviour:
+    """Stop, then a guarded, compliant back-off of ``retreat.distance_m`` along -z of F_G."""
+    back_off = MoveBy("BackOff", arm, retreat.limit, offset=frames.translation(z_m=-retreat.distance_m),
+                      frame=Frame.GRIPPER, speed_scale=retreat.speed_scale, stiffness=retreat.stiffness)
+    guard = WrenchGuard("RetreatGuard", back_off, arm, retreat.limit)
+    timed = CellTimeout("RetreatTimeout", guard, clock, retreat.timeout_s)
+    return py_trees.composites.Sequence(name, memory=True, children=[StopArm("StopArm", arm), timed])
+
+
+class _Cause:
+    """Shared between NoteFailure and ProcedureFailed: why the procedure failed."""
+
+    def __init__(self):
+        self.path: Optional[str] = None
+        self.message: str = ""
+
+
+class NoteFailure(py_trees.behaviour.Behaviour):
+    """Record which node made the procedure fail (before the selector clears its statuses); SUCCESS."""
+
+    def __init__(self, name: str, procedure: py_trees.behaviour.Behaviour, cause: _Cause):
+        super().__init__(name=name)
+        self.procedure, self.cause = procedure, cause
+
+    def update(self) -> Status:
+        found = deepest_failure(self.procedure)
+        if found is None:
+            self.cause.path, self.cause.message = path_of(self.procedure), "procedure did not succeed"
+        else:
+            node, msg = found
+            self.cause.path, self.cause.message = path_of(node), msg
+        self.feedback_message = f"cause: {self.cause.path}: {self.cause.message}"
+        return Status.SUCCESS
+
+
+class ProcedureFailed(py_trees.behaviour.Behaviour):
+    """Always FAILURE, after the retreat: the root reports that the procedure did not succeed."""
+
+    def __init__(self, name: str, procedure_name: str, cause: _Cause):
+        super().__init__(name=name)
+        self.procedure_name, self.cause = procedure_name, cause
+
+    @property
+    def cause_path(self) -> Optional[str]:
+        return self.cause.path
+
+    @property
+    def cause_message(self) -> str:
+        return self.cause.message
+
+    def update(self) -> Status:
+        self.feedback_message = (f"procedure {self.procedure_name} failed at {self.cause.path}: "
+                                 f"{self.cause.message}; arm retreated to the safe state")
+        return Status.FAILURE
+
+
+def guarded(procedure: py_trees.behaviour.Behaviour, arm, clock,
+            retreat: params.RetreatParams = params.RetreatParams(), name: Optional[str] = None
+            ) -> py_trees.composites.Selector:
+    """Selector running ``procedure``, and on its failure the safe retreat followed by FAILURE."""
+    cause = _Cause()
+    on_failure = py_trees.composites.Sequence("OnFailure", memory=True, children=[
+        NoteFailure("NoteFailure", procedure, cause),
+        safe_retreat(arm, clock, retreat),
+        ProcedureFailed("ProcedureFailed", procedure.name, cause),
+    ])
+    return py_trees.composites.Selector(name or f"Guarded{procedure.name}", memory=True,
+                                        children=[procedure, on_failure])

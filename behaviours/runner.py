@@ -1,0 +1,141 @@
+"""The runner: tick a guard-checked tree at a fixed period on the cell clock, and always leave it stopped.
+
+Loop: tick the root, then ``clock.advance(period_s)``; until the root is SUCCESS/FAILURE, the tick
+budget runs out, or KeyboardInterrupt. Then ``root.stop(INVALID)`` if anything is still running, so
+every running leaf's ``terminate`` stops the arm, and (given the arm) a last ``arm.stop()`` if the
+driver still reports a motion. Returns a :class:`RunResult`.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Callable, List, Optional
+
+import py_trees
+from py_trees.common import Status
+
+from drivers.protocol import MotionStatus
+
+from . import params
+from .guard_check import CHECKED_ATTR, check_guards
+from .introspect import deepest_failure, path_of, walk
+
+
+@dataclass
+class RunResult:
+    """What a run ended with."""
+
+    status: Status  # root's terminal status; RUNNING/INVALID when the budget ran out or interrupted
+    ticks: int
+    cell_time_s: float  # cell time spent in the run
+    failed_node: Optional[str] = None  # path of the node that explains a FAILURE
+    message: str = ""  # that node's feedback message (or why the run stopped)
+    interrupted: bool = False
+    budget_exhausted: bool = False
+    trace: List[str] = field(default_factory=list)  # per-tick status snapshot when record_trace
+
+    @property
+    def succeeded(self) -> bool:
+        return self.status == Status.SUCCESS
+
+    def __str__(self) -> str:
+        s = f"{self.status.value} after {self.ticks} ticks, {self.cell_time_s:.3f} s cell time"
+        if self.interrupted:
+            s += " (interrupted)"
+        if self.budget_exhausted:
+            s += " (tick budget exhausted)"
+        if self.failed_node:
+            s += f"; failed at {self.failed_node}: {self.message}"
+        elif self.message:
+            s += f"; {self.message}"
+        return s
+
+
+def snapshot(root: py_trees.behaviour.Behaviour) -> str:
+    """One line with every node's status, for traces and determinism checks."""
+    return " ".join(f"{n.name}:{n.status.value[0]}" for n in walk(root))
+
+
+def render_tree(root: py_trees.behaviour.Behaviour, svg_path: str) -> str:
+    """Write the tree as SVG via py_trees' dot rendering; without graphviz, write DOT and say so."""
+    target = os.path.dirname(os.path.abspath(svg_path))
+    name = os.path.splitext(os.path.basename(svg_path))[0]
+    os.makedirs(target, exist_ok=True)
+    try:
+        graph = py_trees.display.dot_tree(root, with_blackboard_variables=False)
+    except ImportError as e:
+        return f"render-tree: cannot render, pydot missing ({e}); pip install pydot"
+    dot_path = os.path.join(target, name + ".dot")
+    graph.write(dot_path, format="raw")
+    try:
+        graph.write(os.path.join(target, name + ".svg"), format="svg")
+    except Exception as e:  # noqa: BLE001 - pydot raises FileNotFoundError/AssertionError without graphviz
+        return (f"render-tree: graphviz 'dot' not available ({type(e).__name__}); wrote {dot_path} instead "
+                f"(apt-get install graphviz, then: dot -Tsvg {dot_path} -o {svg_path})")
+    return f"render-tree: wrote {os.path.join(target, name + '.svg')}"
+
+
+def _finish(root, arm) -> None:
+    if root.status == Status.RUNNING:
+        root.stop(Status.INVALID)
+    if arm is not None:
+        try:
+            if arm.motion_state().status == MotionStatus.RUNNING:
+                arm.stop()
+        except Exception:  # noqa: BLE001 - last line of defence; stop regardless
+            arm.stop()
+
+
+def run(root: py_trees.behaviour.Behaviour, clock, *, period_s: float = params.TICK_PERIOD_S,
+        max_ticks: int = 100_000, arm=None, show_tree_every: int = 0, render_svg: Optional[str] = None,
+        record_trace: bool = False, require_checked: bool = True,
+        on_tick: Optional[Callable[[int, py_trees.behaviour.Behaviour], None]] = None,
+        print_fn: Callable[[str], None] = print) -> RunResult:
+    """Tick ``root`` every ``period_s`` of cell time; see the module docstring."""
+    if not (math.isfinite(period_s) and period_s > 0):
+        raise ValueError(f"period_s must be a positive number, got {period_s!r}")
+    if require_checked:
+        limit = getattr(root, CHECKED_ATTR, None)
+        if limit is None:
+            raise RuntimeError(f"refusing to run {root.name!r}: it did not pass the static guard check "
+                               "(build it through behaviours.guard_check.checked)")
+        check_guards(root, limit)  # again: the tree may have changed since it was built
+    if render_svg:
+        print_fn(render_tree(root, render_svg))
+    t0 = clock.now()
+    ticks, interrupted, trace = 0, False, []
+    try:
+        while ticks < max_ticks:
+            root.tick_once()
+            ticks += 1
+            if record_trace:
+                trace.append(snapshot(root))
+            if on_tick is not None:
+                on_tick(ticks, root)
+            if show_tree_every and ticks % show_tree_every == 0:
+                print_fn(f"--- tick {ticks}, cell time {clock.now() - t0:.3f} s\n"
+                         + py_trees.display.unicode_tree(root, show_status=True))
+            if root.status in (Status.SUCCESS, Status.FAILURE):
+                break
+            clock.advance(period_s)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        final = root.status
+        _finish(root, arm)
+    result = RunResult(status=final, ticks=ticks, cell_time_s=clock.now() - t0, interrupted=interrupted,
+                       budget_exhausted=(not interrupted and final == Status.RUNNING), trace=trace)
+    if final == Status.FAILURE:
+        found = deepest_failure(root)
+        if found is not None:
+            node, msg = found
+            cause = getattr(node, "cause_path", None)  # guarded(): report the procedure's cause
+            result.failed_node, result.message = (cause or path_of(node)), msg
+    elif interrupted:
+        result.message = "interrupted by the user; tree stopped"
+    elif result.budget_exhausted:
+        result.message = f"tick budget of {max_ticks} ticks exhausted; tree stopped"
+    if show_tree_every:
+        print_fn(f"--- end: {result}\n" + py_trees.display.unicode_tree(root, show_status=True))
+    return result

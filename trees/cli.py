@@ -1,0 +1,54 @@
+"""Command-line helpers shared by the trees: common arguments, making the cell, running and reporting."""
+from __future__ import annotations
+
+import argparse
+from typing import Callable, Optional
+
+from behaviours import params
+from behaviours.runner import RunResult, run
+
+
+def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """--driver, --seed, --gui, --show-tree [N], --render-tree FILE.svg, --period, --max-ticks."""
+    parser.add_argument("--driver", choices=("sim", "hardware", "fake"), default="sim",
+                        help="which cell: pybullet sim (default), the real cell, or the fake cell (dry run)")
+    parser.add_argument("--seed", type=int, default=0, help="scenario seed of the simulated cell")
+    parser.add_argument("--gui", action="store_true", help="open the pybullet GUI (sim only)")
+    parser.add_argument("--show-tree", type=int, nargs="?", const=10, default=0, metavar="N",
+                        help="print the tree with statuses every N ticks (default N=10)")
+    parser.add_argument("--render-tree", metavar="FILE.svg", default=None,
+                        help="render the tree to SVG (DOT if graphviz is missing) before running")
+    parser.add_argument("--period", type=float, default=params.TICK_PERIOD_S,
+                        help=f"tick period on the cell clock, s (default {params.TICK_PERIOD_S})")
+    parser.add_argument("--max-ticks", type=int, default=100_000, help="tick budget")
+    return parser
+
+
+def make_cell(args: argparse.Namespace, fake_factory: Optional[Callable[[], object]] = None, **sim_overrides):
+    """The cell ``args.driver`` names; drivers are imported only here, so trees import without them."""
+    if args.driver == "sim":
+        from drivers.sim import make_sim_cell  # lazy: pybullet only when asked for
+
+        return make_sim_cell(seed=args.seed, gui=args.gui, **sim_overrides)
+    if args.driver == "hardware":
+        try:
+            from drivers.hardware import make_hardware_cell  # type: ignore[import-not-found]
+        except ImportError as e:
+            raise SystemExit(f"--driver hardware: the hardware drivers are not available ({e})")
+        return make_hardware_cell()
+    if fake_factory is not None:
+        return fake_factory()
+    from drivers.fake import make_fake_cell
+
+    return make_fake_cell()
+
+
+def run_from_args(root, cell, args: argparse.Namespace) -> RunResult:
+    """Run ``root`` on ``cell`` with the common options, print the result, close the cell."""
+    try:
+        result = run(root, cell.clock, period_s=args.period, max_ticks=args.max_ticks, arm=cell.arm,
+                     show_tree_every=args.show_tree, render_svg=args.render_tree)
+    finally:
+        cell.close()
+    print(f"{root.name}: {result}")
+    return result
