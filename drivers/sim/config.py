@@ -1,0 +1,144 @@
+"""Every setting of the simulated cell, as named and documented defaults in one place.
+
+Physics facts measured on this project's machines (pybullet 3.2.7): 240 Hz fails (the plug is crushed
+into the fingers or slips); 1 kHz with ERP about 0.8 and 100-300 solver iterations behaves.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    time_step_s: float = 1e-3  # 1 kHz: physics and the control loop
+    solver_iterations: int = 150
+    erp: float = 0.8
+    gravity_m_s2: float = 9.81
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Torque-mode Cartesian impedance (J^T) control with a null-space posture term."""
+
+    translational_stiffness_n_per_m: float = 6000.0
+    rotational_stiffness_nm_per_rad: float = 300.0
+    #: Damping ratio applied as D = 2 * zeta * sqrt(K * m_eff) with the nominal effective masses below.
+    damping_ratio: float = 1.0
+    effective_mass_kg: float = 2.0
+    effective_inertia_kgm2: float = 0.05
+    nullspace_stiffness_nm_per_rad: float = 10.0
+    #: A motion is done when the trajectory has ended and the TCP is within these of its target ...
+    done_position_tolerance_m: float = 5e-5
+    done_rotation_tolerance_rad: float = 1e-3
+    #: ... or when this long has passed since the trajectory ended (a blocked motion still ends).
+    settle_timeout_s: float = 0.3
+    #: Joint torque limits of the Panda (N·m), applied to the commanded torques.
+    torque_limits_nm: tuple = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+
+
+@dataclass(frozen=True)
+class CartesianLimits:
+    """Franka-like Cartesian limits (the robot's documented maxima), scaled by ``relative_dynamics``."""
+
+    velocity_m_s: float = 1.7
+    acceleration_m_s2: float = 13.0
+    jerk_m_s3: float = 6500.0
+    angular_velocity_rad_s: float = 2.5
+    angular_acceleration_rad_s2: float = 25.0
+    angular_jerk_rad_s3: float = 12500.0
+    #: Default fraction of those limits used by motions (speed_scale multiplies it further).
+    relative_dynamics: float = 0.05
+
+
+@dataclass(frozen=True)
+class GripperConfig:
+    max_width_m: float = 0.08
+    #: Force and speed of position moves (open) of each finger.
+    move_force_n: float = 100.0
+    move_speed_m_s: float = 0.1
+    #: Closing speed before contact during a grasp.
+    grasp_speed_m_s: float = 0.05
+    #: A grasp has ended when the fingers moved less than this over ``grasp_settle_s``.
+    grasp_settle_speed_m_s: float = 1e-3
+    grasp_settle_s: float = 0.05
+    grasp_timeout_s: float = 2.0
+    #: A grasp that ends narrower than this holds nothing (the fingers met each other).
+    empty_width_m: float = 0.002
+    # Pads: the tactile finger carries a soft gel, the other a flat high-friction (sandpaper) pad.
+    gel_thickness_m: float = 0.0015
+    gel_contact_stiffness_n_per_m: float = 1.2e5  # about 0.6 mm of indentation at 70 N
+    gel_contact_damping: float = 300.0
+    gel_lateral_friction: float = 1.0
+    flat_pad_thickness_m: float = 0.0015
+    flat_pad_lateral_friction: float = 1.5
+    #: Pad sensing area, centred on the TCP: width along x of F_G, height along z of F_G.
+    pad_width_m: float = 0.016 * 320 / 240
+    pad_height_m: float = 0.016
+
+
+@dataclass(frozen=True)
+class WrenchSensorConfig:
+    """The wrist force-torque reading in F_G: true contact wrench + bias drift + white noise."""
+
+    force_noise_std_n: float = 0.05
+    torque_noise_std_nm: float = 0.002
+    #: Slow bias drift as an Ornstein-Uhlenbeck process: stationary std and correlation time.
+    force_drift_std_n: float = 0.2
+    torque_drift_std_nm: float = 0.01
+    drift_time_constant_s: float = 60.0
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Wrist RGB camera, mounted on the hand offset from the gripper, looking at the fingertips' front."""
+
+    width_px: int = 128
+    height_px: int = 128
+    vertical_fov_deg: float = 58.0
+    near_m: float = 0.01
+    far_m: float = 0.5
+    #: Camera position in F_G (m) and the point in F_G it looks at.
+    position_in_G_m: tuple = (0.055, 0.0, -0.075)
+    look_at_in_G_m: tuple = (0.0, 0.0, 0.045)
+    noise_std: float = 2.0  # image noise, uint8 levels
+
+
+@dataclass(frozen=True)
+class DomainRandomization:
+    """Seeded appearance randomisation of the wrist camera; all off by default except noise."""
+
+    enabled: bool = False
+    light_direction_jitter: float = 0.5  # added to each component of the unit light direction
+    light_intensity_range: tuple = (0.7, 1.3)
+    board_colour_jitter: float = 0.15
+    receptacle_colour_jitter: float = 0.1
+    board_texture: bool = True
+    camera_mount_jitter_m: float = 5e-4  # sub-millimetre mount jitter, each axis
+    camera_mount_jitter_rad: float = math.radians(0.3)
+
+
+@dataclass(frozen=True)
+class TeachConfig:
+    """The simulated operator: the inserted grasp pose plus a uniform error."""
+
+    translation_error_m: float = 1e-3  # uniform in [-e, e] on x and y of F_G
+    tilt_error_rad: float = math.radians(1.0)  # uniform axis tilt about x and y of F_G
+    yaw_error_rad: float = math.radians(1.0)  # uniform about z of F_G
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    limits: CartesianLimits = field(default_factory=CartesianLimits)
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    wrench: WrenchSensorConfig = field(default_factory=WrenchSensorConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    randomization: DomainRandomization = field(default_factory=DomainRandomization)
+    teach: TeachConfig = field(default_factory=TeachConfig)
+    #: Tactile image size; the renderer's other settings are its own defaults (drivers/sim/tactile.py).
+    tactile_height_px: int = 240
+    tactile_width_px: int = 320
+    tactile_noise: bool = True
+    tactile_rate_hz: float = 60.0

@@ -1,0 +1,112 @@
+"""The simulated arm's 1 kHz control: ruckig jerk-limited Cartesian trajectories tracked by a
+torque-mode Cartesian impedance controller (J^T K e - D v, plus gravity and Coriolis compensation and a
+null-space posture term), the way a Franka's cascaded impedance controller runs."""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+import pybullet as pb
+import ruckig
+from scipy.spatial.transform import Rotation
+
+from drivers import frames
+from drivers.sim.config import CartesianLimits, ControllerConfig
+from drivers.sim.world import REST_POSTURE_RAD, SimWorld
+
+
+class CartesianTrajectory:
+    """A time-optimal jerk-limited path from one pose to another: translation and a rotation about one axis."""
+
+    def __init__(self, T_start: np.ndarray, T_goal: np.ndarray, limits: CartesianLimits, scale: float):
+        self.T_start = T_start.copy()
+        self.T_goal = T_goal.copy()
+        self.delta_p = T_goal[:3, 3] - T_start[:3, 3]
+        rv = Rotation.from_matrix(T_goal[:3, :3] @ T_start[:3, :3].T).as_rotvec()
+        self.angle = float(np.linalg.norm(rv))
+        self.axis = rv / self.angle if self.angle > 1e-12 else np.array([0.0, 0.0, 1.0])
+        inp = ruckig.InputParameter(4)
+        inp.current_position = [0.0, 0.0, 0.0, 0.0]
+        inp.current_velocity = [0.0] * 4
+        inp.current_acceleration = [0.0] * 4
+        inp.target_position = [*self.delta_p.tolist(), self.angle]
+        inp.target_velocity = [0.0] * 4
+        inp.target_acceleration = [0.0] * 4
+        s = scale * limits.relative_dynamics
+        inp.max_velocity = [limits.velocity_m_s * s] * 3 + [limits.angular_velocity_rad_s * s]
+        inp.max_acceleration = [limits.acceleration_m_s2 * s] * 3 + [limits.angular_acceleration_rad_s2 * s]
+        inp.max_jerk = [limits.jerk_m_s3 * s] * 3 + [limits.angular_jerk_rad_s3 * s]
+        self._traj = ruckig.Trajectory(4)
+        result = ruckig.Ruckig(4).calculate(inp, self._traj)
+        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+            raise RuntimeError(f"ruckig could not plan the motion: {result}")
+        self.duration_s = float(self._traj.duration)
+
+    def at(self, t_s: float):
+        """(T, linear velocity, angular velocity) at time ``t_s`` after the start."""
+        t = min(max(t_s, 0.0), self.duration_s)
+        pos, vel, _ = self._traj.at_time(t)
+        T = np.eye(4)
+        T[:3, 3] = self.T_start[:3, 3] + np.asarray(pos[:3])
+        T[:3, :3] = Rotation.from_rotvec(self.axis * pos[3]).as_matrix() @ self.T_start[:3, :3]
+        return T, np.asarray(vel[:3]), self.axis * vel[3]
+
+
+class ImpedanceController:
+    """Computes and applies the arm's joint torques each physics step toward a moving setpoint."""
+
+    def __init__(self, world: SimWorld, config: ControllerConfig):
+        self.world = world
+        self.config = config
+        self.T_d = world.T_R_G()
+        self.v_d = np.zeros(3)
+        self.w_d = np.zeros(3)
+        self.set_stiffness(None)
+        self._n_all = len(world.movable_joints)
+        self._arm_cols = [world.movable_joints.index(j) for j in world.arm_joints]
+        self._q_rest = np.asarray(REST_POSTURE_RAD)
+        self._tau_max = np.asarray(config.torque_limits_nm)
+
+    def set_stiffness(self, translational: Optional[float], rotational: Optional[float] = None) -> None:
+        c = self.config
+        kt = c.translational_stiffness_n_per_m if translational is None else translational
+        kr = c.rotational_stiffness_nm_per_rad if rotational is None else rotational
+        self.K = np.diag([kt] * 3 + [kr] * 3)
+        self.D = np.diag([2 * c.damping_ratio * np.sqrt(kt * c.effective_mass_kg)] * 3
+                         + [2 * c.damping_ratio * np.sqrt(kr * c.effective_inertia_kgm2)] * 3)
+
+    def hold(self, T: np.ndarray) -> None:
+        self.T_d, self.v_d, self.w_d = T.copy(), np.zeros(3), np.zeros(3)
+
+    def update(self) -> None:
+        w = self.world
+        cid = w.client
+        states = pb.getJointStates(w.robot, w.movable_joints, physicsClientId=cid)
+        q = [s[0] for s in states]
+        qd = [s[1] for s in states]
+        ls = pb.getLinkState(w.robot, w.tcp_link, computeLinkVelocity=1, computeForwardKinematics=1,
+                             physicsClientId=cid)
+        p, quat, v, om = np.asarray(ls[4]), ls[5], np.asarray(ls[6]), np.asarray(ls[7])
+        R = Rotation.from_quat(quat).as_matrix()
+        e_p = self.T_d[:3, 3] - p
+        e_r = Rotation.from_matrix(self.T_d[:3, :3] @ R.T).as_rotvec()
+        e = np.concatenate([e_p, e_r])
+        de = np.concatenate([v - self.v_d, om - self.w_d])
+        F = self.K @ e - self.D @ de
+        zeros = [0.0] * self._n_all
+        Jl, Ja = pb.calculateJacobian(w.robot, w.tcp_link, [0, 0, 0], q, zeros, zeros, physicsClientId=cid)
+        J = np.vstack([np.asarray(Jl)[:, self._arm_cols], np.asarray(Ja)[:, self._arm_cols]])
+        tau_bias = np.asarray(pb.calculateInverseDynamics(w.robot, q, qd, zeros, physicsClientId=cid))[self._arm_cols]
+        qa = np.asarray(q)[self._arm_cols]
+        qda = np.asarray(qd)[self._arm_cols]
+        kn = self.config.nullspace_stiffness_nm_per_rad
+        tau_posture = kn * (self._q_rest - qa) - 2 * np.sqrt(kn) * qda
+        N = np.eye(7) - J.T @ np.linalg.pinv(J.T)
+        tau = J.T @ F + N @ tau_posture + tau_bias
+        tau = np.clip(tau, -self._tau_max, self._tau_max)
+        pb.setJointMotorControlArray(w.robot, w.arm_joints, pb.TORQUE_CONTROL, forces=tau.tolist(),
+                                     physicsClientId=cid)
+
+    def tracking_error(self):
+        """(position error m, rotation error rad) between the setpoint and the measured TCP."""
+        return frames.distance(self.T_d, self.world.T_R_G())

@@ -1,0 +1,65 @@
+"""Ground truth of the simulated cell, for scoring only: no behaviour or policy may read it."""
+from __future__ import annotations
+
+import numpy as np
+
+from drivers import frames
+from drivers.sim.world import SimWorld
+from drivers.sim.wrench_sensor import ContactWrenchSensor
+
+#: The plug counts as seated when its tip is within this of the full insertion depth ...
+SEATED_DEPTH_TOLERANCE_M = 0.0005
+#: ... and its axis is tilted less than this from the receptacle's.
+SEATED_TILT_TOLERANCE_RAD = np.radians(3.0)
+
+
+class SimScoring:
+    def __init__(self, world: SimWorld, sensor: ContactWrenchSensor):
+        self.world = world
+        self.sensor = sensor
+        self.T_R_rec = world.scenario.T_R_rec()
+        self._T_G_p_at_grasp = self.T_G_p()
+
+    def T_rec_p(self) -> np.ndarray:
+        return frames.inv(self.T_R_rec) @ self.world.T_R_p()
+
+    def insertion_depth_m(self) -> float:
+        return float(self.T_rec_p()[2, 3])
+
+    def lateral_error_m(self) -> float:
+        T = self.T_rec_p()
+        tip, axis = T[:3, 3], T[:3, 2]
+        if abs(axis[2]) < 1e-6:
+            return float(np.linalg.norm(tip[:2]))
+        at_face = tip - axis * (tip[2] / axis[2])
+        return float(np.linalg.norm(at_face[:2]))
+
+    def tilt_rad(self) -> float:
+        axis = self.T_rec_p()[:3, 2]
+        return float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
+
+    def is_seated(self) -> bool:
+        full = self.world.part.shell_size_m[2]
+        clearance = max(self.world.scenario.clearance_per_side_m)
+        return bool(self.insertion_depth_m() >= full - SEATED_DEPTH_TOLERANCE_M
+                    and self.lateral_error_m() <= clearance + 1e-4
+                    and self.tilt_rad() <= SEATED_TILT_TOLERANCE_RAD)
+
+    def T_G_p(self) -> np.ndarray:
+        return frames.inv(self.world.T_R_G()) @ self.world.T_R_p()
+
+    def mark_grasp(self) -> None:
+        """Called when a grasp closes on the part: slip is measured from here."""
+        self._T_G_p_at_grasp = self.T_G_p()
+
+    def slip_since_grasp_m(self) -> float:
+        return frames.distance(self._T_G_p_at_grasp, self.T_G_p())[0]
+
+    def rotation_slip_since_grasp_rad(self) -> float:
+        return frames.distance(self._T_G_p_at_grasp, self.T_G_p())[1]
+
+    def peak_contact_force_n(self) -> float:
+        return self.sensor.peak_contact_force_n
+
+    def reset_peak(self) -> None:
+        self.sensor.peak_contact_force_n = 0.0

@@ -1,0 +1,115 @@
+"""The simulated cell's tactile sensor, wrist camera and clock."""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+
+import cv2
+import numpy as np
+import pybullet as pb
+from scipy.spatial.transform import Rotation
+
+from drivers import frames
+from drivers.protocol import CameraIntrinsics
+from drivers.sim.config import CameraConfig, DomainRandomization
+from drivers.sim.tactile import TactileConfig, TactileRenderer
+from drivers.sim.world import BOARD_RGBA, RIM_RGBA, SimWorld
+
+
+class SimTactile:
+    """Renders the gel's indentation by the held part (its simulated pose, so slip and penetration show)."""
+
+    def __init__(self, world: SimWorld, config: TactileConfig, rng: np.random.Generator, noise: bool,
+                 rate_hz: float, background_seed: int):
+        self.world = world
+        self.renderer = TactileRenderer(config, background_seed=background_seed)
+        self.rng = rng if noise else None
+        self.frame_shape = (config.height_px, config.width_px, 3)
+        self.rate_hz = rate_hz
+        t = world.config.gripper.gel_thickness_m
+        self._T_gel_pad = frames.translation(0.0, -t / 2, 0.0)  # contact surface faces -y of the gel link
+
+    def boxes_in_pad(self):
+        """The part's box primitives posed in the pad frame."""
+        T_pad_R = frames.inv(self.world.link_pose(self.world.gel_link) @ self._T_gel_pad)
+        T_pad_p = T_pad_R @ self.world.T_R_p()
+        return [(np.asarray(half), T_pad_p @ frames.translation(*centre)) for half, centre in self.world.part_boxes]
+
+    def read(self) -> np.ndarray:
+        return self.renderer.frame(self.boxes_in_pad(), self.rng)
+
+
+class SimCamera:
+    """Wrist RGB camera rendered with pybullet's TinyRenderer, with seeded domain randomisation."""
+
+    def __init__(self, world: SimWorld, config: CameraConfig, dr: DomainRandomization, rng: np.random.Generator):
+        self.world = world
+        self.config = config
+        self.rng = rng
+        w, h = config.width_px, config.height_px
+        fy = (h / 2) / math.tan(math.radians(config.vertical_fov_deg) / 2)
+        self.intrinsics = CameraIntrinsics(w, h, fy, fy, w / 2, h / 2)
+        self.T_G_C = world.T_G_C.copy()  # the nominal mount, what a calibration would report
+        self._T_G_C_true = self.T_G_C.copy()
+        self._proj = pb.computeProjectionMatrixFOV(config.vertical_fov_deg, w / h, config.near_m, config.far_m)
+        self._light = dict(lightDirection=[0.3, -0.4, 1.0], lightColor=[1.0, 1.0, 1.0])
+        if dr.enabled:
+            self._randomize(dr)
+
+    def _randomize(self, dr: DomainRandomization) -> None:
+        rng, w = self.rng, self.world
+        d = np.array([0.3, -0.4, 1.0]) + rng.uniform(-dr.light_direction_jitter, dr.light_direction_jitter, 3)
+        d[2] = abs(d[2]) + 0.2
+        self._light = dict(lightDirection=(d / np.linalg.norm(d)).tolist(),
+                           lightColor=[float(rng.uniform(*dr.light_intensity_range))] * 3)
+        jitter = frames.translation(*rng.uniform(-dr.camera_mount_jitter_m, dr.camera_mount_jitter_m, 3))
+        rv = rng.uniform(-dr.camera_mount_jitter_rad, dr.camera_mount_jitter_rad, 3)
+        self._T_G_C_true = self.T_G_C @ jitter @ frames.pose(Rotation.from_rotvec(rv))
+        board = np.clip(np.array(BOARD_RGBA[:3]) + rng.uniform(-dr.board_colour_jitter, dr.board_colour_jitter, 3), 0, 1)
+        rim = np.clip(np.array(RIM_RGBA[:3]) + rng.uniform(-dr.receptacle_colour_jitter, dr.receptacle_colour_jitter, 3), 0, 1)
+        tex = None
+        if dr.board_texture:
+            img = (rng.uniform(0.75, 1.0, (64, 64, 1)) * 255 * np.ones((1, 1, 3))).astype(np.uint8)
+            fd, path = tempfile.mkstemp(suffix=".png", prefix="vtinsert_tex_")
+            os.close(fd)
+            cv2.imwrite(path, cv2.GaussianBlur(img, (5, 5), 1.0))
+            tex = pb.loadTexture(path, physicsClientId=w.client)
+            os.unlink(path)
+        for i in range(w.board_visual_count):
+            is_rim = i < 4
+            kwargs = dict(rgbaColor=[*(rim if is_rim else board), 1.0])
+            if tex is not None and not is_rim and i < w.board_visual_count - 1:
+                kwargs["textureUniqueId"] = tex
+            pb.changeVisualShape(w.board, -1, shapeIndex=i, physicsClientId=w.client, **kwargs)
+
+    def T_R_C(self) -> np.ndarray:
+        return self.world.T_R_G() @ self._T_G_C_true
+
+    def read(self) -> np.ndarray:
+        c = self.config
+        T = self.T_R_C()
+        eye = T[:3, 3]
+        target = eye + T[:3, 2]
+        up = -T[:3, 1]
+        view = pb.computeViewMatrix(eye.tolist(), target.tolist(), up.tolist())
+        _, _, rgba, _, _ = pb.getCameraImage(c.width_px, c.height_px, view, self._proj,
+                                              renderer=pb.ER_TINY_RENDERER, shadow=0,
+                                              physicsClientId=self.world.client, **self._light)
+        img = np.asarray(rgba, dtype=np.uint8).reshape(c.height_px, c.width_px, 4)[:, :, :3]
+        if c.noise_std > 0:
+            img = np.clip(img + self.rng.normal(0.0, c.noise_std, img.shape), 0, 255).astype(np.uint8)
+        return img
+
+
+class SimClock:
+    """Cell time is physics time: advance() steps the 1 kHz loop exactly ``period_s``."""
+
+    def __init__(self, world: SimWorld):
+        self.world = world
+
+    def now(self) -> float:
+        return self.world.time_s
+
+    def advance(self, period_s: float) -> None:
+        self.world.advance(period_s)

@@ -1,0 +1,71 @@
+"""The wrist force-torque reading of the simulated cell.
+
+The true value is the wrench of every contact between the environment (the board and receptacle)
+and the gripper or the part it holds, moved to the TCP and expressed in F_G, with the sign of the
+protocol (the tool acting on the environment). That is what a Franka's model-based external-wrench
+estimate (or a wrist F/T sensor after gravity compensation) measures in quasi-static contact; on this
+project's machines the joint F/T of ``panda_hand_joint`` matched summed contact forces to 1-2 %.
+On top: a slow Ornstein-Uhlenbeck bias drift and white noise, both seeded, and a tare offset.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as pb
+
+from drivers.protocol import Wrench
+from drivers.sim.config import WrenchSensorConfig
+from drivers.sim.world import SimWorld
+
+
+class ContactWrenchSensor:
+    def __init__(self, world: SimWorld, config: WrenchSensorConfig, rng: np.random.Generator):
+        self.world = world
+        self.config = config
+        self.rng = rng
+        self.bias = np.concatenate([rng.normal(0, config.force_drift_std_n, 3),
+                                    rng.normal(0, config.torque_drift_std_nm, 3)])
+        self.offset = np.zeros(6)
+        self.true_wrench = np.zeros(6)
+        self.raw = np.zeros(6)
+        #: Largest part-or-gripper vs environment contact force since the last reset (scoring only).
+        self.peak_contact_force_n = 0.0
+        self._drift_std = np.array([config.force_drift_std_n] * 3 + [config.torque_drift_std_nm] * 3)
+        self._noise_std = np.array([config.force_noise_std_n] * 3 + [config.torque_noise_std_nm] * 3)
+        dt = world.config.physics.time_step_s
+        self._a = math.exp(-dt / config.drift_time_constant_s)
+        self._b = math.sqrt(1 - self._a ** 2)
+
+    def _contact_wrench_on_tool_R(self, p_tcp: np.ndarray):
+        """Total force and torque (about the TCP) that the environment applies to gripper + part, in F_R."""
+        w = self.world
+        f_tot = np.zeros(3)
+        t_tot = np.zeros(3)
+        peak = 0.0
+        for body in (w.plug, w.robot):
+            for c in pb.getContactPoints(bodyA=body, bodyB=w.board, physicsClientId=w.client):
+                n = np.asarray(c[7])  # normal on B pointing to A
+                f = c[9] * n + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
+                f_tot += f
+                t_tot += np.cross(np.asarray(c[5]) - p_tcp, f)
+                peak = max(peak, c[9])
+        return f_tot, t_tot, peak
+
+    def update(self) -> None:
+        """Once per physics step: measure, drift, add noise."""
+        T = self.world.T_R_G()
+        f_R, t_R, peak = self._contact_wrench_on_tool_R(T[:3, 3])
+        R_GR = T[:3, :3].T
+        # The tool exerts the opposite of what the environment exerts on it.
+        self.true_wrench = np.concatenate([-R_GR @ f_R, -R_GR @ t_R])
+        self.peak_contact_force_n = max(self.peak_contact_force_n, float(np.linalg.norm(f_R)), peak)
+        self.bias = self._a * self.bias + self._b * self.rng.normal(0.0, self._drift_std)
+        self.raw = self.true_wrench + self.bias + self.rng.normal(0.0, self._noise_std)
+
+    def reading(self) -> Wrench:
+        w = self.raw - self.offset
+        return Wrench(w[:3], w[3:])
+
+    def tare(self) -> None:
+        self.offset = self.raw.copy()
