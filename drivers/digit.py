@@ -1,0 +1,69 @@
+"""The DIGIT tactile sensor on digit-interface, behind ``drivers.protocol.TactileSensor``.
+
+Orientation: ``Digit.get_frame()`` returns BGR and, by default, the sensor image turned a quarter
+turn counter-clockwise (the library transposes it and flips it top-bottom: 320 rows x 240 columns at
+QVGA). This driver reads ``get_frame(transpose=True)``, the image sensor's own 240 x 320 frame, swaps
+BGR to RGB, and mirrors it as the cell file's ``digit.flip_rows`` / ``digit.flip_cols`` say, so that
+the frame is the protocol's (and the sim's): 240 rows running along +z of F_G (toward the fingertip),
+320 columns along +x of F_G, seen from inside the gel. The flips depend on the mount; check them with
+``trees/check_cell.py`` (press near the fingertip: the imprint must appear in the bottom rows).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from drivers.cell_file import DigitSettings
+
+#: The protocol's tactile frame (rows, columns, RGB): the DIGIT's QVGA stream.
+FRAME_SHAPE = (240, 320, 3)
+#: The QVGA frame rate the driver sets, frames/s.
+RATE_HZ = 60.0
+
+
+def protocol_frame(raw_bgr: np.ndarray, flip_rows: bool, flip_cols: bool) -> np.ndarray:
+    """The protocol's RGB frame from the sensor's raw BGR frame (``get_frame(transpose=True)``)."""
+    rgb = raw_bgr[..., ::-1]
+    if flip_rows:
+        rgb = rgb[::-1, :]
+    if flip_cols:
+        rgb = rgb[:, ::-1]
+    return np.ascontiguousarray(rgb)
+
+
+class DigitTactile:
+    """``drivers.protocol.TactileSensor`` on a connected ``digit_interface.Digit`` (injected)."""
+
+    frame_shape = FRAME_SHAPE
+    rate_hz = RATE_HZ
+
+    def __init__(self, digit, flip_rows: bool = False, flip_cols: bool = False):
+        self._digit = digit
+        self._flip_rows = flip_rows
+        self._flip_cols = flip_cols
+
+    def read(self) -> np.ndarray:
+        raw = np.asarray(self._digit.get_frame(transpose=True))
+        if raw.shape != FRAME_SHAPE or raw.dtype != np.uint8:
+            raise RuntimeError(f"DIGIT {self._digit.serial}: expected a uint8 {FRAME_SHAPE} raw frame "
+                               f"(QVGA), got {raw.dtype} {raw.shape}")
+        return protocol_frame(raw, self._flip_rows, self._flip_cols)
+
+    def close(self) -> None:
+        self._digit.disconnect()
+
+
+def open_digit(settings: DigitSettings) -> DigitTactile:
+    """Find the DIGIT by serial, connect, set QVGA at 60 fps and the LED intensity."""
+    from digit_interface import Digit
+
+    try:
+        digit = Digit(settings.serial)
+        digit.connect()
+        digit.set_resolution(Digit.STREAMS["QVGA"])
+        digit.set_fps(Digit.STREAMS["QVGA"]["fps"]["60fps"])
+        digit.set_intensity(settings.intensity)
+    except Exception as e:  # digit-interface raises bare Exception for a missing or busy device
+        raise ConnectionError(
+            f"DIGIT digit.serial = {settings.serial!r}: cannot open ({e}). Is it plugged in, is the udev "
+            f"rule installed (drivers/HARDWARE.md), and does `python -m digit_interface` list it?") from e
+    return DigitTactile(digit, settings.flip_rows, settings.flip_cols)
