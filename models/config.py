@@ -1,0 +1,88 @@
+"""Every training and model parameter, with the paper's values as named defaults (Sec. IV-C)."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass
+
+#: Per-channel RGB mean and std used to normalise images in [0, 1] (torchvision's ImageNet values;
+#: the backbone is trained from scratch, these only centre the inputs).
+IMAGE_MEAN_RGB = (0.485, 0.456, 0.406)
+IMAGE_STD_RGB = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Network, input, augmentation, optimisation and evaluation settings of pi_tac and pi_vis."""
+
+    #: torchvision RegNet constructor name (weights=None). Paper: regnet_y_3_2gf.
+    backbone: str = "regnet_y_400mf"
+    #: Height and width (px) the image is resized to (bilinear, antialiased). Not stated in the paper.
+    input_hw: tuple = (96, 128)
+    #: Image normalisation after scaling to [0, 1]: (x - mean) / std per RGB channel.
+    image_mean: tuple = IMAGE_MEAN_RGB
+    image_std: tuple = IMAGE_STD_RGB
+    #: Standardise targets (and pi_vis pose inputs) with the training split's mean and std.
+    standardise_targets: bool = True
+    #: Brightness and contrast jitter factors, each drawn from U[low, high] per image. Paper: [0.7, 1.3].
+    jitter_brightness: tuple = (0.7, 1.3)
+    jitter_contrast: tuple = (0.7, 1.3)
+    #: Paper: batch 64, Adam, learning rate 1e-3 decayed by 0.99 every 100 gradient steps, MSE loss.
+    batch_size: int = 64
+    lr: float = 1e-3
+    lr_decay_gamma: float = 0.99
+    lr_decay_every_steps: int = 100
+    #: Gradient steps (not stated in the paper).
+    steps: int = 3000
+    #: Share of the grasps held out for validation (the split is by grasp, never by sample).
+    val_fraction: float = 0.2
+    #: Validation loss for the learning curve every this many steps, on at most this many samples.
+    eval_every_steps: int = 100
+    eval_curve_max_samples: int = 512
+    #: Inference batch size during evaluation.
+    eval_batch_size: int = 128
+    #: pi_vis error bins by gripper-to-target distance (mm); the last bin is open-ended.
+    distance_bins_mm: tuple = (0.0, 2.0, 4.0, 6.0, 8.0)
+
+
+#: Named configurations: ``default`` trains and runs on a 2-core CPU; ``paper`` is Sec. IV-C's backbone.
+CONFIGS = {
+    "default": ModelConfig(),
+    "paper": ModelConfig(backbone="regnet_y_3_2gf", input_hw=(192, 256)),
+}
+
+
+def get_config(name: str, **overrides) -> ModelConfig:
+    """The named configuration with ``overrides`` (field=value) applied; ValueError on a bad name."""
+    if name not in CONFIGS:
+        raise ValueError(f"config {name!r}: expected one of {sorted(CONFIGS)}")
+    fields = {f.name for f in dataclasses.fields(ModelConfig)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise ValueError(f"config overrides: unknown fields {unknown}")
+    return dataclasses.replace(CONFIGS[name], **overrides)
+
+
+def _parser_for(default):
+    """argparse type for a field, from its default value (tuples as comma-separated numbers)."""
+    if isinstance(default, bool):
+        return lambda s: {"true": True, "false": False}[s.lower()]
+    if isinstance(default, tuple):
+        kind = type(default[0])
+        return lambda s: tuple(kind(v) for v in s.split(","))
+    return type(default)
+
+
+def add_config_args(parser: argparse.ArgumentParser):
+    """Add ``--config NAME`` and one ``--FIELD`` option per ModelConfig field (default: the config's)."""
+    parser.add_argument("--config", default="default", choices=sorted(CONFIGS))
+    group = parser.add_argument_group("configuration overrides (see models/config.py)")
+    for f in dataclasses.fields(ModelConfig):
+        group.add_argument("--" + f.name.replace("_", "-"), dest=f.name, default=None,
+                           type=_parser_for(f.default), metavar=type(f.default).__name__.upper())
+
+
+def config_from_args(args: argparse.Namespace) -> ModelConfig:
+    """The configuration chosen by ``--config`` with the given ``--FIELD`` overrides."""
+    fields = [f.name for f in dataclasses.fields(ModelConfig)]
+    return get_config(args.config, **{k: getattr(args, k) for k in fields if getattr(args, k) is not None})

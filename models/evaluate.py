@@ -1,0 +1,118 @@
+"""Table IV-style evaluation: mean and std of absolute errors on held-out grasps (JSON, Markdown, print)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+if __package__ in (None, ""):  # run as a script: python models/evaluate.py
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+import torch
+
+from models.checkpoint import load_checkpoint
+from models.data import LoadedSet, load_set, subset
+from models.kinds import kind_for_dataset
+from models.normalisation import Normalisation
+from recordings import open_dataset
+
+#: Columns of the reports: (name, target index or None for the (dx, dy) norm, scale to the unit, unit).
+_TAC_COLUMNS = (("x", 0, 1e3, "mm"), ("z", 1, 1e3, "mm"), ("beta", 2, 1.0, "rad"))
+_VIS_COLUMNS = (("dxy", None, 1e3, "mm"), ("dx", 0, 1e3, "mm"), ("dy", 1, 1e3, "mm"), ("dbeta", 2, 1.0, "rad"))
+
+
+def predict_si(model, norm: Normalisation, data: LoadedSet, batch_size: int) -> np.ndarray:
+    """Predictions in SI units (N, 3) for every sample of ``data``."""
+    out = []
+    with torch.inference_mode():
+        for i in range(0, len(data), batch_size):
+            images = norm.images(data.images[i:i + batch_size])
+            out.append(norm.outputs_si(model(images, norm.poses(data.poses[i:i + batch_size]))))
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def _stats(abs_err: np.ndarray, columns) -> dict:
+    """{column_unit: {mean, std}} of absolute errors (N, 3), the (dx, dy) column as the 2-D norm."""
+    result = {}
+    for name, idx, scale, unit in columns:
+        e = np.linalg.norm(abs_err[:, :2], axis=1) if idx is None else abs_err[:, idx]
+        result[f"{name}_{unit}"] = {"mean": float(np.mean(e) * scale), "std": float(np.std(e) * scale)}
+    return result
+
+
+def error_report(kind: str, pred_si: np.ndarray, data: LoadedSet, distance_bins_mm: tuple) -> dict:
+    """Mean and std of absolute errors (x, z mm and beta rad; or (dx, dy), dx, dy mm and dbeta rad)."""
+    abs_err = np.abs(pred_si - data.targets)
+    columns = _TAC_COLUMNS if kind == "tac" else _VIS_COLUMNS
+    report = {"kind": kind, "n_samples": len(data), "n_grasps": int(len(np.unique(data.grasp_ids))),
+              "overall": _stats(abs_err, columns)}
+    if kind == "vis":
+        edges = [*distance_bins_mm, np.inf]
+        d_mm = data.distance_m * 1e3
+        report["by_distance"] = []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            sel = (d_mm >= lo) & (d_mm < hi)
+            if sel.any():
+                report["by_distance"].append({"from_mm": lo, "to_mm": None if np.isinf(hi) else hi,
+                                              "n_samples": int(sel.sum()), **_stats(abs_err[sel], columns)})
+    return report
+
+
+def to_markdown(report: dict) -> str:
+    """The report as Markdown tables in the form of the paper's Table IV."""
+    columns = _TAC_COLUMNS if report["kind"] == "tac" else _VIS_COLUMNS
+    keys = [f"{n}_{u}" for n, _, _, u in columns]
+    head = "| | " + " | ".join(f"{n} ({u})" for n, _, _, u in columns) + " |"
+    lines = [f"pi_{report['kind']}: {report['n_samples']} samples of {report['n_grasps']} held-out grasps",
+             "", head, "|---" * (len(columns) + 1) + "|"]
+    for stat, label in (("mean", "Mean error"), ("std", "Standard deviation")):
+        lines.append(f"| {label} | " + " | ".join(f"{report['overall'][k][stat]:.3e}" for k in keys) + " |")
+    if report.get("by_distance"):
+        lines += ["", "By gripper-to-target distance (mean ± std of the absolute error):", "",
+                  "| distance (mm) | n | " + " | ".join(f"{n} ({u})" for n, _, _, u in columns) + " |",
+                  "|---" * (len(columns) + 2) + "|"]
+        for b in report["by_distance"]:
+            span = f"[{b['from_mm']:g}, {b['to_mm']:g})" if b["to_mm"] is not None else f">= {b['from_mm']:g}"
+            lines.append(f"| {span} | {b['n_samples']} | "
+                         + " | ".join(f"{b[k]['mean']:.3e} ± {b[k]['std']:.3e}" for k in keys) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report: dict, prefix: Path):
+    """Write ``prefix``.json and ``prefix``.md and print the Markdown."""
+    prefix.parent.mkdir(parents=True, exist_ok=True)
+    prefix.with_name(prefix.name + ".json").write_text(json.dumps(report, indent=2))
+    md = to_markdown(report)
+    prefix.with_name(prefix.name + ".md").write_text(md)
+    print(md)
+
+
+def evaluate_checkpoint(checkpoint, data_path) -> dict:
+    """Report of a checkpoint on a dataset: its held-out grasps if it was trained on it, else all of it."""
+    ds = open_dataset(data_path)
+    kind = kind_for_dataset(ds.kind)
+    model, meta = load_checkpoint(checkpoint, kind.name)
+    norm = Normalisation.from_json(meta["normalisation"])
+    data = load_set(ds, kind, norm.input_hw)
+    if ds.dataset_id == meta["dataset"]["id"]:
+        data = subset(data, np.flatnonzero(np.isin(data.grasp_ids, meta["dataset"]["val_grasp_ids"])))
+    pred = predict_si(model, norm, data, meta["config"]["eval_batch_size"])
+    report = error_report(kind.name, pred, data, tuple(meta["config"]["distance_bins_mm"]))
+    report["checkpoint"], report["dataset"] = str(checkpoint), str(data_path)
+    return report
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--checkpoint", required=True, type=Path)
+    p.add_argument("--data", required=True, type=Path, help="dataset store (recordings/NAME)")
+    p.add_argument("--out", type=Path, help="report prefix (default: next to the checkpoint)")
+    args = p.parse_args(argv)
+    report = evaluate_checkpoint(args.checkpoint, args.data)
+    write_report(report, args.out or args.checkpoint.with_name(args.checkpoint.stem + f".eval-{args.data.name}"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,64 @@
+"""Inference wrappers for the behaviours: one query in, a prediction in SI units and named frames out."""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import torch
+
+from models.checkpoint import load_checkpoint
+from models.data import resize_uint8
+from models.normalisation import Normalisation
+
+#: Intra-op threads for batch-of-one inference: all cores up to 4 (more only adds overhead).
+DEFAULT_THREADS = min(4, os.cpu_count() or 1)
+
+
+class _Policy:
+    """A loaded checkpoint of one kind with its normalisation and expected image shape."""
+
+    kind = ""
+
+    def __init__(self, checkpoint, threads: int = DEFAULT_THREADS):
+        torch.set_num_threads(threads)
+        self.model, self.meta = load_checkpoint(checkpoint, self.kind)
+        self.norm = Normalisation.from_json(self.meta["normalisation"])
+        self.image_shape = tuple(self.meta["image_shape"])
+
+    def _check_image(self, image: np.ndarray, name: str) -> np.ndarray:
+        if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.shape != self.image_shape:
+            got = f"{image.dtype} {image.shape}" if isinstance(image, np.ndarray) else type(image).__name__
+            raise ValueError(f"{name}: expected a uint8 array of shape {self.image_shape} (the training "
+                             f"images' shape), got {got}")
+        return image
+
+    def _query(self, image: np.ndarray, pose_si: tuple) -> tuple:
+        for name, value in zip(self.meta["pose_keys"], pose_si):
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        with torch.inference_mode():
+            x = self.norm.images(resize_uint8(image[None], self.norm.input_hw))
+            y = self.model(x, self.norm.poses(np.asarray([pose_si], dtype=float).reshape(1, -1)))
+        return tuple(float(v) for v in self.norm.outputs_si(y)[0])
+
+
+class TacPolicy(_Policy):
+    """pi_tac: tactile image -> grasp offset (x_m, z_m, beta_rad) of the part in F_G."""
+
+    kind = "tac"
+
+    def predict(self, tactile_rgb_uint8: np.ndarray) -> tuple:
+        """(x_m, z_m, beta_rad) in F_G from one tactile frame uint8 (H, W, 3)."""
+        return self._query(self._check_image(tactile_rgb_uint8, "tactile_rgb_uint8"), ())
+
+
+class VisPolicy(_Policy):
+    """pi_vis: wrist image and the gripper's (beta, x, y) in F_h -> action (dx_m, dy_m, dbeta_rad) in F_R."""
+
+    kind = "vis"
+
+    def predict(self, camera_rgb_uint8: np.ndarray, beta_rad: float, x_m: float, y_m: float) -> tuple:
+        """(dx_m, dy_m, dbeta_rad) in F_R from one camera frame uint8 (H, W, 3) and the pose in F_h."""
+        image = self._check_image(camera_rgb_uint8, "camera_rgb_uint8")
+        return self._query(image, (float(beta_rad), float(x_m), float(y_m)))

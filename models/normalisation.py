@@ -1,0 +1,46 @@
+"""The input and output transforms a checkpoint carries, applied the same way in training and inference."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from models.data import Standardiser, normalise_images, to_unit
+
+
+class Normalisation:
+    """Image resize size and normalisation, pose-input and target standardisers of one trained policy."""
+
+    def __init__(self, input_hw: tuple, image_mean: tuple, image_std: tuple, pose: Standardiser,
+                 target: Standardiser):
+        self.input_hw = tuple(input_hw)
+        self.image_mean, self.image_std = tuple(image_mean), tuple(image_std)
+        self.pose, self.target = pose, target
+
+    def images(self, images_u8: torch.Tensor) -> torch.Tensor:
+        """Resized uint8 (N, 3, h, w) -> normalised float network input."""
+        return self.normalise(to_unit(images_u8))
+
+    def normalise(self, images01: torch.Tensor) -> torch.Tensor:
+        """Images in [0, 1] (N, 3, h, w) -> normalised float network input."""
+        return normalise_images(images01, self.image_mean, self.image_std)
+
+    def poses(self, poses_si: np.ndarray) -> torch.Tensor:
+        """Pose inputs in SI units (N, P) -> standardised float tensor."""
+        return torch.from_numpy(self.pose.forward(poses_si)).float()
+
+    def targets(self, targets_si: np.ndarray) -> torch.Tensor:
+        """Targets in SI units (N, 3) -> standardised float tensor (the regression target)."""
+        return torch.from_numpy(self.target.forward(targets_si)).float()
+
+    def outputs_si(self, outputs: torch.Tensor) -> np.ndarray:
+        """Network outputs (N, 3) -> predictions in SI units."""
+        return self.target.inverse(outputs.detach().double().numpy())
+
+    def to_json(self) -> dict:
+        return {"input_hw": list(self.input_hw), "image_mean": list(self.image_mean),
+                "image_std": list(self.image_std), "pose": self.pose.to_json(), "target": self.target.to_json()}
+
+    @staticmethod
+    def from_json(d: dict) -> "Normalisation":
+        return Normalisation(d["input_hw"], d["image_mean"], d["image_std"], Standardiser.from_json(d["pose"]),
+                             Standardiser.from_json(d["target"]))

@@ -1,0 +1,127 @@
+"""Train pi_tac or pi_vis on a dataset store: split by grasp, jitter, Adam + StepLR, MSE; then evaluate.
+
+python models/train.py tac|vis --data recordings/NAME --out FILE [--config default|paper] [--steps N]
+[--seed S] [--FIELD VALUE ...]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import sys
+import time
+from pathlib import Path
+
+if __package__ in (None, ""):  # run as a script: python models/train.py
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from models.augment import jitter
+from models.checkpoint import FORMAT_VERSION, save_checkpoint
+from models.config import ModelConfig, add_config_args, config_from_args
+from models.curve import plot_learning_curve
+from models.data import LoadedSet, Standardiser, load_set, split_by_grasp, subset, to_unit
+from models.evaluate import error_report, predict_si, write_report
+from models.kinds import get_kind
+from models.networks import build_network
+from models.normalisation import Normalisation
+from recordings import open_dataset
+from recordings.versions import software_versions
+
+
+def batch_loss(model, norm: Normalisation, data: LoadedSet, index: np.ndarray, cfg: ModelConfig,
+               generator: torch.Generator | None) -> torch.Tensor:
+    """MSE on standardised targets of the samples at ``index``; images jittered when ``generator`` is given."""
+    images01 = to_unit(data.images[torch.from_numpy(index)])
+    if generator is not None:
+        images01, _, _ = jitter(images01, cfg.jitter_brightness, cfg.jitter_contrast, generator)
+    x = norm.normalise(images01)
+    y = model(x, norm.poses(data.poses[index]))
+    return torch.nn.functional.mse_loss(y, norm.targets(data.targets[index]))
+
+
+def validation_loss(model, norm: Normalisation, data: LoadedSet, cfg: ModelConfig) -> float:
+    """Mean MSE over at most ``cfg.eval_curve_max_samples`` validation samples (no jitter)."""
+    index = np.arange(min(len(data), cfg.eval_curve_max_samples))
+    model.eval()
+    with torch.inference_mode():
+        losses = [batch_loss(model, norm, data, index[i:i + cfg.eval_batch_size], cfg, None).item()
+                  * len(index[i:i + cfg.eval_batch_size]) for i in range(0, len(index), cfg.eval_batch_size)]
+    model.train()
+    return float(sum(losses) / len(index))
+
+
+def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_name: str, seed: int) -> dict:
+    """Train, save the checkpoint, its learning curve and its evaluation; return the evaluation report."""
+    kind = get_kind(kind_name)
+    torch.manual_seed(seed)
+    ds = open_dataset(data_path)
+    data = load_set(ds, kind, cfg.input_hw)
+    train_idx, val_idx = split_by_grasp(data.grasp_ids, cfg.val_fraction, seed)
+    train_set, val_set = subset(data, train_idx), subset(data, val_idx)
+    norm = Normalisation(cfg.input_hw, cfg.image_mean, cfg.image_std,
+                         Standardiser.fit(train_set.poses, cfg.standardise_targets),
+                         Standardiser.fit(train_set.targets, cfg.standardise_targets))
+    model = build_network(kind.name, cfg.backbone).train()
+    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.lr_decay_every_steps,
+                                               gamma=cfg.lr_decay_gamma)
+    generator = torch.Generator().manual_seed(seed)
+    curve = {"step": [], "train_loss": [], "val_step": [], "val_loss": []}
+    start = time.monotonic()
+    bar = tqdm(range(1, cfg.steps + 1), desc=f"pi_{kind.name}", unit="step")
+    for step in bar:
+        index = torch.randint(len(train_set), (cfg.batch_size,), generator=generator).numpy()
+        loss = batch_loss(model, norm, train_set, index, cfg, generator)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+        curve["step"].append(step)
+        curve["train_loss"].append(loss.item())
+        if step % cfg.eval_every_steps == 0 or step == cfg.steps:
+            curve["val_step"].append(step)
+            curve["val_loss"].append(validation_loss(model, norm, val_set, cfg))
+        bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{curve['val_loss'][-1]:.4f}" if curve["val_loss"] else "-",
+                        lr=f"{schedule.get_last_lr()[0]:.2e}")
+    wall_s = time.monotonic() - start
+    model.eval()
+    report = error_report(kind.name, predict_si(model, norm, val_set, cfg.eval_batch_size), val_set,
+                          cfg.distance_bins_mm)
+    meta = {
+        "network": {"class": type(model).__name__, "backbone": cfg.backbone, "weights": "none (from scratch)"},
+        "config_name": config_name, "config": dataclasses.asdict(cfg), "normalisation": norm.to_json(),
+        "image_shape": list(ds.specs[kind.image_key].shape), "pose_keys": list(kind.pose_keys),
+        "target_keys": list(kind.target_keys),
+        "dataset": {"path": str(data_path), "id": ds.dataset_id, "kind": ds.kind, "n_samples": len(data),
+                    "n_train": len(train_set), "n_val": len(val_set),
+                    "n_grasps_train": int(len(np.unique(train_set.grasp_ids))),
+                    "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids))},
+        "steps": cfg.steps, "seed": seed, "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
+        "evaluation": report["overall"], "software": software_versions(), "checkpoint_format_version": FORMAT_VERSION,
+        "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+    save_checkpoint(out, kind.name, model, meta)
+    plot_learning_curve(curve, out.with_name(out.stem + ".curve.png"), f"pi_{kind.name} ({cfg.backbone})")
+    report["checkpoint"], report["dataset"], report["train_wall_s"] = str(out), str(data_path), wall_s
+    write_report(report, out.with_name(out.stem + ".eval"))
+    return report
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("kind", choices=["tac", "vis"], help="pi_tac (alignment set) or pi_vis (insertion set)")
+    p.add_argument("--data", required=True, type=Path, help="dataset store (recordings/NAME)")
+    p.add_argument("--out", required=True, type=Path, help="checkpoint file (.pt)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split, the initialisation and the jitter")
+    add_config_args(p)
+    args = p.parse_args(argv)
+    cfg = config_from_args(args)
+    train(args.kind, args.data, args.out, cfg, args.config, args.seed)
+
+
+if __name__ == "__main__":
+    main()

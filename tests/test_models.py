@@ -1,0 +1,189 @@
+"""pi_tac / pi_vis: training on tiny generated stores, jitter factors, grasp split, checkpoints, inference."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from models import train as train_module
+from models.augment import jitter, sample_factors
+from models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from models.config import CONFIGS, get_config
+from models.data import split_by_grasp
+from models.inference import TacPolicy, VisPolicy
+from models.networks import PiVis
+from recordings import DatasetWriter, align_spec, insert_spec, open_dataset
+
+HW = (24, 32)
+TINY = ["--steps", "2", "--batch-size", "4", "--input-hw", "32,32", "--eval-every-steps", "1",
+        "--val-fraction", "0.25"]
+
+
+def _image(rng, u, v):
+    """A noisy image with a bright spot whose position encodes (u, v) in [-1, 1]."""
+    img = rng.integers(0, 40, size=(*HW, 3), dtype=np.uint8)
+    r, c = int((u + 1) / 2 * (HW[0] - 1)), int((v + 1) / 2 * (HW[1] - 1))
+    img[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3] = 220
+    return img
+
+
+@pytest.fixture(scope="module")
+def align_store(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "align"
+    rng = np.random.default_rng(0)
+    with DatasetWriter(path, align_spec(HW), {"cell": "test"}, kind="align") as w:
+        for g in range(12):
+            x, z, b = rng.uniform(-3e-3, 3e-3), rng.uniform(-8e-3, -2e-3), rng.uniform(-0.2, 0.2)
+            w.append(dict(tactile_rgb=_image(rng, x / 3e-3, (z + 5e-3) / 3e-3), x_m=x, z_m=z, beta_rad=b,
+                          T_R_G=np.eye(4), wrench_G=np.zeros(6), grasp_width_m=0.01, grasp_id=g))
+    return path
+
+
+@pytest.fixture(scope="module")
+def insert_store(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "insert"
+    rng = np.random.default_rng(1)
+    with DatasetWriter(path, insert_spec(HW), {"cell": "test"}, kind="insert") as w:
+        for g in range(4):
+            for _ in range(4):
+                x, y, z, b = *rng.uniform(-5e-3, 5e-3, 2), rng.uniform(-5e-3, 0), rng.uniform(-0.2, 0.2)
+                w.append(dict(camera_rgb=_image(rng, x / 5e-3, y / 5e-3), T_R_G=np.eye(4), x_h_m=x, y_h_m=y,
+                              z_h_m=z, beta_h_rad=b, dx_m=-x, dy_m=-y, dbeta_rad=-b, grasp_id=g))
+    return path
+
+
+@pytest.fixture(scope="module")
+def tac_ckpt(align_store, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ckpt") / "pi_tac.pt"
+    train_module.main(["tac", "--data", str(align_store), "--out", str(out), "--seed", "3", *TINY])
+    return out
+
+
+@pytest.fixture(scope="module")
+def vis_ckpt(insert_store, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ckpt") / "pi_vis.pt"
+    train_module.main(["vis", "--data", str(insert_store), "--out", str(out), *TINY])
+    return out
+
+
+def test_training_writes_a_loadable_checkpoint_with_metadata(tac_ckpt, align_store):
+    model, meta = load_checkpoint(tac_ckpt, "tac")
+    ckpt = torch.load(tac_ckpt, weights_only=True)
+    assert ckpt["kind"] == "tac" and ckpt["format_version"] == 1
+    ds = open_dataset(align_store)
+    assert meta["network"]["backbone"] == "regnet_y_400mf" and meta["config_name"] == "default"
+    assert meta["config"]["batch_size"] == 4 and meta["steps"] == 2 and meta["seed"] == 3
+    assert meta["normalisation"]["input_hw"] == [32, 32] and len(meta["normalisation"]["target"]["std"]) == 3
+    assert meta["dataset"]["id"] == ds.dataset_id and meta["dataset"]["n_samples"] == 12
+    assert meta["dataset"]["n_train"] + meta["dataset"]["n_val"] == 12 and meta["dataset"]["n_val"] == 3
+    assert "torch" in meta["software"] and meta["image_shape"] == [*HW, 3]
+    for suffix in (".curve.png", ".eval.json", ".eval.md"):
+        assert tac_ckpt.with_name(tac_ckpt.stem + suffix).stat().st_size > 0
+    report = json.loads(tac_ckpt.with_name("pi_tac.eval.json").read_text())
+    assert report["n_samples"] == 3 and set(report["overall"]) == {"x_mm", "z_mm", "beta_rad"}
+    assert "Mean error" in tac_ckpt.with_name("pi_tac.eval.md").read_text()
+
+
+def test_vis_training_and_binned_report(vis_ckpt):
+    _, meta = load_checkpoint(vis_ckpt, "vis")
+    assert meta["pose_keys"] == ["beta_h_rad", "x_h_m", "y_h_m"]
+    report = json.loads(vis_ckpt.with_name("pi_vis.eval.json").read_text())
+    assert set(report["overall"]) == {"dxy_mm", "dx_mm", "dy_mm", "dbeta_rad"}
+    assert sum(b["n_samples"] for b in report["by_distance"]) == report["n_samples"] == 4
+
+
+def test_jitter_factors_are_drawn_from_the_configured_range():
+    g = torch.Generator().manual_seed(0)
+    f = sample_factors(20000, (0.7, 1.3), g)
+    assert f.min() >= 0.7 and f.max() <= 1.3 and f.min() < 0.71 and f.max() > 1.29
+    assert abs(f.mean().item() - 1.0) < 0.01 and abs(f.std().item() - 0.6 / 12 ** 0.5) < 0.005
+    grey = torch.full((500, 3, 4, 4), 0.5)  # contrast leaves a uniform image alone: output = 0.5 * b
+    out, b, c = jitter(grey, (0.7, 1.3), (0.7, 1.3), g)
+    assert torch.allclose(out[:, 0, 0, 0], 0.5 * b) and not torch.allclose(b, c)
+    assert b.min() >= 0.7 and b.max() <= 1.3 and c.min() >= 0.7 and c.max() <= 1.3
+    ramp = torch.linspace(0.3, 0.7, 16).view(1, 1, 4, 4).expand(500, 3, 4, 4)
+    out, b, c = jitter(ramp, (1.0, 1.0), (0.7, 1.3), g)
+    spread = (out[:, 0].amax(dim=(1, 2)) - out[:, 0].amin(dim=(1, 2))) / 0.4
+    assert torch.allclose(spread, c, atol=1e-5)
+
+
+def test_training_batches_are_jittered_with_factors_in_range(align_store, tmp_path, monkeypatch):
+    seen = []
+
+    def spy(images, b_range, c_range, generator):
+        out, b, c = jitter(images, b_range, c_range, generator)
+        seen.append((b, c))
+        return out, b, c
+
+    monkeypatch.setattr(train_module, "jitter", spy)
+    train_module.main(["tac", "--data", str(align_store), "--out", str(tmp_path / "p.pt"), *TINY,
+                       "--jitter-brightness", "0.9,1.1"])
+    assert len(seen) == 2 and all(len(b) == 4 for b, _ in seen)
+    b, c = torch.cat([s[0] for s in seen]), torch.cat([s[1] for s in seen])
+    assert b.min() >= 0.9 and b.max() <= 1.1 and c.min() >= 0.7 and c.max() <= 1.3
+
+
+def test_split_never_shares_a_grasp():
+    rng = np.random.default_rng(0)
+    ids = rng.integers(0, 40, size=1000)
+    for seed in range(5):
+        tr, va = split_by_grasp(ids, 0.2, seed)
+        assert not set(ids[tr]) & set(ids[va]) and len(tr) + len(va) == 1000
+        assert len(set(ids[va])) == 8
+    with pytest.raises(ValueError, match="1 grasps"):
+        split_by_grasp(np.zeros(10, int), 0.2, 0)
+
+
+def test_mismatched_or_tampered_checkpoints_are_refused(tac_ckpt, tmp_path):
+    with pytest.raises(CheckpointError, match="a pi_tac checkpoint, expected pi_vis"):
+        load_checkpoint(tac_ckpt, "vis")
+    ckpt = torch.load(tac_ckpt, weights_only=True)
+    ckpt["state_dict"]["head.bias"] += 1e-3
+    torch.save(ckpt, tmp_path / "tampered.pt")
+    with pytest.raises(CheckpointError, match="hash mismatch.*tampered"):
+        load_checkpoint(tmp_path / "tampered.pt", "tac")
+    ckpt = torch.load(tac_ckpt, weights_only=True)
+    ckpt["meta"]["normalisation"]["target"]["mean"][0] = 1.0
+    torch.save(ckpt, tmp_path / "meta.pt")
+    with pytest.raises(CheckpointError, match="hash mismatch"):
+        load_checkpoint(tmp_path / "meta.pt", "tac")
+    ckpt = torch.load(tac_ckpt, weights_only=True)
+    ckpt["format_version"] = 99
+    torch.save(ckpt, tmp_path / "v99.pt")
+    with pytest.raises(CheckpointError, match="format version 99"):
+        load_checkpoint(tmp_path / "v99.pt", "tac")
+    meta = torch.load(tac_ckpt, weights_only=True)["meta"]
+    save_checkpoint(tmp_path / "shape.pt", "tac", PiVis(meta["config"]["backbone"]), meta)
+    with pytest.raises(CheckpointError, match=r"tensor 'head.weight' has shape \(3, 443\), expected \(3, 440\)"):
+        load_checkpoint(tmp_path / "shape.pt", "tac")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot be loaded"):
+        load_checkpoint(tmp_path / "junk.pt", "tac")
+
+
+def test_inference_wrappers_return_si_tuples_and_name_bad_inputs(tac_ckpt, vis_ckpt):
+    tac = TacPolicy(tac_ckpt, threads=1)
+    x_m, z_m, beta_rad = tac.predict(np.zeros((*HW, 3), np.uint8))
+    assert all(isinstance(v, float) for v in (x_m, z_m, beta_rad))
+    assert abs(x_m) < 0.05 and -0.05 < z_m < 0.05 and abs(beta_rad) < 2.0  # SI (m, rad), not mm
+    with pytest.raises(ValueError, match=r"tactile_rgb_uint8: expected a uint8 array of shape \(24, 32, 3\)"):
+        tac.predict(np.zeros((240, 320, 3), np.uint8))
+    vis = VisPolicy(vis_ckpt, threads=1)
+    out = vis.predict(np.zeros((*HW, 3), np.uint8), 0.1, 1e-3, -1e-3)
+    assert len(out) == 3 and all(isinstance(v, float) and abs(v) < 2.0 for v in out)
+    with pytest.raises(ValueError, match="x_h_m: expected a finite number"):
+        vis.predict(np.zeros((*HW, 3), np.uint8), 0.1, float("nan"), 0.0)
+    with pytest.raises(CheckpointError, match="expected pi_vis"):
+        VisPolicy(tac_ckpt)
+
+
+def test_configs_carry_the_paper_parameters():
+    for cfg in CONFIGS.values():
+        assert (cfg.batch_size, cfg.lr, cfg.lr_decay_gamma, cfg.lr_decay_every_steps) == (64, 1e-3, 0.99, 100)
+        assert cfg.jitter_brightness == cfg.jitter_contrast == (0.7, 1.3)
+    assert CONFIGS["paper"].backbone == "regnet_y_3_2gf"
+    assert get_config("paper", steps=5).steps == 5
+    with pytest.raises(ValueError, match="unknown fields \\['stepz'\\]"):
+        get_config("default", stepz=5)
+    with pytest.raises(ValueError, match="config 'huge'"):
+        get_config("huge")
