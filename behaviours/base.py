@@ -79,7 +79,8 @@ def check_pose(T: Any, what: str) -> np.ndarray:
     try:
         return frames.check_pose(T, what)
     except (ValueError, TypeError) as e:
-        raise BadInput(str(e)) from None
+        msg = str(e)
+        raise BadInput(msg if msg.startswith(what) else f"{what}: not a 4x4 transform ({msg})") from None
 
 
 def check_wrench(w: Any, what: str = "wrench") -> Wrench:

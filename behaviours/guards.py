@@ -14,6 +14,8 @@ from py_trees.common import Status
 
 from drivers.protocol import Wrench, WrenchLimit
 
+from .params import TIME_EPS_S
+
 
 class WrenchGuard(py_trees.decorators.Decorator):
     """Tick the child only while the arm's wrench is within ``limit``; else stop it and FAIL.
@@ -88,7 +90,7 @@ class CellTimeout(py_trees.decorators.Decorator):
 
     def update(self) -> Status:
         now = self.clock.now()
-        if self.decorated.status == Status.RUNNING and now >= self.finish_time_s:
+        if self.decorated.status == Status.RUNNING and now >= self.finish_time_s - TIME_EPS_S:
             self.feedback_message = f"timed out after {self.duration_s:g} s of cell time"
             self.decorated.stop(Status.INVALID)
             return Status.FAILURE

@@ -37,7 +37,10 @@ class _PoseFromSource:
         if key is not None:
             leaf.reads(key)
         elif not callable(value):
-            self.value = check_pose(value, f"{leaf.name}: {what}")  # fail at build time for a constant
+            try:  # a constant is checked at build time: a bad one is a programming error
+                self.value = check_pose(value, f"{leaf.name}: {what}")
+            except BadInput as e:
+                raise ValueError(str(e)) from None
 
     def resolve(self) -> np.ndarray:
         if self.key is not None:

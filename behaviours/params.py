@@ -25,6 +25,8 @@ HORIZON_H = 200
 INSERTION_FORCE_LIMIT_N = 15.0
 
 # --- the project's numbers (not in the paper) ----------------------------------------------------
+#: project: tolerance when comparing sums of tick periods on the cell clock (s); 0.01 * 10 != 0.1.
+TIME_EPS_S = 1e-9
 #: project: runner tick period on the cell clock (100 Hz tree over a 1 kHz driver loop).
 TICK_PERIOD_S = 0.01
 #: project: largest wrench any guard in a shipped tree may allow (the static check's ceiling).

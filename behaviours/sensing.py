@@ -10,6 +10,7 @@ from py_trees.common import Status
 from drivers.protocol import Wrench
 
 from . import keys, params
+from .params import TIME_EPS_S
 from .base import Leaf, check_image, check_pose, check_wrench
 
 
@@ -125,18 +126,18 @@ class WaitWrenchSettled(Leaf):
         t = self.clock.now()
         w = check_wrench(self.arm.wrench(), "arm wrench")
         self._samples.append((t, w.as_array()))
-        while self._samples and self._samples[0][0] < t - self.p.window_s - 1e-12:
+        while self._samples and self._samples[0][0] < t - self.p.window_s - TIME_EPS_S:
             self._samples.popleft()
         span = t - self._samples[0][0]
         a = np.stack([s for _, s in self._samples])
         ptp = a.max(axis=0) - a.min(axis=0)
         f_spread, t_spread = float(ptp[:3].max()), float(ptp[3:].max())
-        if span >= self.p.window_s - 1e-9 and f_spread <= self.p.force_tol_n and t_spread <= self.p.torque_tol_nm:
+        if span >= self.p.window_s - TIME_EPS_S and f_spread <= self.p.force_tol_n and t_spread <= self.p.torque_tol_nm:
             mean = a.mean(axis=0)
             self.write(self.key, Wrench(mean[:3], mean[3:]))
             self.feedback_message = f"settled after {t - self._t0:.3f} s (spread {f_spread:.3f} N, {t_spread:.4f} N·m)"
             return Status.SUCCESS
-        if t - self._t0 >= self.p.timeout_s:
+        if t - self._t0 >= self.p.timeout_s - TIME_EPS_S:
             self.feedback_message = (f"not settled within {self.p.timeout_s:g} s of cell time: spread "
                                      f"{f_spread:.3f} N (tol {self.p.force_tol_n:g}), {t_spread:.4f} N·m "
                                      f"(tol {self.p.torque_tol_nm:g}); last {w}")

@@ -1,0 +1,96 @@
+"""Tick-level tests of QueryPiTac and QueryPiVis with stand-in policies."""
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Access, Status
+
+from behaviours import keys
+from behaviours.policies import (ConstantTactilePolicy, ProportionalVisualPolicy, QueryPiTac, QueryPiVis,
+                                 TactilePolicy, VisualPolicy, gripper_in_h)
+from drivers import frames
+from drivers.fake import make_fake_cell
+
+S, F = Status.SUCCESS, Status.FAILURE
+IMG = np.zeros((4, 4, 3), np.uint8)
+
+
+@pytest.fixture
+def put():
+    client = py_trees.blackboard.Client(name="test-writer")
+
+    def _put(key, value):
+        client.register_key(key=key, access=Access.WRITE)
+        client.set(key, value)
+
+    return _put
+
+
+def once(leaf):
+    leaf.tick_once()
+    return leaf.status
+
+
+def test_stand_ins_satisfy_protocols():
+    assert isinstance(ConstantTactilePolicy(), TactilePolicy)
+    assert isinstance(ProportionalVisualPolicy(), VisualPolicy)
+
+
+def test_query_pi_tac_writes_grasp(put):
+    pol = ConstantTactilePolicy(0.001, -0.004, 0.05)
+    leaf = QueryPiTac("PiTac", pol)
+    assert once(leaf) == F and keys.TACTILE_IMAGE in leaf.feedback_message and pol.calls == 0
+    put(keys.TACTILE_IMAGE, IMG)
+    assert once(leaf) == S and pol.calls == 1
+    assert py_trees.blackboard.Blackboard.get(keys.PI_TAC_GRASP) == (0.001, -0.004, 0.05)
+
+
+@pytest.mark.parametrize("policy, words", [
+    (lambda img: (np.nan, 0.0, 0.0), "NaN"),
+    (lambda img: (0.0, 0.0), "3 numbers"),
+    (lambda img: 1 / 0, "ZeroDivisionError"),
+])
+def test_query_pi_tac_bad_policy_output(put, policy, words):
+    put(keys.TACTILE_IMAGE, IMG)
+    leaf = QueryPiTac("PiTac", policy)
+    assert once(leaf) == F and words in leaf.feedback_message and "pi_tac" in leaf.feedback_message
+    assert not py_trees.blackboard.Blackboard.exists(keys.PI_TAC_GRASP)
+
+
+def test_query_pi_tac_empty_image(put):
+    put(keys.TACTILE_IMAGE, np.zeros((0, 4, 3), np.uint8))
+    leaf = QueryPiTac("PiTac", ConstantTactilePolicy())
+    assert once(leaf) == F and "empty" in leaf.feedback_message
+
+
+def test_gripper_in_h():
+    T_R_h = frames.translation(0.5, 0.0, 0.1) @ frames.rot_x(np.pi)
+    T_h_G = frames.translation(0.002, -0.003, 0.0) @ frames.rot_y(0.1)
+    beta, x, y = gripper_in_h(T_R_h, T_R_h @ T_h_G)
+    assert (beta, x, y) == pytest.approx((0.1, 0.002, -0.003))
+
+
+def test_query_pi_vis_feeds_gripper_in_h_and_writes_action(put):
+    cell = make_fake_cell()
+    T_R_G = cell.arm.pose()
+    T_R_h = T_R_G @ frames.inv(frames.translation(0.002, 0.001, 0.0))  # gripper at (2, 1) mm in F_h
+    seen = []
+
+    def policy(img, g):
+        seen.append(g)
+        return (-0.001, 0.0005, 0.0)
+
+    put(keys.CAMERA_IMAGE, IMG)
+    leaf = QueryPiVis("PiVis", policy, cell.arm)
+    assert once(leaf) == F and keys.TARGET_T_R_H in leaf.feedback_message
+    put(keys.TARGET_T_R_H, T_R_h)
+    assert once(leaf) == S
+    assert seen[0] == pytest.approx((0.0, 0.002, 0.001))
+    assert py_trees.blackboard.Blackboard.get(keys.PI_VIS_ACTION) == (-0.001, 0.0005, 0.0)
+
+
+def test_query_pi_vis_bad_target_pose(put):
+    cell = make_fake_cell()
+    put(keys.CAMERA_IMAGE, IMG)
+    put(keys.TARGET_T_R_H, np.full((4, 4), np.inf))
+    leaf = QueryPiVis("PiVis", ProportionalVisualPolicy(), cell.arm)
+    assert once(leaf) == F and keys.TARGET_T_R_H in leaf.feedback_message and "NaN or inf" in leaf.feedback_message
