@@ -76,7 +76,7 @@ def make_sim_cell(seed: int = 0, gui: bool = False, config: SimConfig | None = N
     tactile_cfg = TactileConfig(height_px=config.tactile_height_px, width_px=config.tactile_width_px,
                                 pad_height_m=pad_h)
     tactile = SimTactile(world, tactile_cfg, rng_tactile, config.tactile_noise, config.tactile_rate_hz,
-                         background_seed=seed)
+                         background_seed=config.tactile_background_seed)
     camera = SimCamera(world, config.camera, config.randomization, rng_camera)
     clock = SimClock(world)
 
@@ -84,6 +84,7 @@ def make_sim_cell(seed: int = 0, gui: bool = False, config: SimConfig | None = N
     controller.hold(world.T_R_G())
     world.advance(SETTLE_S)
     arm.tare()
+    scoring.mark_grasp()  # slip counts from here: the part is held by the fingers alone
     scoring.reset_peak()
     cell = Cell(arm=arm, gripper=gripper, tactile=tactile, camera=camera, clock=clock, name="sim",
                 scoring=scoring, info={"seed": seed, "scenario": scenario, "config": config, "world": world})

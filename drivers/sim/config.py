@@ -72,6 +72,9 @@ class GripperConfig:
     gel_lateral_friction: float = 1.0
     flat_pad_thickness_m: float = 0.0015
     flat_pad_lateral_friction: float = 1.5
+    #: Torsional friction about the pad normal per newton of grip, m (about mu * contact radius):
+    #: 70 N on two pads resists about 0.4 N·m of twist before the part rotates in the grasp.
+    pad_torsional_friction_m: float = 0.003
     #: Pad sensing area, centred on the TCP: width along x of F_G, height along z of F_G.
     pad_width_m: float = 0.016 * 320 / 240
     pad_height_m: float = 0.016
@@ -142,3 +145,5 @@ class SimConfig:
     tactile_width_px: int = 320
     tactile_noise: bool = True
     tactile_rate_hz: float = 60.0
+    #: The gel's static background is a property of the sensor, not of a run: one seed per sensor.
+    tactile_background_seed: int = 0

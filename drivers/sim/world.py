@@ -125,7 +125,8 @@ class SimWorld:
         vis = pb.createVisualShapeArray([pb.GEOM_BOX] * 2, halfExtents=halves, visualFramePositions=poss,
                                         rgbaColors=[SHELL_RGBA, HOUSING_RGBA], physicsClientId=self.client)
         self.plug = pb.createMultiBody(pt.mass_kg, col, vis, basePosition=(0, 0, 1.0), physicsClientId=self.client)
-        pb.changeDynamics(self.plug, -1, lateralFriction=pt.lateral_friction, spinningFriction=0.001,
+        # Bullet multiplies the two bodies' spinning frictions: the pads carry the torsional scale (m).
+        pb.changeDynamics(self.plug, -1, lateralFriction=pt.lateral_friction, spinningFriction=1.0,
                           physicsClientId=self.client)
 
     def _camera_mount(self) -> np.ndarray:
@@ -163,12 +164,16 @@ class SimWorld:
                               physicsClientId=self.client)
         gc = self.config.gripper
         pb.changeDynamics(self.robot, self.gel_link, lateralFriction=gc.gel_lateral_friction,
-                          physicsClientId=self.client)
+                          spinningFriction=gc.pad_torsional_friction_m, physicsClientId=self.client)
         # contactStiffness is ignored when passed in the same call as collisionMargin: keep it alone.
         pb.changeDynamics(self.robot, self.gel_link, contactStiffness=gc.gel_contact_stiffness_n_per_m,
                           contactDamping=gc.gel_contact_damping, physicsClientId=self.client)
         pb.changeDynamics(self.robot, self.flat_link, lateralFriction=gc.flat_pad_lateral_friction,
-                          physicsClientId=self.client)
+                          spinningFriction=gc.pad_torsional_friction_m, physicsClientId=self.client)
+        # Friction anchors keep static friction from creeping under a sustained load (a held part
+        # otherwise slides slowly through the grasp).
+        for link in (self.gel_link, self.flat_link):
+            pb.changeDynamics(self.robot, link, frictionAnchor=1, physicsClientId=self.client)
         # The fingers are one mechanism on the real gripper: couple them (pybullet ignores the mimic tag).
         c = pb.createConstraint(self.robot, self.finger_joints[0], self.robot, self.finger_joints[1],
                                 jointType=pb.JOINT_GEAR, jointAxis=[1, 0, 0], parentFramePosition=[0, 0, 0],
