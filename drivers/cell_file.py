@@ -162,7 +162,9 @@ class _Reader:
     def integer(self, field: str, allowed) -> int:
         v = self.raw(field)
         if isinstance(v, bool) or not isinstance(v, int) or v not in allowed:
-            raise self.fail(field, f"must be one of {sorted(allowed)}, got {v!r}")
+            what = (f"an integer in [{allowed[0]}, {allowed[-1]}]" if isinstance(allowed, range)
+                    else f"one of {sorted(allowed)}")
+            raise self.fail(field, f"must be {what}, got {v!r}")
         return v
 
     def flag(self, field: str, default: bool) -> bool:
