@@ -97,7 +97,7 @@ class ReadWrench(Leaf):
         self.write(self.key, w)
         if self.pose_key:
             self.write(self.pose_key, check_pose(self.arm.pose(), "arm pose"))
-        self.feedback_message = str(w)
+        self.feedback_message = f"|f|={w.force_norm_n:.2f} N"  # cheap: this runs every tick
         return Status.SUCCESS
 
 
