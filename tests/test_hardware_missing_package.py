@@ -1,5 +1,6 @@
 """Without a vendor library, --driver hardware says which package is missing and how to install it."""
 import sys
+import types
 
 import pytest
 
@@ -23,6 +24,8 @@ def test_make_hardware_cell_checks_every_library_before_opening_any_device(monke
 
     for name in ("open_arm_and_gripper", "open_tactile", "open_camera"):
         monkeypatch.setattr(hardware, name, no_device)
+    for other, _ in hardware.VENDOR_PACKAGES:  # the others importable, installed here or not
+        monkeypatch.setitem(sys.modules, other, types.ModuleType(other))
     monkeypatch.setitem(sys.modules, module, None)
     with pytest.raises(HardwareUnavailable, match=package):
         make_hardware_cell(EXAMPLE_CELL)
