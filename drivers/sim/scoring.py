@@ -48,6 +48,12 @@ class SimScoring:
     def T_G_p(self) -> np.ndarray:
         return frames.inv(self.world.T_R_G()) @ self.world.T_R_p()
 
+    def true_grasp(self) -> tuple:
+        """The current grasp as the paper's (x_m, z_m, beta_rad): the gripper's offset in F_G from the
+        reference grasp (what pi_tac estimates)."""
+        T_G_p_ref = self.world.scenario.T_G_p_reference(self.world.config.gripper.pad_height_m)
+        return frames.grasp_params(T_G_p_ref @ frames.inv(self.T_G_p()))
+
     def mark_grasp(self) -> None:
         """Called when a grasp closes on the part: slip is measured from here."""
         self._T_G_p_at_grasp = self.T_G_p()
