@@ -30,10 +30,19 @@ def _digest(kind: str, meta: dict, state_dict: dict) -> str:
     return h.hexdigest()
 
 
-def save_checkpoint(path, kind: str, model: nn.Module, meta: dict):
-    """Write ``model``'s weights and ``meta`` (JSON types only) to ``path``."""
+def round_to_float16(model: nn.Module):
+    """Round the parameters (not the buffers) to float16 precision in place, as a float16 checkpoint stores them."""
+    with torch.no_grad():
+        for p in model.parameters():
+            p.copy_(p.half().float())
+
+
+def save_checkpoint(path, kind: str, model: nn.Module, meta: dict, float16_params: bool = False):
+    """Write ``model``'s weights (parameters as float16 if asked) and ``meta`` (JSON types only) to ``path``."""
     meta = json.loads(json.dumps(meta))
-    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    params = {k for k, _ in model.named_parameters()}
+    state = {k: (v.half() if float16_params and k in params else v).detach().cpu().clone()
+             for k, v in model.state_dict().items()}
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     torch.save({"format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind, "meta": meta,
                 "state_dict": state, "sha256": _digest(kind, meta, state)}, path)

@@ -39,6 +39,9 @@ class ModelConfig:
     #: Validation loss for the learning curve every this many steps, on at most this many samples.
     eval_every_steps: int = 100
     eval_curve_max_samples: int = 512
+    #: Store parameters as float16 (buffers stay float32): a RegNetY-400MF checkpoint is 8 MB instead of
+    #: 16 MB. Training evaluates the rounded weights, so the report describes the saved checkpoint.
+    checkpoint_float16: bool = True
     #: Inference batch size during evaluation.
     eval_batch_size: int = 128
     #: pi_vis error bins by gripper-to-target distance (mm); the last bin is open-ended.
@@ -63,10 +66,17 @@ def get_config(name: str, **overrides) -> ModelConfig:
     return dataclasses.replace(CONFIGS[name], **overrides)
 
 
+def _bool(text: str) -> bool:
+    """'true' or 'false' (any case)."""
+    if text.lower() not in ("true", "false"):
+        raise ValueError(text)
+    return text.lower() == "true"
+
+
 def _parser_for(default):
     """argparse type for a field, from its default value (tuples as comma-separated numbers)."""
     if isinstance(default, bool):
-        return lambda s: {"true": True, "false": False}[s.lower()]
+        return _bool
     if isinstance(default, tuple):
         kind = type(default[0])
         return lambda s: tuple(kind(v) for v in s.split(","))

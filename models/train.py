@@ -20,7 +20,7 @@ import torch
 from tqdm import tqdm
 
 from models.augment import jitter
-from models.checkpoint import FORMAT_VERSION, save_checkpoint
+from models.checkpoint import FORMAT_VERSION, round_to_float16, save_checkpoint
 from models.config import ModelConfig, add_config_args, config_from_args
 from models.curve import plot_learning_curve
 from models.data import LoadedSet, Standardiser, load_set, split_by_grasp, subset, to_unit
@@ -44,8 +44,8 @@ def batch_loss(model, norm: Normalisation, data: LoadedSet, index: np.ndarray, c
 
 
 def validation_loss(model, norm: Normalisation, data: LoadedSet, cfg: ModelConfig) -> float:
-    """Mean MSE over at most ``cfg.eval_curve_max_samples`` validation samples (no jitter)."""
-    index = np.arange(min(len(data), cfg.eval_curve_max_samples))
+    """Mean MSE over at most ``cfg.eval_curve_max_samples`` evenly spread validation samples (no jitter)."""
+    index = np.unique(np.linspace(0, len(data) - 1, min(len(data), cfg.eval_curve_max_samples)).astype(int))
     model.eval()
     with torch.inference_mode():
         losses = [batch_loss(model, norm, data, index[i:i + cfg.eval_batch_size], cfg, None).item()
@@ -89,6 +89,8 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
                         lr=f"{schedule.get_last_lr()[0]:.2e}")
     wall_s = time.monotonic() - start
     model.eval()
+    if cfg.checkpoint_float16:
+        round_to_float16(model)
     report = error_report(kind.name, predict_si(model, norm, val_set, cfg.eval_batch_size), val_set,
                           cfg.distance_bins_mm)
     meta = {
@@ -104,7 +106,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
         "evaluation": report["overall"], "software": software_versions(), "checkpoint_format_version": FORMAT_VERSION,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
-    save_checkpoint(out, kind.name, model, meta)
+    save_checkpoint(out, kind.name, model, meta, float16_params=cfg.checkpoint_float16)
     plot_learning_curve(curve, out.with_name(out.stem + ".curve.png"), f"pi_{kind.name} ({cfg.backbone})")
     report["checkpoint"], report["dataset"], report["train_wall_s"] = str(out), str(data_path), wall_s
     write_report(report, out.with_name(out.stem + ".eval"))

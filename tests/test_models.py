@@ -10,6 +10,7 @@ from models.augment import jitter, sample_factors
 from models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from models.config import CONFIGS, get_config
 from models.data import split_by_grasp
+from models.evaluate import evaluate_checkpoint
 from models.inference import TacPolicy, VisPolicy
 from models.networks import PiVis
 from recordings import DatasetWriter, align_spec, insert_spec, open_dataset
@@ -82,6 +83,8 @@ def test_training_writes_a_loadable_checkpoint_with_metadata(tac_ckpt, align_sto
     report = json.loads(tac_ckpt.with_name("pi_tac.eval.json").read_text())
     assert report["n_samples"] == 3 and set(report["overall"]) == {"x_mm", "z_mm", "beta_rad"}
     assert "Mean error" in tac_ckpt.with_name("pi_tac.eval.md").read_text()
+    assert tac_ckpt.stat().st_size < 10e6  # float16 parameters
+    assert evaluate_checkpoint(tac_ckpt, align_store)["overall"] == report["overall"]  # same held-out grasps
 
 
 def test_vis_training_and_binned_report(vis_ckpt):
