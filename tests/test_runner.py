@@ -173,3 +173,73 @@ def test_non_finite_wrench_in_descent_is_safe():
     # NaN trips the descent guard and then the retreat guard: the arm holds, nothing moves, FAILURE
     assert result.status == Status.FAILURE
     assert cell.arm.motion_state().status != MotionStatus.RUNNING
+
+
+# --- the demo tree on the pybullet cell ------------------------------------------------------------
+SIM_START_HEIGHT_M = 0.012  # start the part 12 mm above its seat: a short descent keeps the test quick
+
+
+def _sim_cell():
+    pytest.importorskip("pybullet")
+    from drivers.sim import make_sim_cell
+
+    return make_sim_cell(seed=0, start_height_m=SIM_START_HEIGHT_M)
+
+
+def test_guarded_descent_on_sim_ends_safe_above_the_board():
+    cell = _sim_cell()
+    try:
+        root = guarded_descent.build_tree(cell)
+        result = run(root, cell.clock, arm=cell.arm, max_ticks=3000)
+        assert result.status == Status.SUCCESS, str(result)
+        leaf = next(n for n in root.iterate() if n.name == "DescendUntilContact")
+        assert leaf.last_state.status == MotionStatus.STOPPED_BY_REFLEX  # contact found by the reflex
+        assert cell.arm.motion_state().status != MotionStatus.RUNNING
+        T_end = cell.arm.pose()
+        cell.clock.advance(0.2)
+        assert np.linalg.norm(cell.arm.pose()[:3, 3] - T_end[:3, 3]) < 1e-4  # holding still
+        assert cell.scoring.insertion_depth_m() < -0.5 * params.RETREAT_DISTANCE_M  # tip well above the face
+        assert cell.arm.wrench().force_norm_n < 1.0
+    finally:
+        cell.close()
+
+
+def test_guard_trip_on_sim_stops_within_the_tick_of_the_crossing():
+    cell = _sim_cell()
+    try:
+        world = cell.info["world"]
+        cycles = []  # (cell time, |f|) after each 1 kHz step
+        world.add_monitor(lambda: cycles.append((cell.clock.now(), cell.arm.wrench().force_norm_n)))
+        # a reflex above the guard, so the tree's WrenchGuard is what catches the contact
+        p = guarded_descent.DescentParams(contact_limit=WrenchLimit(force_n=30.0, torque_nm=3.0))
+        trip = {}
+
+        def watch(n, root):
+            g = next(x for x in root.iterate() if x.name == "DescentGuard")
+            if g.status == Status.FAILURE and not trip:
+                trip["t"] = cell.clock.now()
+
+        result = run(guarded_descent.build_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=3000, on_tick=watch)
+        assert result.status == Status.FAILURE and result.failed_node.endswith("DescentGuard")
+        limit_n = p.guard_limit.force_n
+        t_cross = next(t for t, f in cycles if f > limit_n)
+        assert 0.0 <= trip["t"] - t_cross <= params.TICK_PERIOD_S + 1e-9  # caught at the next tick
+        assert max(f for _, f in cycles) < limit_n + 2.0  # stopped before the force could run away
+        assert cell.scoring.insertion_depth_m() < -0.5 * params.RETREAT_DISTANCE_M
+    finally:
+        cell.close()
+
+
+def test_sim_runs_are_deterministic_for_a_seed():
+    def once():
+        py_trees.blackboard.Blackboard.clear()
+        cell = _sim_cell()
+        try:
+            res = run(guarded_descent.build_tree(cell), cell.clock, arm=cell.arm, max_ticks=150, record_trace=True)
+            return res.trace, cell.arm.pose()
+        finally:
+            cell.close()
+
+    (ta, pa), (tb, pb) = once(), once()
+    assert len(ta) == 150 and ta == tb
+    np.testing.assert_array_equal(pa, pb)

@@ -42,7 +42,7 @@ class DescentParams:
     #: paper (Algorithm 1 line 13, 15 N): the guard around the descent.
     guard_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
     #: project: slow approach.
-    speed_scale: float = 0.1
+    speed_scale: float = 0.05
     safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
 
 
