@@ -85,9 +85,15 @@ class SimArm:
         return T
 
     # --- the 1 kHz loop ----------------------------------------------------------------------
+    def _hold_here(self) -> None:
+        """Between motions the arm holds where it is, at the default stiffness (as a Franka does after a
+        motion): a contact spring relaxes, and a compliant motion's softness does not outlive it."""
+        self.controller.set_stiffness(None)
+        self.controller.hold(self.world.T_R_G())
+
     def _end(self, status: MotionStatus, reason: str, wrench: Optional[Wrench] = None) -> None:
         self._traj = None
-        self.controller.hold(self.world.T_R_G())  # hold where the arm is: the contact spring relaxes
+        self._hold_here()
         self._state = MotionState(status, reason, wrench, self.world.time_s)
 
     def _control(self) -> None:
@@ -119,3 +125,5 @@ class SimArm:
                     MotionStatus.DONE, f"trajectory ended; TCP {dp * 1e3:.3f} mm / {np.degrees(dr):.3f} deg "
                     "from the target (blocked or compliant)", None, now)
                 self._traj = None
+                if self.controller.is_compliant():
+                    self._hold_here()

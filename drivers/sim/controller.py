@@ -75,6 +75,10 @@ class ImpedanceController:
         self.D = np.diag([2 * c.damping_ratio * np.sqrt(kt * c.effective_mass_kg)] * 3
                          + [2 * c.damping_ratio * np.sqrt(kr * c.effective_inertia_kgm2)] * 3)
 
+    def is_compliant(self) -> bool:
+        return bool(self.K[0, 0] != self.config.translational_stiffness_n_per_m
+                    or self.K[3, 3] != self.config.rotational_stiffness_nm_per_rad)
+
     def hold(self, T: np.ndarray) -> None:
         self.T_d, self.v_d, self.w_d = T.copy(), np.zeros(3), np.zeros(3)
 
