@@ -269,10 +269,6 @@ class FrankaArm:
         if self._state.status == MotionStatus.RUNNING:
             self._end(MotionStatus.STOPPED, "stop() called")
 
-    def recover(self) -> bool:
-        """Run libfranka's automatic error recovery; True when the robot is free of errors."""
-        return bool(self._robot.recover_from_errors())
-
     def teach(self) -> np.ndarray:
         if self._robot.is_in_control:
             self._halt()

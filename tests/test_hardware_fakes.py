@@ -37,7 +37,6 @@ class FakeRobot:
         self.moving = False
         self.poll_error = None
         self.guiding = None
-        self.stops = 0
 
     def set_tcp_pose(self, T_R_G: np.ndarray) -> None:
         self.O_T_EE = T_R_G @ frames.inv(self.T_F_G) @ self.F_T_EE
@@ -73,7 +72,6 @@ class FakeRobot:
         return True
 
     def stop(self) -> None:
-        self.stops += 1
         self.finish()
 
     def recover_from_errors(self) -> bool:
@@ -88,15 +86,11 @@ class FakeRobot:
 class FakeFuture:
     """Stands in for ``franky.BoolFuture``."""
 
-    def __init__(self, done: bool = False, result: bool = True):
+    def __init__(self, done: bool = False):
         self.done = done
-        self.result = result
 
     def wait(self, timeout=None) -> bool:
         return self.done
-
-    def get(self) -> bool:
-        return self.result
 
 
 class FakeGripper:
