@@ -1,0 +1,88 @@
+"""check_cell: reads every device, saves one tactile and one camera frame, moves only when asked."""
+import numpy as np
+
+from drivers.protocol import CameraIntrinsics, MotionState, MotionStatus, Wrench
+from tests.test_hardware_fakes import EXAMPLE_CELL, T_R_G_HOME
+from trees import check_cell
+
+
+class StubArm:
+    def __init__(self):
+        self.moves = []
+        self.tared = False
+
+    def pose(self):
+        return T_R_G_HOME
+
+    def wrench(self):
+        return Wrench(np.array([0.0, 0.0, 1.5]), np.zeros(3))
+
+    def tare(self):
+        self.tared = True
+
+    def move_by(self, T_offset, frame, limit, *, speed_scale=1.0):
+        self.moves.append((T_offset[2, 3], frame, limit, speed_scale))
+
+    def motion_state(self):
+        return MotionState(MotionStatus.DONE)
+
+    def stop(self):
+        pass
+
+
+class StubGripper:
+    def width(self):
+        return 0.0045
+
+    def is_holding(self):
+        return True
+
+
+class StubSensor:
+    def __init__(self, shape):
+        self.shape = shape
+        self.intrinsics = CameraIntrinsics(shape[1], shape[0], 600.0, 600.0, shape[1] / 2, shape[0] / 2)
+        self.closed = False
+
+    def read(self):
+        return np.full(self.shape, 90, np.uint8)
+
+    def close(self):
+        self.closed = True
+
+
+def run(monkeypatch, tmp_path, *extra):
+    arm, tactile, camera = StubArm(), StubSensor((240, 320, 3)), StubSensor((480, 640, 3))
+    monkeypatch.setattr(check_cell, "open_arm_and_gripper", lambda settings, clock: (arm, StubGripper()))
+    monkeypatch.setattr(check_cell, "open_tactile", lambda settings: tactile)
+    monkeypatch.setattr(check_cell, "open_camera", lambda settings: camera)
+    rc = check_cell.main(["--cell", str(EXAMPLE_CELL), "--out", str(tmp_path), *extra])
+    return rc, arm, tactile, camera
+
+
+def test_reads_every_device_saves_frames_and_moves_nothing(monkeypatch, tmp_path, capsys):
+    rc, arm, tactile, camera = run(monkeypatch, tmp_path)
+    out = capsys.readouterr().out
+    assert rc == 0 and arm.moves == [] and not arm.tared
+    assert "TCP pose" in out and "+1.50" in out and "4.5 mm" in out and "all devices answered" in out
+    assert (tmp_path / "tactile_D20001.png").is_file() and (tmp_path / "camera_123456789012.png").is_file()
+    assert tactile.closed and camera.closed
+
+
+def test_jog_goes_up_and_back_slowly_under_a_low_limit(monkeypatch, tmp_path):
+    rc, arm, _, _ = run(monkeypatch, tmp_path, "--jog-up-mm", "5")
+    assert rc == 0 and arm.tared
+    assert [round(m[0], 6) for m in arm.moves] == [0.005, -0.005]
+    assert all(m[2] == check_cell.JOG_LIMIT and m[3] == check_cell.JOG_SPEED_SCALE for m in arm.moves)
+
+
+def test_a_failing_device_is_named_and_exits_1(monkeypatch, tmp_path, capsys):
+    def no_digit(settings):
+        raise ConnectionError("DIGIT digit.serial = 'D20001': cannot open")
+
+    monkeypatch.setattr(check_cell, "open_tactile", no_digit)
+    monkeypatch.setattr(check_cell, "open_arm_and_gripper", lambda settings, clock: (StubArm(), StubGripper()))
+    monkeypatch.setattr(check_cell, "open_camera", lambda settings: StubSensor((480, 640, 3)))
+    assert check_cell.main(["--cell", str(EXAMPLE_CELL), "--out", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "FAILED: DIGIT digit.serial = 'D20001'" in out and "failed: digit" in out
