@@ -7,6 +7,7 @@ conditions, the guard (one wrench read) and the running motion leaf.
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import os
 import statistics
 import sys
@@ -46,17 +47,20 @@ def build_30_node_tree(cell, memory: bool):
 
 
 def time_ticks(root, clock, ticks: int, warmup: int = 200):
-    samples = []
+    samples, visited = [], 0
     for k in range(warmup + ticks):
         t0 = time.perf_counter_ns()
-        root.tick_once()
+        n = 0
+        for _ in root.tick():  # what tick_once() does, counting the nodes the tick visits
+            n += 1
         dt = time.perf_counter_ns() - t0
         if root.status != py_trees.common.Status.RUNNING:
             raise RuntimeError(f"benchmark tree ended early at tick {k}: {root.status}")
         if k >= warmup:
             samples.append(dt / 1e3)
+            visited = n
         clock.advance(params.TICK_PERIOD_S)
-    return samples
+    return samples, visited
 
 
 def main(argv=None) -> int:
@@ -64,19 +68,19 @@ def main(argv=None) -> int:
     ap.add_argument("--ticks", type=int, default=5000)
     args = ap.parse_args(argv)
     rows = []
-    for label, memory, smooth in (("30 nodes, Sequence(memory=False)", False, False),
-                                  ("30 nodes, Sequence(memory=True)", True, False)):
+    for label, memory in (("30 nodes, Sequence(memory=False)", False),
+                          ("30 nodes, Sequence(memory=True)", True)):
         py_trees.blackboard.Blackboard.clear()
         cell = make_fake_cell(arm=dict(motion_ticks=10**9), camera=dict(width=64, height=48))
-        s = time_ticks(build_30_node_tree(cell, memory), cell.clock, args.ticks)
+        s, visited = time_ticks(build_30_node_tree(cell, memory), cell.clock, args.ticks)
         q = statistics.quantiles(s, n=10)
-        rows.append((label, statistics.median(s), q[0], q[-1]))
+        rows.append((label, visited, statistics.median(s), q[0], q[-1]))
     print(f"tick overhead, fake cell, {args.ticks} ticks after warm-up, python {sys.version.split()[0]}, "
-          f"py_trees {getattr(py_trees, '__version__', '2.x')}")
-    print(f"| {'tree':<36} | {'median µs/tick':>14} | {'p10 µs':>8} | {'p90 µs':>8} |")
-    print(f"|{'-' * 38}|{'-' * 15}:|{'-' * 9}:|{'-' * 9}:|")
-    for label, med, p10, p90 in rows:
-        print(f"| {label:<36} | {med:>14.1f} | {p10:>8.1f} | {p90:>8.1f} |")
+          f"py_trees {importlib.metadata.version('py_trees')}")
+    print(f"| {'tree':<36} | {'nodes visited/tick':>18} | {'median µs/tick':>14} | {'p10 µs':>8} | {'p90 µs':>8} |")
+    print(f"|{'-' * 38}|{'-' * 19}:|{'-' * 15}:|{'-' * 9}:|{'-' * 9}:|")
+    for label, visited, med, p10, p90 in rows:
+        print(f"| {label:<36} | {visited:>18} | {med:>14.1f} | {p10:>8.1f} | {p90:>8.1f} |")
     return 0
 
 
