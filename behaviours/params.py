@@ -7,6 +7,7 @@ of this code base (the paper does not give them) and can be tuned per cell.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Optional
 
 from drivers.protocol import PAPER_GRASP_FORCE_N, Stiffness, WrenchLimit
 
@@ -55,9 +56,14 @@ WRENCH_KF_MEASUREMENT_VAR = 0.25
 
 @dataclass(frozen=True)
 class RetreatParams:
-    """How the safe retreat backs off: distance along -z of F_G, impedance, guard, speed, timeout."""
+    """How the safe retreat backs off: distance along -z of F_G, impedance, guard, speed, timeout.
+
+    The back-off is at least ``distance_m``; with ``safe_height_m`` set it goes further along -z of F_G
+    until the TCP is at least that high in F_R (when -z of F_G points upward).
+    """
 
     distance_m: float = RETREAT_DISTANCE_M
+    safe_height_m: Optional[float] = None
     stiffness: Stiffness = RETREAT_STIFFNESS
     limit: WrenchLimit = RETREAT_LIMIT
     speed_scale: float = RETREAT_SPEED_SCALE

@@ -1,7 +1,8 @@
 """The safe-retreat subtree and ``guarded(procedure)``: every procedure ends done or in the safe state.
 
 ``safe_retreat``: stop the arm, then back off along the insertion axis (-z of F_G) at low stiffness by
-``RetreatParams.distance_m``, under its own WrenchGuard and a cell-clock timeout.
+``RetreatParams.distance_m`` (or up to ``safe_height_m``), under its own WrenchGuard and a cell-clock
+timeout.
 
 ``guarded(procedure)``: Selector(memory) [procedure, OnFailure[NoteFailure, SafeRetreat, ProcedureFailed]].
 When the procedure succeeds, so does the root. When it fails (guard trip or any failure), the arm
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 from typing import Optional
 
+import numpy as np
 import py_trees
 from py_trees.common import Status
 
@@ -24,10 +26,27 @@ from .introspect import deepest_failure, path_of
 from .motion import MoveBy, StopArm
 
 
+#: Below this upward component of -z_G (F_R), the insertion axis is too flat to climb to a height.
+_MIN_UPWARD_COMPONENT = 0.1
+
+
+def back_off_distance_m(T_R_G: np.ndarray, retreat: params.RetreatParams) -> float:
+    """How far to back off along -z of F_G from ``T_R_G``: ``distance_m``, or more to reach ``safe_height_m``."""
+    d = retreat.distance_m
+    if retreat.safe_height_m is not None:
+        up = -T_R_G[2, 2]  # z component (F_R) of -z_G
+        if up >= _MIN_UPWARD_COMPONENT:
+            d = max(d, (retreat.safe_height_m - T_R_G[2, 3]) / up)
+    return float(d)
+
+
 def safe_retreat(arm, clock, retreat: params.RetreatParams = params.RetreatParams(),
                  name: str = "SafeRetreat") -> py_trees.behaviour.Behaviour:
-    """Stop, then a guarded, compliant back-off of ``retreat.distance_m`` along -z of F_G."""
-    back_off = MoveBy("BackOff", arm, retreat.limit, offset=frames.translation(z_m=-retreat.distance_m),
+    """Stop, then a guarded, compliant back-off along -z of F_G (see ``back_off_distance_m``)."""
+    def offset() -> np.ndarray:
+        return frames.translation(z_m=-back_off_distance_m(arm.pose(), retreat))
+
+    back_off = MoveBy("BackOff", arm, retreat.limit, offset=offset,
                       frame=Frame.GRIPPER, speed_scale=retreat.speed_scale, stiffness=retreat.stiffness)
     guard = WrenchGuard("RetreatGuard", back_off, arm, retreat.limit)
     timed = CellTimeout("RetreatTimeout", guard, clock, retreat.timeout_s)

@@ -190,3 +190,15 @@ def test_guard_over_non_motion_leaf(tick):
     guard = WrenchGuard("Guard", wait, cell.arm, GUARD)
     assert tick(guard, cell.clock, 2) == [R, F]
     assert wait.status == I
+
+
+def test_safe_retreat_climbs_to_a_safe_height(tick):
+    cell = make_fake_cell(arm=dict(motion_ticks=2))
+    z0 = cell.arm.pose()[2, 3]  # 0.3 m, z_G pointing down
+    retreat = safe_retreat(cell.arm, cell.clock, params.RetreatParams(distance_m=0.01, safe_height_m=z0 + 0.05))
+    assert tick(retreat, cell.clock, 3) == [R, R, S]
+    assert cell.arm.pose()[2, 3] == pytest.approx(z0 + 0.05)
+    # already higher than the safe height: the minimum distance still applies
+    retreat2 = safe_retreat(cell.arm, cell.clock, params.RetreatParams(distance_m=0.01, safe_height_m=0.0))
+    assert tick(retreat2, cell.clock, 3)[-1] == S
+    assert cell.arm.pose()[2, 3] == pytest.approx(z0 + 0.06)

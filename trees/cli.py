@@ -9,9 +9,11 @@ from behaviours.runner import RunResult, run
 
 
 def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """--driver, --seed, --gui, --show-tree [N], --render-tree FILE.svg, --period, --max-ticks."""
+    """--driver, --cell-file, --seed, --gui, --show-tree [N], --render-tree FILE.svg, --period, --max-ticks."""
     parser.add_argument("--driver", choices=("sim", "hardware", "fake"), default="sim",
                         help="which cell: pybullet sim (default), the real cell, or the fake cell (dry run)")
+    parser.add_argument("--cell-file", default=None, metavar="CELL.toml",
+                        help="the real cell's description (required with --driver hardware; see drivers/cells/)")
     parser.add_argument("--seed", type=int, default=0, help="scenario seed of the simulated cell")
     parser.add_argument("--gui", action="store_true", help="open the pybullet GUI (sim only)")
     parser.add_argument("--show-tree", type=int, nargs="?", const=10, default=0, metavar="N",
@@ -31,11 +33,14 @@ def make_cell(args: argparse.Namespace, fake_factory: Optional[Callable[[], obje
 
         return make_sim_cell(seed=args.seed, gui=args.gui, **sim_overrides)
     if args.driver == "hardware":
+        cell_file = getattr(args, "cell_file", None)
+        if not cell_file:
+            raise SystemExit("--driver hardware needs --cell-file CELL.toml (example: drivers/cells/example.toml)")
         try:
-            from drivers.hardware import make_hardware_cell  # type: ignore[import-not-found]
+            from drivers.hardware import make_hardware_cell
         except ImportError as e:
             raise SystemExit(f"--driver hardware: the hardware drivers are not available ({e})")
-        return make_hardware_cell()
+        return make_hardware_cell(cell_file)
     if fake_factory is not None:
         return fake_factory()
     from drivers.fake import make_fake_cell
