@@ -148,7 +148,8 @@ class AlignParams:
                 check_range(self.beta_range_rad, "beta_range_rad"))
 
     def to_json(self) -> dict:
-        """Every parameter as plain JSON (the store's metadata)."""
+        """Every parameter as plain JSON (the store's metadata), except ``samples``: the store's committed
+        count says how many samples it holds, and a resume may extend a collection with a larger one."""
         def clean(v):
             if dataclasses.is_dataclass(v):
                 return {f.name: clean(getattr(v, f.name)) for f in dataclasses.fields(v)}
@@ -157,7 +158,9 @@ class AlignParams:
             if isinstance(v, float) and not math.isfinite(v):
                 return str(v)
             return v
-        return clean(self)
+        out = clean(self)
+        out.pop("samples")
+        return out
 
 
 def draw_offset(seed: int, index: int, p: AlignParams) -> tuple:
@@ -224,6 +227,24 @@ class ZarrStore:
             self._counts = (len(ds), ds.attrs.get("rejected_committed", 0))
         else:
             self._counts = (0, 0)
+
+    def differences(self, metadata: dict) -> list:
+        """Where ``metadata`` differs from the stored one (the target aside): dotted names; [] when resumable."""
+        if self.stored_metadata is None:
+            return []
+        from recordings.writer import _json_clean
+
+        given = _json_clean(dict(metadata, target=self.stored_metadata["target"]), "metadata")
+        out = []
+
+        def walk(a, b, name):
+            if isinstance(a, dict) and isinstance(b, dict):
+                for k in sorted(set(a) | set(b)):
+                    walk(a.get(k), b.get(k), f"{name}.{k}" if name else k)
+            elif a != b:
+                out.append(f"{name} (stored {a!r}, now {b!r})")
+        walk(self.stored_metadata, given, "")
+        return out
 
     def open(self, metadata: dict) -> None:
         from recordings import DatasetWriter
@@ -539,6 +560,8 @@ def build_tree(cell, params: Optional[AlignParams] = None, *, store=None, seed: 
     (the operator seats it; the pose it reports is not used), ``insert`` (guarded insertion at the target).
     """
     p = (params or AlignParams()).validated()
+    if seat not in ("none", "teach", "insert"):
+        raise ValueError(f"seat: expected none, teach or insert, got {seat!r}")
     store = store if store is not None else MemoryStore()
     arm, gripper, clock = cell.arm, cell.gripper, cell.clock
     free = WrenchLimit(force_n=p.free_motion_force_n, torque_nm=p.free_motion_torque_nm)
@@ -567,8 +590,6 @@ def build_tree(cell, params: Optional[AlignParams] = None, *, store=None, seed: 
             TareWrench("TareBeforeSeat", arm),
             WrenchGuard("SeatAboveGuard", above, arm, free),
             WrenchGuard("SeatGuard", insert, arm, seat_limit)]))
-    elif seat not in ("none",):
-        raise ValueError(f"seat: expected none, teach or insert, got {seat!r}")
 
     def metadata_fn(T_R_h):
         return collection_metadata(cell, p, seed=seed, T_R_h=T_R_h, target_source=target_source)
@@ -687,9 +708,9 @@ class _Monitor:
                 self.max_slip_rad = max(self.max_slip_rad, rot())
         n = len(self.store)
         if n != self._shown:
+            self.bar.set_postfix(robot=f"{self.robot_time_s():.0f}s", rejected=self.store.n_rejected, refresh=False)
             self.bar.update(n - self._shown)
             self._shown = n
-            self.bar.set_postfix(robot=f"{self.robot_time_s():.0f}s", rejected=self.store.n_rejected, refresh=False)
 
     def close(self) -> None:
         self.bar.close()
@@ -729,6 +750,13 @@ def main(argv=None) -> int:
     if seat == "auto":
         uses_teach = target is None and store.stored_target is None
         seat = "none" if uses_teach or args.driver == "hardware" else "teach"
+    if store.stored_target is not None:
+        differ = store.differences(collection_metadata(cell, p, seed=args.seed, T_R_h=store.stored_target,
+                                                       target_source="stored"))
+        if differ:
+            cell.close()
+            parser.error(f"--resume: {args.out} was collected with other settings; differences: "
+                         + "; ".join(differ[:8]) + (" ..." if len(differ) > 8 else ""))
     root = build_tree(cell, p, store=store, seed=args.seed, target=target, target_source=source, seat=seat)
 
     if cell.scoring is not None and hasattr(cell.scoring, "reset_peak"):

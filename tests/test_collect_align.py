@@ -1,0 +1,216 @@
+"""trees/collect_align.py: the alignment-set collection (Sec. IV-B-2), on the fake and the simulated cell.
+
+Sim tests are small (10 samples end to end, 6 in the kill-and-resume test): each sample costs about
+3 s of robot time and 3 to 10 s of wall time here.
+"""
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from behaviours.runner import run
+from drivers import frames
+from drivers.fake import make_fake_cell
+from recordings import open_dataset
+from trees import collect_align as ca
+from trees._sampling import draw_uniform
+
+REPO = Path(__file__).resolve().parents[1]
+#: Label error bounds against the sim's ground truth (the grasp actually made, after the close).
+LABEL_TOL_M = 0.3e-3
+LABEL_TOL_RAD = 0.01
+
+
+def _in(v, r, eps=1e-12):
+    return r[0] - eps <= v <= r[1] + eps
+
+
+# --- the offset sequence -------------------------------------------------------------------------------
+def test_offsets_are_indexed_seeded_and_in_the_paper_ranges():
+    p = ca.AlignParams()
+    a = [ca.draw_offset(7, i, p) for i in range(200)]
+    assert a == [ca.draw_offset(7, i, p) for i in range(200)]  # depends only on (seed, index)
+    assert ca.draw_offset(7, 150, p) == a[150]
+    assert a != [ca.draw_offset(8, i, p) for i in range(200)]
+    x, z, b = np.array(a).T
+    assert x.min() >= -0.003 and x.max() <= 0.003 and z.min() >= -0.008 and z.max() <= -0.002
+    assert b.min() >= -math.pi / 15 and b.max() <= math.pi / 15
+    assert x.min() < -0.0025 and x.max() > 0.0025  # covers the range
+    lv = {draw_uniform(1, i, [(0.0, 1.0)], levels=[5])[0] for i in range(300)}
+    assert lv == {0.0, 0.25, 0.5, 0.75, 1.0}
+
+
+def test_bad_params_are_refused():
+    with pytest.raises(ValueError, match="x_range_m"):
+        ca.AlignParams(x_range_m=(0.003, -0.003)).validated()
+    with pytest.raises(ValueError, match="samples"):
+        ca.AlignParams(samples=0).validated()
+    with pytest.raises(ValueError, match="seat"):
+        ca.build_tree(make_fake_cell(), seat="sideways")
+
+
+# --- fake cell: the tree's logic ----------------------------------------------------------------------
+def test_fake_cell_dry_run_stores_samples_with_the_seeded_labels():
+    cell = make_fake_cell()
+    store = ca.MemoryStore()
+    root = ca.build_tree(cell, ca.AlignParams(samples=4), store=store, seed=5)
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=5000)
+    assert result.succeeded, result
+    assert len(store) == 4 and store.n_rejected == 0
+    p = ca.AlignParams()
+    for i, s in enumerate(store.samples):
+        assert int(s["grasp_id"]) == i
+        assert (float(s["x_m"]), float(s["z_m"]), float(s["beta_rad"])) == ca.draw_offset(5, i, p)
+        assert s["tactile_rgb"].shape == (240, 320, 3) and s["T_R_G"].shape == (4, 4)
+    assert store.metadata["target"]["source"] == "teach"
+    assert cell.gripper.count("grasp") == 4 and cell.gripper.calls[-1][0] == "open"  # left open
+
+
+def test_fake_cell_grasps_on_nothing_are_rejected_and_end_the_run():
+    cell = make_fake_cell(gripper=dict(holds_object=False))
+    store = ca.MemoryStore()
+    root = ca.build_tree(cell, ca.AlignParams(samples=4, max_consecutive_rejects=3), store=store, seed=0)
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=5000)
+    assert not result.succeeded
+    assert "RejectLimit" in (result.failed_node or "")
+    assert len(store) == 0 and store.n_rejected == 3
+    assert [r["record"]["index"] for r in store.rejected] == [0, 1, 2]
+    assert all(r["reason"] == ca.REJECT_NOT_HELD for r in store.rejected)
+    assert store.rejected[1]["record"]["x_m"] == ca.draw_offset(0, 1, ca.AlignParams())[0]
+
+
+def test_cli_on_the_fake_cell_exit_codes_store_and_resume(tmp_path, capsys):
+    out = str(tmp_path / "align")
+    common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3"]
+    assert ca.main(common + ["--samples", "3"]) == 0
+    ds = open_dataset(out)
+    assert len(ds) == 3 and ds.kind == "align"
+    md = ds.metadata
+    for k in ("cell", "sensor", "parameters", "seeds", "target", "frames", "units"):
+        assert k in md
+    assert md["parameters"]["z_range_m"] == [-0.008, -0.002] and md["seeds"]["offsets"] == 3
+    assert md["sensor"]["median_frames"] == 5 and "git_commit" in ds.software
+    with pytest.raises(SystemExit) as e:  # exists, no --resume: bad usage
+        ca.main(common + ["--samples", "3"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:  # resume with other parameters: bad usage
+        ca.main(common + ["--samples", "3", "--resume", "--grasp-force-n", "50"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        ca.main(common + ["--samples", "0"])
+    assert e.value.code == 2
+    assert ca.main(common + ["--samples", "5", "--resume"]) == 0  # extends, same sequence
+    ds = open_dataset(out)
+    assert len(ds) == 5 and list(ds.read("grasp_id")) == [0, 1, 2, 3, 4]
+    assert [float(v) for v in ds.read("x_m")] == [ca.draw_offset(3, i, ca.AlignParams())[0] for i in range(5)]
+    assert len(ds.attrs["resumes"]) == 1
+    assert "5 samples" in capsys.readouterr().out
+
+
+# --- simulated cell -----------------------------------------------------------------------------------
+class _ProbeStore(ca.ZarrStore):
+    """A ZarrStore that also measures, at each append (the part held, tactile read), the true grasp."""
+
+    def __init__(self, path, spec, cell, T_G_p_target):
+        super().__init__(path, spec, resume=False)
+        self.cell, self.T_G_p_target, self.truth = cell, T_G_p_target, []
+
+    def append(self, sample):
+        sc = self.cell.scoring
+        self.truth.append((frames.grasp_params(self.T_G_p_target @ frames.inv(sc.T_G_p())),
+                           sc.slip_since_grasp_m()))
+        return super().append(sample)
+
+
+def test_sim_end_to_end_labels_match_the_true_grasp(tmp_path):
+    from drivers.sim import make_sim_cell
+
+    n, seed = 10, 11
+    cell = make_sim_cell(seed=0)
+    try:
+        cell.arm.teach()  # the simulated operator seats the held part
+        sc = cell.info["scenario"]
+        T_G_p_target = cell.scoring.T_G_p()  # the grasp of the target pose
+        T_true = sc.T_R_rec() @ sc.T_rec_p_seated() @ frames.inv(T_G_p_target)  # ground truth target
+        store = _ProbeStore(tmp_path / "align", ca.align_arrays(cell), cell, T_G_p_target)
+        p = ca.AlignParams(samples=n)
+        root = ca.build_tree(cell, p, store=store, seed=seed, target=lambda: T_true, target_source="ground truth")
+        cell.scoring.reset_peak()
+        result = run(root, cell.clock, arm=cell.arm, max_ticks=3000 * n)
+        store.close()
+        assert result.succeeded, result
+        peak = cell.scoring.peak_contact_force_n()
+    finally:
+        cell.close()
+    ds = open_dataset(tmp_path / "align")
+    assert len(ds) == n and ds.rejected == []
+    x, z, b = ds.read("x_m"), ds.read("z_m"), ds.read("beta_rad")
+    errs = []
+    for i in range(n):
+        assert int(ds.read("grasp_id")[i]) == i
+        assert (x[i], z[i], b[i]) == ca.draw_offset(seed, i, p)
+        assert _in(x[i], p.x_range_m) and _in(z[i], p.z_range_m) and _in(b[i], p.beta_range_rad)
+        (tx, tz, tb), _slip = store.truth[i]
+        errs.append((abs(tx - x[i]), abs(tz - z[i]), abs(tb - b[i])))
+    errs = np.array(errs)
+    print(f"\nlabel error vs the true grasp over {n} samples: max |dx|={errs[:, 0].max() * 1e3:.3f} mm "
+          f"|dz|={errs[:, 1].max() * 1e3:.3f} mm |dbeta|={errs[:, 2].max():.4f} rad; mean "
+          f"{errs[:, 0].mean() * 1e3:.3f} / {errs[:, 1].mean() * 1e3:.3f} mm / {errs[:, 2].mean():.4f} rad; "
+          f"peak contact force {peak:.1f} N; robot time {result.cell_time_s:.1f} s")
+    assert errs[:, :2].max() <= LABEL_TOL_M and errs[:, 2].max() <= LABEL_TOL_RAD
+    widths = ds.read("grasp_width_m")
+    assert np.all((widths > 0.005) & (widths < 0.0075))  # closed on the 7 mm housing (minus the gel)
+    tac = ds.read("tactile_rgb")
+    assert tac.shape == (n, 240, 320, 3) and len({t.tobytes() for t in tac}) == n
+
+
+def _committed(path: Path) -> int:
+    try:
+        return int(json.loads((path / "zarr.json").read_text())["attributes"]["committed"])
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
+def test_sim_resume_after_sigkill_loses_at_most_one_and_duplicates_none(tmp_path):
+    out, n, seed = tmp_path / "align", 6, 4
+    cmd = [sys.executable, str(REPO / "trees" / "collect_align.py"), "--samples", str(n), "--out", str(out),
+           "--seed", str(seed), "--quiet"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 240
+        while _committed(out) < 2 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.stdout.read().decode()[-2000:]
+        time.sleep(1.5)  # into the next sample: the kill lands mid-sample
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    before = _committed(out)
+    assert 2 <= before < n
+    done = subprocess.run(cmd + ["--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    ds = open_dataset(out)
+    assert len(ds) == n and len(ds.attrs["resumes"]) == 1 and ds.attrs["resumes"][0]["committed"] == before
+    ids = [int(v) for v in ds.read("grasp_id")]
+    rejected = [r["record"]["index"] for r in ds.rejected]
+    assert len(set(ids)) == n and not set(ids) & set(rejected)
+    assert sorted(ids + rejected) == list(range(n + len(rejected)))  # none skipped, none duplicated
+    p = ca.AlignParams()
+    for i, k in enumerate(ids):
+        assert (ds.read("x_m")[i], ds.read("z_m")[i], ds.read("beta_rad")[i]) == ca.draw_offset(seed, k, p)
+    # every stored sample complete: a real tactile image, a pose, a finite wrench, a width
+    tac = ds.read("tactile_rgb")
+    assert all(t.std() > 1.0 for t in tac) and len({t.tobytes() for t in tac}) == n
+    T = ds.read("T_R_G")
+    assert np.allclose(T[:, 3, :], [0, 0, 0, 1]) and np.all(np.isfinite(ds.read("wrench_G")))
+    assert np.all(ds.read("grasp_width_m") > 0.005)
