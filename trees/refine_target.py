@@ -1,0 +1,460 @@
+"""Refine the taught target (Sec. IV-B1, Eq. 1): z-axis alignment, then the min-wrench grid search.
+
+With the part seated and held, first align the z axis of T_R_h with the insertion direction (-z of
+F_R: straight down, assumption 1: a top-down pose), keeping its yaw. Then lay the grid of Eq. (1)
+around the aligned pose in F_h: 5 values of x and 5 of y in [-1, 1] mm and 4 of gamma (about the
+insertion axis) in [-1, 1] deg. At each grid pose, move there holding the seated part (guarded),
+wait for the wrench to settle and record |f| + |tau|; the argmin is T~_R_h. The arm ends at T~_R_h.
+The whole grid of measurements goes into the cell state file, not only the winner.
+
+Tree (every motion under a WrenchGuard; checked when built):
+
+    RefineTarget (Selector: guarded())
+      RefineTargetProcedure (Sequence)
+        ZAxisAlign                      T_R_h -> T_R_h aligned (z straight down, same yaw, same TCP)
+        LayOutGrid                      the 5 x 5 x 4 offsets T_delta = Trans(x, y, 0) Rot_z(gamma), in F_h
+        ForEachGridPose (Repeat x 100)
+          GridPose (Sequence)
+            NextGridPose                goal = T_R_h_aligned @ T_delta[i]
+            GridMoveGuard -> MoveToGridPose
+            WaitWrenchSettled
+            RecordObjective             |f| + |tau| of the settled wrench
+        PickArgmin                      T~_R_h = the grid pose of least |f| + |tau|
+        FinalMoveGuard -> MoveToRefinedPose
+        WaitWrenchSettled
+      OnFailure: NoteFailure, SafeRetreat, ProcedureFailed
+
+``refinement_subtree`` builds the procedure (without guarded()/checked()) for other trees, e.g. the
+per-grasp refinement of ``collect_insert.py``; keys are prefixed so several can coexist.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass, field, replace
+from typing import Optional
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from behaviours import keys, params as bp
+from behaviours.base import BadInput, Leaf, check_pose, check_wrench
+from behaviours.guard_check import checked
+from behaviours.guards import WrenchGuard
+from behaviours.motion import MoveTo
+from behaviours.retreat import guarded
+from behaviours.sensing import WaitWrenchSettled
+from drivers import frames
+from drivers.protocol import Wrench, WrenchLimit
+
+PROCEDURE = "trees/refine_target.py"
+
+# --- the paper's numbers (Sec. IV-B1) -----------------------------------------------------------------
+#: paper: 5 values of x in F_h.
+GRID_N_X = 5
+#: paper: 5 values of y in F_h.
+GRID_N_Y = 5
+#: paper: 4 values of gamma (about the insertion axis z of F_h).
+GRID_N_GAMMA = 4
+#: paper: x and y range over [-1, 1] mm.
+GRID_XY_HALF_RANGE_M = 0.001
+#: paper: gamma ranges over [-pi/180, pi/180] rad.
+GRID_GAMMA_HALF_RANGE_RAD = math.pi / 180
+
+#: Default key prefix of the refinement's own blackboard entries.
+KEY_PREFIX = "/vt/refine"
+
+#: project: settling at a grid pose. In contact the wrench chatters by ~1 N peak to peak at several N of
+#: load (sim, measured; a real arm's estimate is noisier), so the library's free-air tolerance (0.3 N) is
+#: too tight; the window mean over 0.3 s is what is recorded. After the timeout the window mean is taken
+#: anyway and the point is marked unsettled (such points carry large forces, never the argmin).
+REFINE_SETTLE = bp.SettleParams(window_s=0.3, force_tol_n=1.5, torque_tol_nm=0.05, timeout_s=3.0)
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """Parameters of the refinement: the paper's grid (cited) and the project's motion settings."""
+
+    #: paper: number of x values of the grid, in F_h.
+    n_x: int = GRID_N_X
+    #: paper: number of y values of the grid, in F_h.
+    n_y: int = GRID_N_Y
+    #: paper: number of gamma values (rotation about the insertion axis z of F_h).
+    n_gamma: int = GRID_N_GAMMA
+    #: paper: x and y span [-xy_half_range_m, +xy_half_range_m] (1 mm).
+    xy_half_range_m: float = GRID_XY_HALF_RANGE_M
+    #: paper: gamma spans [-gamma_half_range_rad, +gamma_half_range_rad] (1 deg).
+    gamma_half_range_rad: float = GRID_GAMMA_HALF_RANGE_RAD
+    #: paper (assumption 1, top-down pose): align the z axis of T_R_h with -z of F_R before the grid.
+    z_align: bool = True
+    #: project: guard (and reflex) of every grid move; the part is seated, up to ~2 mm and 2 deg off.
+    move_limit: WrenchLimit = WrenchLimit(force_n=25.0, torque_nm=2.5)
+    #: project: speed scale of the grid moves (sub-mm moves; the jerk limits dominate).
+    speed_scale: float = 0.5
+    #: project: when a grid pose's wrench counts as settled (window, tolerances, timeout).
+    settle: bp.SettleParams = REFINE_SETTLE
+    safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
+
+    def __post_init__(self):
+        for k in ("n_x", "n_y", "n_gamma"):
+            v = getattr(self, k)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"RefineParams.{k}: expected an integer >= 1, got {v!r}")
+        for k in ("xy_half_range_m", "gamma_half_range_rad"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"RefineParams.{k}: expected a finite number >= 0, got {v!r}")
+
+    @property
+    def n_grid(self) -> int:
+        return self.n_x * self.n_y * self.n_gamma
+
+
+def _values(n: int, half: float) -> np.ndarray:
+    return np.zeros(1) if n == 1 else np.linspace(-half, half, n)
+
+
+def grid_offsets(p: RefineParams) -> list[tuple[float, float, float]]:
+    """The (dx_m, dy_m, dgamma_rad) of Eq. (1)'s grid in F_h, in the order visited.
+
+    gamma outermost, then x, then y in a serpentine so that consecutive poses are one step apart.
+    """
+    xs, ys, gs = (_values(p.n_x, p.xy_half_range_m), _values(p.n_y, p.xy_half_range_m),
+                  _values(p.n_gamma, p.gamma_half_range_rad))
+    out, k = [], 0
+    for g in gs:
+        for x in xs:
+            for y in (ys if k % 2 == 0 else ys[::-1]):
+                out.append((float(x), float(y), float(g)))
+            k += 1
+    return out
+
+
+def offset_pose(dx_m: float, dy_m: float, dgamma_rad: float) -> np.ndarray:
+    """T_delta in F_h: translate by (dx, dy, 0), then rotate by gamma about z (the insertion axis)."""
+    return frames.translation(dx_m, dy_m, 0.0) @ frames.rot_z(dgamma_rad)
+
+
+def z_axis_aligned(T: np.ndarray) -> np.ndarray:
+    """T with its z axis turned to -z of F_R (straight down) about the TCP, keeping its yaw.
+
+    The new x axis is the old one projected onto the horizontal plane (its heading is the yaw);
+    y = z x x. The TCP position is unchanged.
+    """
+    T = frames.check_pose(T, "T_R_h")
+    z = np.array([0.0, 0.0, -1.0])
+    x = T[:3, 0] - np.dot(T[:3, 0], z) * z
+    n = np.linalg.norm(x)
+    if n < 1e-6:
+        raise ValueError("T_R_h: its x axis is vertical, the pose is not top-down (assumption 1)")
+    x = x / n
+    out = np.eye(4)
+    out[:3, 0], out[:3, 1], out[:3, 2], out[:3, 3] = x, np.cross(z, x), z, T[:3, 3]
+    return out
+
+
+# --- leaves (small, specific to this procedure) ---------------------------------------------------------
+class ZAxisAlign(Leaf):
+    """Read a pose, write it z-axis aligned (``z_axis_aligned``), or unchanged when ``enabled`` is False."""
+
+    def __init__(self, name: str, *, in_key: str, out_key: str, enabled: bool = True):
+        super().__init__(name)
+        self.in_key, self.out_key, self.enabled = in_key, out_key, enabled
+        self.reads(in_key)
+        self.writes(out_key)
+
+    def step(self) -> Status:
+        T = self.read_pose(self.in_key)
+        if not self.enabled:
+            self.write(self.out_key, T.copy())
+            self.feedback_message = "z-axis alignment off: pose used as given"
+            return Status.SUCCESS
+        try:
+            A = z_axis_aligned(T)
+        except ValueError as e:
+            raise BadInput(str(e)) from None
+        self.write(self.out_key, A)
+        _, ang = frames.distance(T, A)
+        self.feedback_message = f"z axis aligned: turned by {math.degrees(ang):.3f} deg"
+        return Status.SUCCESS
+
+
+class SettleOrTimeout(WaitWrenchSettled):
+    """WaitWrenchSettled that, at its timeout, still writes the mean of the last window (SUCCESS) and
+    sets ``flag_key`` False; True when the wrench did settle. A leaf of this procedure (not in
+    behaviours/): one unsettled grid pose must not end the refinement."""
+
+    def __init__(self, name: str, arm, clock, *, settle: bp.SettleParams, key: str, flag_key: str):
+        super().__init__(name, arm, clock, settle=settle, key=key)
+        self.flag_key = flag_key
+        self.writes(flag_key)
+
+    def step(self) -> Status:
+        status = super().step()
+        if status == Status.SUCCESS:
+            self.write(self.flag_key, True)
+        elif status == Status.FAILURE and self._samples:
+            t = self.clock.now()
+            a = np.stack([s for ts, s in self._samples if ts >= t - self.p.window_s - bp.TIME_EPS_S])
+            mean = a.mean(axis=0)
+            self.write(self.key, Wrench(mean[:3], mean[3:]))
+            self.write(self.flag_key, False)
+            self.feedback_message = "not settled at the timeout; " + self.feedback_message + "; window mean taken"
+            return Status.SUCCESS
+        return status
+
+
+class LayOutGrid(Leaf):
+    """Write the grid offsets (dx, dy, dgamma) in F_h, reset the index and the measurements."""
+
+    def __init__(self, name: str, offsets: list, *, grid_key: str, index_key: str, measurements_key: str):
+        super().__init__(name)
+        self.offsets = list(offsets)
+        self.grid_key, self.index_key, self.measurements_key = grid_key, index_key, measurements_key
+        self.writes(grid_key, index_key, measurements_key)
+
+    def step(self) -> Status:
+        self.write(self.grid_key, list(self.offsets))
+        self.write(self.index_key, 0)
+        self.write(self.measurements_key, [])
+        self.feedback_message = f"{len(self.offsets)} grid poses"
+        return Status.SUCCESS
+
+
+class NextGridPose(Leaf):
+    """goal = T_R_h_aligned @ T_delta[i] for the current index i (F_R)."""
+
+    def __init__(self, name: str, *, aligned_key: str, grid_key: str, index_key: str, goal_key: str):
+        super().__init__(name)
+        self.aligned_key, self.grid_key, self.index_key, self.goal_key = aligned_key, grid_key, index_key, goal_key
+        self.reads(aligned_key, grid_key, index_key)
+        self.writes(goal_key)
+
+    def step(self) -> Status:
+        T = self.read_pose(self.aligned_key)
+        grid, i = self.read(self.grid_key), self.read(self.index_key)
+        if not (isinstance(i, int) and 0 <= i < len(grid)):
+            raise BadInput(f"grid index {i!r} outside the grid of {len(grid)} poses")
+        dx, dy, dg = grid[i]
+        self.write(self.goal_key, T @ offset_pose(dx, dy, dg))
+        self.feedback_message = (f"grid pose {i + 1}/{len(grid)}: x {dx * 1e3:+.2f} mm, y {dy * 1e3:+.2f} mm, "
+                                 f"gamma {math.degrees(dg):+.3f} deg")
+        return Status.SUCCESS
+
+
+class RecordObjective(Leaf):
+    """Append the grid pose's offset and |f| + |tau| of the settled wrench; advance the index."""
+
+    def __init__(self, name: str, *, wrench_key: str, settled_key: str, grid_key: str, index_key: str,
+                 measurements_key: str):
+        super().__init__(name)
+        self.wrench_key, self.grid_key, self.index_key, self.measurements_key = (wrench_key, grid_key,
+                                                                                  index_key, measurements_key)
+        self.settled_key = settled_key
+        self.reads(wrench_key, settled_key, grid_key)
+        self.writes(index_key, measurements_key)
+
+    def step(self) -> Status:
+        w = check_wrench(self.read(self.wrench_key), f"blackboard key {self.wrench_key}")
+        grid, i = self.read(self.grid_key), self.read(self.index_key)
+        dx, dy, dg = grid[i]
+        value = w.force_norm_n + w.torque_norm_nm
+        m = list(self.read(self.measurements_key))
+        m.append({"dx_m": dx, "dy_m": dy, "dgamma_rad": dg, "value": float(value),
+                  "force_n": [float(v) for v in w.force_n], "torque_nm": [float(v) for v in w.torque_nm],
+                  "settled": bool(self.read(self.settled_key))})
+        self.write(self.measurements_key, m)
+        self.write(self.index_key, i + 1)
+        self.feedback_message = f"|f|+|tau| = {value:.3f} at grid pose {i + 1}/{len(grid)}"
+        return Status.SUCCESS
+
+
+class PickArgmin(Leaf):
+    """T~_R_h = T_R_h_aligned @ T_delta of the least |f| + |tau| (Eq. 1); writes it and the best index."""
+
+    def __init__(self, name: str, *, aligned_key: str, measurements_key: str, result_key: str, best_key: str):
+        super().__init__(name)
+        self.aligned_key, self.measurements_key, self.result_key, self.best_key = (aligned_key, measurements_key,
+                                                                                   result_key, best_key)
+        self.reads(aligned_key, measurements_key)
+        self.writes(result_key, best_key)
+
+    def step(self) -> Status:
+        T = self.read_pose(self.aligned_key)
+        m = self.read(self.measurements_key)
+        if not m:
+            raise BadInput("no grid measurement was recorded")
+        best = int(np.argmin([e["value"] for e in m]))
+        e = m[best]
+        self.write(self.result_key, check_pose(T @ offset_pose(e["dx_m"], e["dy_m"], e["dgamma_rad"]), "T~_R_h"))
+        self.write(self.best_key, best)
+        self.feedback_message = (f"argmin at x {e['dx_m'] * 1e3:+.2f} mm, y {e['dy_m'] * 1e3:+.2f} mm, gamma "
+                                 f"{math.degrees(e['dgamma_rad']):+.3f} deg: |f|+|tau| = {e['value']:.3f}")
+        return Status.SUCCESS
+
+
+# --- the subtree builder ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RefineKeys:
+    """The blackboard keys of one refinement subtree."""
+
+    start: str  # the pose to refine (read)
+    aligned: str
+    grid: str
+    index: str
+    measurements: str
+    goal: str
+    wrench: str
+    settled: str
+    result: str  # T~_R_h (written)
+    best: str
+
+    @staticmethod
+    def with_prefix(prefix: str = KEY_PREFIX, start: str = keys.TARGET_T_R_H,
+                    result: Optional[str] = None) -> "RefineKeys":
+        return RefineKeys(start=start, aligned=f"{prefix}/T_R_h_aligned", grid=f"{prefix}/grid",
+                          index=f"{prefix}/index", measurements=f"{prefix}/measurements",
+                          goal=f"{prefix}/T_R_G_goal", wrench=f"{prefix}/wrench", settled=f"{prefix}/settled",
+                          result=result or f"{prefix}/T_R_h_refined", best=f"{prefix}/best_index")
+
+
+def refinement_subtree(cell, params: Optional[RefineParams] = None, *, rkeys: Optional[RefineKeys] = None,
+                       name: str = "RefineTargetProcedure") -> py_trees.behaviour.Behaviour:
+    """The refinement as a Sequence (not guarded(), not checked: the caller does both).
+
+    Reads the pose to refine from ``rkeys.start`` (default /vt/target/T_R_h) at tick time; writes
+    T~_R_h to ``rkeys.result``, the grid measurements to ``rkeys.measurements``; ends at T~_R_h.
+    """
+    p = params or RefineParams()
+    k = rkeys or RefineKeys.with_prefix()
+    arm, clock = cell.arm, cell.clock
+    move = MoveTo("MoveToGridPose", arm, p.move_limit, target_key=k.goal, speed_scale=p.speed_scale)
+    grid_pose = py_trees.composites.Sequence("GridPose", memory=True, children=[
+        NextGridPose("NextGridPose", aligned_key=k.aligned, grid_key=k.grid, index_key=k.index, goal_key=k.goal),
+        WrenchGuard("GridMoveGuard", move, arm, p.move_limit),
+        SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
+        RecordObjective("RecordObjective", wrench_key=k.wrench, settled_key=k.settled, grid_key=k.grid,
+                        index_key=k.index, measurements_key=k.measurements),
+    ])
+    offsets = grid_offsets(p)
+    final = MoveTo("MoveToRefinedPose", arm, p.move_limit, target_key=k.result, speed_scale=p.speed_scale)
+    return py_trees.composites.Sequence(name, memory=True, children=[
+        ZAxisAlign("ZAxisAlign", in_key=k.start, out_key=k.aligned, enabled=p.z_align),
+        LayOutGrid("LayOutGrid", offsets, grid_key=k.grid, index_key=k.index, measurements_key=k.measurements),
+        py_trees.decorators.Repeat("ForEachGridPose", child=grid_pose, num_success=len(offsets)),
+        PickArgmin("PickArgmin", aligned_key=k.aligned, measurements_key=k.measurements, result_key=k.result,
+                   best_key=k.best),
+        WrenchGuard("FinalMoveGuard", final, arm, p.move_limit),
+        SettleOrTimeout("WaitWrenchSettledAtRefined", arm, clock, settle=p.settle, key=k.wrench,
+                        flag_key=k.settled),
+    ])
+
+
+def build_tree(cell, params: Optional[RefineParams] = None,
+               rkeys: Optional[RefineKeys] = None) -> py_trees.behaviour.Behaviour:
+    """The guarded refinement for ``cell`` (reads T_R_h from /vt/target/T_R_h), statically checked."""
+    p = params or RefineParams()
+    procedure = refinement_subtree(cell, p, rkeys=rkeys)
+    root = guarded(procedure, cell.arm, cell.clock, p.safety.retreat, name="RefineTarget")
+    return checked(root, p.safety.max_guard_limit)
+
+
+# --- command line ------------------------------------------------------------------------------------------
+def add_params_args(parser: argparse.ArgumentParser) -> None:
+    d = RefineParams()
+    g = parser.add_argument_group("refinement (Eq. 1; defaults are the paper's)")
+    g.add_argument("--n-x", type=int, default=d.n_x, help=f"grid values of x in F_h (paper {d.n_x})")
+    g.add_argument("--n-y", type=int, default=d.n_y, help=f"grid values of y in F_h (paper {d.n_y})")
+    g.add_argument("--n-gamma", type=int, default=d.n_gamma, help=f"grid values of gamma (paper {d.n_gamma})")
+    g.add_argument("--xy-half-range-m", type=float, default=d.xy_half_range_m,
+                   help=f"x, y span [-r, r] m (paper {d.xy_half_range_m})")
+    g.add_argument("--gamma-half-range-rad", type=float, default=d.gamma_half_range_rad,
+                   help=f"gamma spans [-r, r] rad (paper pi/180 = {d.gamma_half_range_rad:.6f})")
+    g.add_argument("--no-z-align", action="store_true", help="skip the z-axis alignment (not the paper's)")
+    g.add_argument("--speed-scale", type=float, default=d.speed_scale, help="speed scale of the grid moves")
+
+
+def params_from_args(args: argparse.Namespace) -> RefineParams:
+    return replace(RefineParams(), n_x=args.n_x, n_y=args.n_y, n_gamma=args.n_gamma,
+                   xy_half_range_m=args.xy_half_range_m, gamma_half_range_rad=args.gamma_half_range_rad,
+                   z_align=not args.no_z_align, speed_scale=args.speed_scale)
+
+
+def reseat_on_fresh_sim(cell, args) -> None:
+    """Sim only: a new process starts with the part in hand above the receptacle (no state survives a
+    process); the simulated operator re-seats it as at teach time, after a tare in free air. On hardware
+    the part is still seated where the previous procedure left it, and nothing is done."""
+    if args.driver == "sim":
+        cell.arm.tare()
+        cell.arm.teach()
+
+
+def report_grid(measurements: list, best: int, p: RefineParams) -> None:
+    """One line per gamma: the |f|+|tau| table over x (rows) and y (columns)."""
+    vals = np.array([m["value"] for m in measurements])
+    for g in sorted({m["dgamma_rad"] for m in measurements}):
+        sel = [m for m in measurements if m["dgamma_rad"] == g]
+        xs, ys = sorted({m["dx_m"] for m in sel}), sorted({m["dy_m"] for m in sel})
+        table = {(m["dx_m"], m["dy_m"]): m["value"] for m in sel}
+        rows = "; ".join(" ".join(f"{table[(x, y)]:5.2f}" for y in ys) for x in xs)
+        print(f"[refine]   gamma {math.degrees(g):+.3f} deg, rows x {xs[0] * 1e3:+.1f}..{xs[-1] * 1e3:+.1f} mm, "
+              f"cols y: {rows}")
+    print(f"[refine]   min {vals.min():.3f}, median {np.median(vals):.3f}, max {vals.max():.3f} over {len(vals)} poses")
+
+
+def main(argv=None) -> int:
+    from recordings import cell_state as cs
+    from trees import cli
+    from trees.teach import add_state_args, fmt_pose, obtained, run_procedure, state_file
+
+    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    add_state_args(parser)
+    add_params_args(parser)
+    args = parser.parse_args(argv)
+    try:
+        p = params_from_args(args)
+    except ValueError as e:
+        parser.error(str(e))
+    cell = cli.make_cell(args)
+    try:
+        path = state_file(args, cell)
+        try:
+            state = cs.load_state(path)
+        except cs.CellStateError as e:
+            print(f"refine_target: {e}", file=sys.stderr)
+            return 2
+        if state.taught is None:
+            print(f"refine_target: {path}: no taught T_R_h (run trees/teach.py first)", file=sys.stderr)
+            return 2
+        print(f"[refine] cell {cell.name!r} ({args.driver}); state file {path}")
+        print(f"[refine] taught T_R_h {fmt_pose(state.taught.T_R_h)} ({state.taught.obtained.utc})")
+        reseat_on_fresh_sim(cell, args)
+        py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, state.taught.T_R_h)
+        root = build_tree(cell, p)
+        print(f"[refine] phase 1: z-axis alignment; phase 2: grid of {p.n_x} x {p.n_y} x {p.n_gamma} = "
+              f"{p.n_grid} poses in F_h (x, y in +-{p.xy_half_range_m * 1e3:g} mm, gamma in "
+              f"+-{math.degrees(p.gamma_half_range_rad):g} deg); phase 3: move to the argmin")
+        t0 = cell.clock.now()
+        result, wall = run_procedure(root, cell, args)
+        if not result.succeeded:
+            print(f"[refine] FAILED: {result.failed_node}: {result.message}")
+            return 1
+        k = RefineKeys.with_prefix()
+        bb = py_trees.blackboard.Blackboard
+        T_ref, T_al, m, best = bb.get(k.result), bb.get(k.aligned), bb.get(k.measurements), bb.get(k.best)
+        report_grid(m, best, p)
+        state.set_refined(T_ref, T_al, m, best, obtained(PROCEDURE, p, args, cell.clock.now()))
+        cs.save_state(state, path)
+        d, a = frames.distance(state.taught.T_R_h, T_ref)
+        print(f"[refine] wrench at T~_R_h: {bb.get(k.wrench)}")
+        print(f"[refine] result: T~_R_h {fmt_pose(T_ref)} ({d * 1e3:.3f} mm, {math.degrees(a):.3f} deg from "
+              f"T_R_h); cell time {cell.clock.now() - t0:.1f} s, wall {wall:.1f} s; written to {path}")
+        return 0
+    finally:
+        cell.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
