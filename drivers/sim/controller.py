@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from drivers import frames
 from drivers.sim.config import CartesianLimits, ControllerConfig
-from drivers.sim.world import REST_POSTURE_RAD, SimWorld
+from drivers.sim.world import SimWorld
 
 
 class CartesianTrajectory:
@@ -64,7 +64,9 @@ class ImpedanceController:
         self.set_stiffness(None)
         self._n_all = len(world.movable_joints)
         self._arm_cols = [world.movable_joints.index(j) for j in world.arm_joints]
-        self._q_rest = np.asarray(REST_POSTURE_RAD)
+        # The posture the null-space term keeps: the configuration the arm starts in (the IK solution of
+        # the start pose), so it never pulls the wrist into its torque limits and leaks into the task.
+        self._q_rest = world.joint_positions(world.arm_joints)
         self._tau_max = np.asarray(config.torque_limits_nm)
 
     def set_stiffness(self, translational: Optional[float], rotational: Optional[float] = None) -> None:

@@ -183,7 +183,10 @@ class SimWorld:
     # --- state -------------------------------------------------------------------------------
     def link_pose(self, link: int) -> np.ndarray:
         s = pb.getLinkState(self.robot, link, computeForwardKinematics=1, physicsClientId=self.client)
-        return frames.from_pos_quat(s[4], s[5])
+        T = np.eye(4)  # pybullet's own quaternion-to-matrix: this runs every control cycle
+        T[:3, :3] = np.reshape(pb.getMatrixFromQuaternion(s[5]), (3, 3))
+        T[:3, 3] = s[4]
+        return T
 
     def T_R_G(self) -> np.ndarray:
         return self.link_pose(self.tcp_link)
