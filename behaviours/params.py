@@ -38,6 +38,8 @@ OPEN_WIDTH_M = 0.04
 RETREAT_STIFFNESS = Stiffness(translational_n_per_m=300.0, rotational_nm_per_rad=10.0)
 #: project: how far the safe retreat backs off along -z of F_G (m).
 RETREAT_DISTANCE_M = 0.03
+#: project: safe_height_m is only pursued when -z of F_G has at least this upward (F_R z) component.
+RETREAT_MIN_UPWARD_COMPONENT = 0.1
 #: project: the safe retreat's guard; above the procedures' guards (it starts in contact).
 RETREAT_LIMIT = WrenchLimit(force_n=25.0, torque_nm=2.5)
 #: project: speed scale of the retreat motion, in (0, 1].

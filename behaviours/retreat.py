@@ -26,16 +26,12 @@ from .introspect import deepest_failure, path_of
 from .motion import MoveBy, StopArm
 
 
-#: Below this upward component of -z_G (F_R), the insertion axis is too flat to climb to a height.
-_MIN_UPWARD_COMPONENT = 0.1
-
-
 def back_off_distance_m(T_R_G: np.ndarray, retreat: params.RetreatParams) -> float:
     """How far to back off along -z of F_G from ``T_R_G``: ``distance_m``, or more to reach ``safe_height_m``."""
     d = retreat.distance_m
     if retreat.safe_height_m is not None:
         up = -T_R_G[2, 2]  # z component (F_R) of -z_G
-        if up >= _MIN_UPWARD_COMPONENT:
+        if up >= params.RETREAT_MIN_UPWARD_COMPONENT:
             d = max(d, (retreat.safe_height_m - T_R_G[2, 3]) / up)
     return float(d)
 
