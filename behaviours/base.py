@@ -126,7 +126,8 @@ class MotionLeaf(Leaf):
     anything else) ended the motion, with a message saying why and naming the wrench. With
     ``until_contact`` the reflex stop is the goal (SUCCESS) and reaching the target is FAILURE. ``terminate``
     calls ``arm.stop()`` exactly once when the leaf leaves RUNNING with a motion still in flight
-    (preemption by a guard, a timeout or a higher-priority branch).
+    (preemption by a guard, a timeout or a higher-priority branch). Put motions under memory=True
+    composites: a memory=False parent re-ticks a finished leaf, which then starts its motion again.
     """
 
     is_motion = True
