@@ -1,0 +1,856 @@
+"""Execute one insertion (paper Sec. IV-D, Algorithm 1): pi_tac aligns the part, pi_vis servoes it in, d_z at a time.
+
+Algorithm 1, line by line, and the node that does it (names carry the line number):
+
+    1  input: o_rho, o_psi, pi_tac, pi_vis, T~_R_h, z_min, eps, d_z   -> blackboard + InsertParams
+       (project) TareWrench in free air, so that F_z is the contact force
+    2  T_p_G = pi_tac(o_rho(t))               L2 ReadTactile (median of 5), L2 QueryPiTac
+    3  move gripper to T~_R_h T_p_G + 2 z_min L3 AlignmentGoal, L3 AlignGuard -> L3 MoveToAlignment
+                                              (T_p_G = grasp_offset(x, z, beta); raised along +z of F_R)
+    4  attempts = 0                           L4 ResetAttempts
+    6  while True:                            L6 WhileTrue (DoUntil: body, then the exit test)
+    5/10   (dx, dy, dbeta) = pi_vis(...)      L5 ReadCamera, L5 QueryPiVis (pi_vis sees gripper_in_h(T~_R_h, T_R_G))
+    7      while ||(dx, dy)|| > eps and attempts < H:   L7 ServoWhile (While: condition, body)
+    8          move gripper by (dx, dy)       L8 ServoGuard -> L8 MoveBy(dx,dy) in F_R (dbeta unused)
+    9          attempts += 1                  L9 IncrementAttempts
+    10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis
+    11     translate by d_z along the insertion axis    L11 DescendGuard -> L11 Descend
+    12     F_z = measured force along z       L12 ReadWrench
+    13     if F_z > 15 N or attempts >= H: terminate    L13 Terminate?
+       (project) the outcome                  L14 SeatingForceReached (FAILURE when the horizon ended it)
+
+One reading choice: the pseudo-code queries pi_vis once before the outer loop (line 5) and then only
+inside the servo loop, so after the first convergence it would descend without ever looking again;
+the text says "lower the gripper ... and continue to query pi_vis until the force constraint is
+satisfied", so here the query of line 5 runs at the top of every outer iteration.
+
+Safety: every motion sits under a WrenchGuard (alignment and servo at the paper's 15 N; the descent at
+``descent_limit`` > 15 N, because F_z > 15 N after a descent is the seating criterion and the descent's
+guard and reflex must let it be reached); the procedure runs under a cell-clock budget and guarded(),
+so any fault (guard trip, reflex, bad policy output, budget) ends in the safe retreat with the arm
+stopped, and the root reports FAILURE with the cause.
+
+Run (sim, shipped checkpoints): ``python trees/execute_insert.py``. With no arguments: the cell state
+(teach, refine, z_min, via trees/teach.py, refine_target.py, find_zmin.py) is computed on first use and
+cached in ``recordings/sim/cell_state.json`` (``--state DIR``); the grasp is drawn from the paper's test
+ranges with a printed seed; the policies come from ``--checkpoints DIR`` (default models/checkpoints;
+exit 2 when they are missing). ``--policy standin`` runs the tree with image-blind stand-ins: a dry run
+of the procedure, never a policy result. Exit status 0 inserted, 1 failed, 2 bad usage or input.
+
+Grasps (x, z, beta) are the paper's, in F_G relative to the grasp at which the target was taught (the
+labels of the alignment set are offsets from T~_R_h). On the sim the target is taught with the
+scenario's default grasp ``TEACH_GRASP``, so a trial grasp g is set up as the sim grasp
+grasp_offset(TEACH_GRASP) @ grasp_offset(g) (a pure shift in z for the default).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import secrets
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Iterator, List, Optional
+
+if __package__ in (None, ""):  # run as a script: make the project importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from behaviours import keys, params as bp
+from behaviours.base import BadInput, Leaf, check_finite_vector, check_pose, check_wrench
+from behaviours.conditions import AttemptsBelow, IncrementAttempts, ResetAttempts
+from behaviours.guard_check import checked
+from behaviours.guards import CellTimeout, WrenchGuard
+from behaviours.motion import Descend, MoveBy, MoveTo, action_to_offset
+from behaviours.policies import QueryPiTac, QueryPiVis
+from behaviours.retreat import guarded
+from behaviours.sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench
+from drivers import frames
+from drivers.protocol import Frame, WrenchLimit
+from trees._sampling import draw_uniform
+
+PROCEDURE = "trees/execute_insert.py"
+
+# --- blackboard keys of this procedure (besides behaviours.keys) ------------------------------------------
+#: z_min (m), from the cell state.
+KEY_Z_MIN = "/vt/exec/z_min_m"
+#: Why the loop terminated: "seating_force" (F_z > limit) or "horizon" (attempts >= H).
+KEY_OUTCOME = "/vt/exec/outcome"
+#: TCP pose T_R_G when the loop terminated (F_R).
+KEY_FINAL_POSE = "/vt/exec/T_R_G_final"
+#: Number of descents of d_z so far.
+KEY_DESCENTS = "/vt/exec/descents"
+
+# --- the paper's test set (Sec. V-A) and the sim's teach grasp -----------------------------------------------
+#: paper: beta in [-pi/20, pi/20] rad (5 values on the grid).
+TEST_BETA_RANGE_RAD = (-math.pi / 20, math.pi / 20)
+#: paper: x in [-3, 3] mm in F_h (3 values).
+TEST_X_RANGE_M = (-0.003, 0.003)
+#: paper: z in [-6, -2] mm in F_h (3 values).
+TEST_Z_RANGE_M = (-0.006, -0.002)
+
+
+def teach_grasp() -> tuple:
+    """The sim grasp (x_m, z_m, beta_rad) with which trees/teach.py teaches the target: the scenario default."""
+    from drivers.sim.scenario import Scenario
+
+    return tuple(Scenario().initial_grasp)
+
+
+def sim_grasp(grasp_h, teach=None) -> tuple:
+    """A grasp relative to the taught grasp -> the sim's initial_grasp (relative to its reference grasp)."""
+    t = teach_grasp() if teach is None else teach
+    return frames.grasp_params(frames.grasp_offset(*t) @ frames.grasp_offset(*grasp_h))
+
+
+def grasp_in_h(sim_g, teach=None) -> tuple:
+    """Inverse of :func:`sim_grasp`: a sim grasp -> relative to the taught grasp."""
+    t = teach_grasp() if teach is None else teach
+    return frames.grasp_params(frames.inv(frames.grasp_offset(*t)) @ frames.grasp_offset(*sim_g))
+
+
+@dataclass(frozen=True)
+class InsertParams:
+    """Algorithm 1's parameters (paper, Sec. IV-D) and the project's motion and safety settings."""
+
+    #: paper: action norm threshold epsilon on ||(dx, dy)|| (m).
+    epsilon_m: float = bp.ACTION_EPSILON_M
+    #: paper: step d_z along the insertion axis (m).
+    d_z_m: float = bp.INSERTION_STEP_D_Z_M
+    #: paper: horizon H (servo attempts).
+    horizon: int = bp.HORIZON_H
+    #: paper: terminate when F_z exceeds this (N): the seating criterion.
+    seat_force_n: float = bp.INSERTION_FORCE_LIMIT_N
+    #: paper: the alignment pose is raised by this factor times z_min above T~_R_h T_p_G.
+    start_height_factor: float = 2.0
+    #: paper (15 N): guard and reflex of the alignment move and of every servo move.
+    move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
+    #: project: guard and reflex of the d_z descent; above seat_force_n so that F_z > 15 N can be reached.
+    descent_limit: WrenchLimit = WrenchLimit(force_n=25.0, torque_nm=2.0)
+    #: project: speed scales of the alignment move, the servo moves and the descent, in (0, 1].
+    align_speed_scale: float = 1.0
+    servo_speed_scale: float = 1.0
+    descent_speed_scale: float = 0.5
+    #: project: cell-time budget of the whole procedure (s); on expiry: safe retreat, FAILURE.
+    budget_s: float = 120.0
+    #: project: loop safety nets (iterations of the outer loop; the servo loop is bounded by H).
+    max_outer_iterations: int = 1000
+    #: project: tare the wrench in free air before line 2 (F_z is then the contact force).
+    tare_first: bool = True
+    safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
+
+    def __post_init__(self):
+        for k in ("epsilon_m", "d_z_m", "seat_force_n", "start_height_factor", "budget_s"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"InsertParams.{k}: expected a positive number, got {v!r}")
+        if not (isinstance(self.horizon, int) and self.horizon >= 1):
+            raise ValueError(f"InsertParams.horizon: expected an integer >= 1, got {self.horizon!r}")
+        if self.descent_limit.force_n <= self.seat_force_n:
+            raise ValueError(f"InsertParams.descent_limit ({self.descent_limit}) must allow more than the seating "
+                             f"force {self.seat_force_n:g} N, or F_z > {self.seat_force_n:g} N can never be seen")
+        for k in ("align_speed_scale", "servo_speed_scale", "descent_speed_scale"):
+            v = getattr(self, k)
+            if not (0.0 < v <= 1.0):
+                raise ValueError(f"InsertParams.{k}: expected a number in (0, 1], got {v!r}")
+
+
+# --- loops -------------------------------------------------------------------------------------------
+class While(py_trees.composites.Composite):
+    """``while condition: body``. Children: [condition, body].
+
+    Each iteration ticks the condition: FAILURE ends the loop with SUCCESS; SUCCESS ticks the body.
+    The body's FAILURE is the loop's FAILURE (a fault, never a normal exit); its SUCCESS ends the
+    iteration, and the next one starts on the next tick (one iteration per tick at most, so a loop
+    that never exits still yields to the runner, the guards and the budget). ``max_iterations`` is a
+    safety net: FAILURE when exceeded.
+    """
+
+    def __init__(self, name: str, condition: py_trees.behaviour.Behaviour, body: py_trees.behaviour.Behaviour,
+                 max_iterations: int = 10_000):
+        super().__init__(name, children=[condition, body])
+        self.max_iterations = int(max_iterations)
+        self.iterations = 0
+        self._in_body = False
+
+    @property
+    def condition(self):
+        return self.children[0]
+
+    @property
+    def body(self):
+        return self.children[1]
+
+    def initialise(self) -> None:
+        self.iterations = 0
+        self._in_body = False
+        self.feedback_message = ""
+
+    def _finish(self, status: Status, msg: str) -> None:
+        self.feedback_message = msg
+        self.stop(status)
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        if self.status != Status.RUNNING:
+            for c in self.children:
+                if c.status != Status.INVALID:
+                    c.stop(Status.INVALID)
+            self.initialise()
+        if not self._in_body:
+            for node in self.condition.tick():
+                yield node
+            st = self.condition.status
+            if st == Status.RUNNING:
+                self.status = Status.RUNNING
+                yield self
+                return
+            if st == Status.FAILURE:
+                self._finish(Status.SUCCESS, f"exit after {self.iterations} iterations: "
+                                             f"{self.condition.feedback_message}")
+                yield self
+                return
+            if self.iterations >= self.max_iterations:
+                self._finish(Status.FAILURE, f"safety net: more than {self.max_iterations} iterations")
+                yield self
+                return
+            self._in_body = True
+            self.current_child = self.body
+        for node in self.body.tick():
+            yield node
+        st = self.body.status
+        if st == Status.FAILURE:
+            self._finish(Status.FAILURE, f"body failed in iteration {self.iterations + 1}")
+        elif st == Status.SUCCESS:
+            self.iterations += 1
+            self._in_body = False
+            self.current_child = self.condition
+            self.feedback_message = f"{self.iterations} iterations"
+            self.status = Status.RUNNING
+        else:
+            self.status = Status.RUNNING
+        yield self
+
+
+class DoUntil(py_trees.composites.Composite):
+    """``while True: body; if until: terminate``. Children: [body, until].
+
+    After each successful body the exit test ``until`` is ticked: SUCCESS ends the loop with SUCCESS,
+    FAILURE starts the next iteration on the next tick. The body's FAILURE is the loop's FAILURE.
+    ``max_iterations`` is a safety net (FAILURE when exceeded).
+    """
+
+    def __init__(self, name: str, body: py_trees.behaviour.Behaviour, until: py_trees.behaviour.Behaviour,
+                 max_iterations: int = 10_000):
+        super().__init__(name, children=[body, until])
+        self.max_iterations = int(max_iterations)
+        self.iterations = 0
+        self._testing = False
+
+    @property
+    def body(self):
+        return self.children[0]
+
+    @property
+    def until(self):
+        return self.children[1]
+
+    def initialise(self) -> None:
+        self.iterations = 0
+        self._testing = False
+        self.feedback_message = ""
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        if self.status != Status.RUNNING:
+            for c in self.children:
+                if c.status != Status.INVALID:
+                    c.stop(Status.INVALID)
+            self.initialise()
+        if not self._testing:
+            self.current_child = self.body
+            for node in self.body.tick():
+                yield node
+            st = self.body.status
+            if st == Status.FAILURE:
+                self.feedback_message = f"body failed in iteration {self.iterations + 1}"
+                self.stop(Status.FAILURE)
+                yield self
+                return
+            if st == Status.RUNNING:
+                self.status = Status.RUNNING
+                yield self
+                return
+            self._testing = True
+        self.current_child = self.until
+        for node in self.until.tick():
+            yield node
+        st = self.until.status
+        self.iterations += 1
+        if st == Status.SUCCESS:
+            self.feedback_message = f"terminated after {self.iterations} iterations: {self.until.feedback_message}"
+            self.stop(Status.SUCCESS)
+        elif st == Status.FAILURE:
+            self._testing = False
+            if self.iterations >= self.max_iterations:
+                self.feedback_message = f"safety net: more than {self.max_iterations} iterations"
+                self.stop(Status.FAILURE)
+            else:
+                self.feedback_message = f"{self.iterations} iterations; {self.until.feedback_message}"
+                self.status = Status.RUNNING
+        else:
+            self.iterations -= 1
+            self.status = Status.RUNNING
+        yield self
+
+
+# --- leaves specific to Algorithm 1 -------------------------------------------------------------------
+class AlignmentGoal(Leaf):
+    """Line 3: goal T_R_G = Trans_R(0, 0, factor * z_min) @ T~_R_h @ grasp_offset(x, z, beta)."""
+
+    def __init__(self, name: str, *, factor: float, grasp_key: str = keys.PI_TAC_GRASP,
+                 target_key: str = keys.TARGET_T_R_H, z_min_key: str = KEY_Z_MIN, goal_key: str = keys.GOAL_T_R_G):
+        super().__init__(name)
+        self.factor, self.grasp_key, self.target_key, self.z_min_key, self.goal_key = (
+            float(factor), grasp_key, target_key, z_min_key, goal_key)
+        self.reads(grasp_key, target_key, z_min_key)
+        self.writes(goal_key)
+
+    def step(self) -> Status:
+        x, z, beta = check_finite_vector(self.read(self.grasp_key), 3, f"blackboard key {self.grasp_key}")
+        T_R_h = self.read_pose(self.target_key)
+        z_min = self.read(self.z_min_key)
+        if isinstance(z_min, bool) or not isinstance(z_min, (int, float)) or not (math.isfinite(z_min) and z_min > 0):
+            raise BadInput(f"blackboard key {self.z_min_key}: expected a positive z_min in m, got {z_min!r}")
+        raise_m = self.factor * float(z_min)
+        goal = frames.translation(z_m=raise_m) @ T_R_h @ frames.grasp_offset(x, z, beta)
+        self.write(self.goal_key, check_pose(goal, "alignment goal"))
+        p = goal[:3, 3] * 1e3
+        self.feedback_message = (f"goal ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) mm: T~_R_h T_p_G raised by "
+                                 f"{self.factor:g} z_min = {raise_m * 1e3:.2f} mm")
+        return Status.SUCCESS
+
+
+class ActionNormAbove(Leaf):
+    """Line 7, first half: SUCCESS while ||(dx, dy)|| > epsilon (not yet converged), else FAILURE."""
+
+    def __init__(self, name: str, *, epsilon_m: float, key: str = keys.PI_VIS_ACTION):
+        super().__init__(name)
+        self.epsilon_m, self.key = float(epsilon_m), key
+        self.reads(key)
+
+    def step(self) -> Status:
+        a = check_finite_vector(self.read(self.key), 3, f"blackboard key {self.key}")
+        n = float(np.hypot(a[0], a[1]))
+        above = n > self.epsilon_m
+        self.feedback_message = f"||(dx, dy)|| = {n * 1e3:.4f} mm {'>' if above else '<='} eps {self.epsilon_m * 1e3:g} mm"
+        return Status.SUCCESS if above else Status.FAILURE
+
+
+class CountDescent(Leaf):
+    """Count the d_z descents (for the record); SUCCESS."""
+
+    def __init__(self, name: str, *, key: str = KEY_DESCENTS, reset: bool = False):
+        super().__init__(name)
+        self.key, self.reset = key, reset
+        self.writes(key)
+        if not reset:
+            self.reads(key)
+
+    def step(self) -> Status:
+        n = 0 if self.reset else int(self.read(self.key)) + 1
+        self.write(self.key, n)
+        self.feedback_message = f"descents = {n}"
+        return Status.SUCCESS
+
+
+class Terminate(Leaf):
+    """Line 13: SUCCESS (terminate) when F_z > seat_force_n or attempts >= H; else FAILURE (loop on).
+
+    Writes the reason to KEY_OUTCOME and the TCP pose to KEY_FINAL_POSE when it terminates.
+    """
+
+    def __init__(self, name: str, arm, *, seat_force_n: float, horizon: int, wrench_key: str = keys.WRENCH,
+                 attempts_key: str = keys.ATTEMPTS):
+        super().__init__(name)
+        self.arm, self.seat_force_n, self.horizon = arm, float(seat_force_n), int(horizon)
+        self.wrench_key, self.attempts_key = wrench_key, attempts_key
+        self.reads(wrench_key, attempts_key)
+        self.writes(KEY_OUTCOME, KEY_FINAL_POSE)
+
+    def step(self) -> Status:
+        w = check_wrench(self.read(self.wrench_key), f"blackboard key {self.wrench_key}")
+        n = self.read(self.attempts_key)
+        fz = float(w.force_n[2])
+        if fz > self.seat_force_n or n >= self.horizon:
+            outcome = "seating_force" if fz > self.seat_force_n else "horizon"
+            self.write(KEY_OUTCOME, outcome)
+            self.write(KEY_FINAL_POSE, check_pose(self.arm.pose(), "arm pose"))
+            self.feedback_message = (f"terminate ({outcome}): F_z = {fz:+.2f} N "
+                                     f"{'>' if fz > self.seat_force_n else '<='} {self.seat_force_n:g} N, "
+                                     f"attempts {n} {'>=' if n >= self.horizon else '<'} H={self.horizon}")
+            return Status.SUCCESS
+        self.feedback_message = f"go on: F_z = {fz:+.2f} N <= {self.seat_force_n:g} N, attempts {n} < H={self.horizon}"
+        return Status.FAILURE
+
+
+class SeatingForceReached(Leaf):
+    """After the loop: SUCCESS when it terminated on the seating force, FAILURE when on the horizon H."""
+
+    def __init__(self, name: str, *, horizon: int):
+        super().__init__(name)
+        self.horizon = int(horizon)
+        self.reads(KEY_OUTCOME)
+
+    def step(self) -> Status:
+        outcome = self.read(KEY_OUTCOME)
+        if outcome == "seating_force":
+            self.feedback_message = "terminated on the seating force"
+            return Status.SUCCESS
+        self.feedback_message = f"terminated on the horizon H={self.horizon} without the seating force"
+        return Status.FAILURE
+
+
+# --- the tree ------------------------------------------------------------------------------------------
+def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
+    """Algorithm 1 as a Sequence (not guarded, not checked; ``build_tree`` does both)."""
+    arm = cell.arm
+
+    def query_vis(line: str):
+        return [ReadCamera(f"{line} ReadCamera", cell.camera), QueryPiVis(f"{line} QueryPiVis", pi_vis, arm)]
+
+    servo_move = MoveBy("L8 MoveBy(dx,dy)", arm, p.move_limit, offset_key=keys.PI_VIS_ACTION,
+                        convert=action_to_offset, frame=Frame.ROBOT, speed_scale=p.servo_speed_scale)
+    servo = While(
+        "L7 ServoWhile",
+        condition=py_trees.composites.Sequence("L7 NotConverged&BelowH", memory=True, children=[
+            ActionNormAbove("L7 ||(dx,dy)||>eps", epsilon_m=p.epsilon_m),
+            AttemptsBelow("L7 attempts<H", horizon=p.horizon),
+        ]),
+        body=py_trees.composites.Sequence("ServoStep", memory=True, children=[
+            WrenchGuard("L8 ServoGuard", servo_move, arm, p.move_limit),
+            IncrementAttempts("L9 attempts+=1"),
+            *query_vis("L10"),
+        ]),
+        max_iterations=p.horizon + 1)
+    descend = Descend("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m, speed_scale=p.descent_speed_scale)
+    iteration = py_trees.composites.Sequence("Iteration", memory=True, children=[
+        *query_vis("L5"),
+        servo,
+        WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit),
+        CountDescent("L11 descents+=1"),
+        ReadWrench("L12 ReadWrench(F_z)", arm),
+    ])
+    align = MoveTo("L3 MoveToAlignment", arm, p.move_limit, target_key=keys.GOAL_T_R_G,
+                   speed_scale=p.align_speed_scale)
+    children = [TareWrench("L1 TareInFreeAir", arm)] if p.tare_first else []
+    children += [
+        ReadTactile("L2 ReadTactile(median5)", cell.tactile),
+        QueryPiTac("L2 QueryPiTac", pi_tac),
+        AlignmentGoal("L3 AlignmentGoal", factor=p.start_height_factor),
+        WrenchGuard("L3 AlignGuard", align, arm, p.move_limit),
+        ResetAttempts("L4 attempts=0"),
+        CountDescent("L4 descents=0", reset=True),
+        DoUntil("L6 WhileTrue", body=iteration,
+                until=Terminate("L13 Terminate?", arm, seat_force_n=p.seat_force_n, horizon=p.horizon),
+                max_iterations=p.max_outer_iterations),
+        SeatingForceReached("L14 SeatingForceReached", horizon=p.horizon),
+    ]
+    return py_trees.composites.Sequence("Algorithm1", memory=True, children=children)
+
+
+def build_tree(cell, params: Optional[InsertParams] = None, pi_tac=None, pi_vis=None) -> py_trees.behaviour.Behaviour:
+    """Algorithm 1 under a cell-clock budget and guarded(), statically checked.
+
+    Reads T~_R_h from /vt/target/T_R_h and z_min from /vt/exec/z_min_m at tick time. Without policies
+    the image-blind stand-ins are used (the static check and dry runs).
+    """
+    p = params or InsertParams()
+    if pi_tac is None or pi_vis is None:
+        from trees._policies import standin_policies
+
+        s_tac, s_vis, _ = standin_policies()
+        pi_tac, pi_vis = pi_tac or s_tac, pi_vis or s_vis
+    budget = CellTimeout("Budget", algorithm1(cell, p, pi_tac, pi_vis), cell.clock, p.budget_s)
+    root = guarded(budget, cell.arm, cell.clock, p.safety.retreat, name="ExecuteInsert")
+    return checked(root, p.safety.max_guard_limit)
+
+
+def find_node(root, name: str):
+    for n in root.iterate():
+        if n.name == name:
+            return n
+    raise KeyError(name)
+
+
+# --- running one trial -------------------------------------------------------------------------------------
+@dataclass
+class TrialSetup:
+    """Everything one trial needs besides the cell."""
+
+    T_R_h: np.ndarray  # refined target T~_R_h (F_R)
+    z_min_m: float
+    grasp_h: tuple  # commanded grasp (x_m, z_m, beta_rad) relative to the taught grasp
+    seed: int
+    target_noise_m: float = 0.0
+    policy: str = ""
+
+
+def noisy_target(T_R_h: np.ndarray, noise_m: float, seed: int) -> tuple:
+    """(T~_R_h shifted by uniform +-noise in x and y of F_h, (dx_m, dy_m)); seeded by ``seed``."""
+    if noise_m <= 0:
+        return T_R_h.copy(), (0.0, 0.0)
+    dx, dy = draw_uniform(seed, 1, [(-noise_m, noise_m), (-noise_m, noise_m)])
+    return T_R_h @ frames.translation(dx, dy, 0.0), (dx, dy)
+
+
+def _mm(v) -> dict:
+    x, z, b = v
+    return {"x_mm": float(x) * 1e3, "z_mm": float(z) * 1e3, "beta_rad": float(b)}
+
+
+class TrialProbe:
+    """Runner hook: wrench trace per tick, the peak before each descent, ground truth at termination."""
+
+    def __init__(self, cell, root):
+        self.cell, self.root = cell, root
+        self.terminate = find_node(root, "L13 Terminate?")
+        self.descend = find_node(root, "L11 Descend(d_z)")
+        self.trace: List[tuple] = []  # (cell time s, F_z N, |f| N)
+        self.peak_f_n = 0.0
+        self.peak_f_before_last_descent_n = 0.0
+        self.peak_contact_before_last_descent_n = 0.0
+        self.at_termination: Optional[dict] = None
+        self._descend_was_running = False
+        self.t0 = cell.clock.now()
+
+    def __call__(self, ticks, root) -> None:
+        w = self.cell.arm.wrench()
+        t = self.cell.clock.now() - self.t0
+        self.trace.append((t, float(w.force_n[2]), w.force_norm_n))
+        running = self.descend.status == Status.RUNNING
+        if running and not self._descend_was_running:
+            self.peak_f_before_last_descent_n = self.peak_f_n  # before this descent's own force
+            sc = self.cell.scoring
+            if sc is not None:
+                self.peak_contact_before_last_descent_n = sc.peak_contact_force_n()
+        self._descend_was_running = running
+        self.peak_f_n = max(self.peak_f_n, w.force_norm_n)
+        if self.at_termination is None and self.terminate.status == Status.SUCCESS:
+            self.at_termination = snapshot_ground_truth(self.cell)
+            self.at_termination["robot_s"] = t
+
+
+def snapshot_ground_truth(cell) -> dict:
+    """Scoring at this instant (sim only; an empty dict elsewhere): seated, depth, lateral error, TCP distance."""
+    sc = cell.scoring
+    if sc is None:
+        return {}
+    sn = cell.info["scenario"]
+    T_R_G_seated = sn.T_R_rec() @ sn.T_rec_p_seated() @ frames.inv(sc.T_G_p())
+    d_tcp = float(np.linalg.norm(T_R_G_seated[:3, 3] - cell.arm.pose()[:3, 3]))
+    return {"seated": bool(sc.is_seated()), "depth_mm": sc.insertion_depth_m() * 1e3,
+            "lateral_error_mm": sc.lateral_error_m() * 1e3, "tcp_to_seated_pose_mm": d_tcp * 1e3,
+            "slip_mm": sc.slip_since_grasp_m() * 1e3, "peak_contact_force_n": sc.peak_contact_force_n()}
+
+
+def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, period_s: float = bp.TICK_PERIOD_S,
+              max_ticks: int = 200_000, show_tree_every: int = 0, print_fn: Callable[[str], None] = print,
+              print_tree: bool = True) -> tuple:
+    """Run Algorithm 1 once on ``cell``; (record dict, wrench trace). The cell stays open."""
+    from behaviours.runner import run
+
+    py_trees.blackboard.Blackboard.clear()
+    T_given, (ndx, ndy) = noisy_target(np.asarray(setup.T_R_h, dtype=float), setup.target_noise_m, setup.seed)
+    bb = py_trees.blackboard.Blackboard
+    bb.set(keys.TARGET_T_R_H, T_given)
+    bb.set(KEY_Z_MIN, float(setup.z_min_m))
+    root = build_tree(cell, params, pi_tac, pi_vis)
+    if print_tree:
+        print_fn(py_trees.display.unicode_tree(root))
+    probe = TrialProbe(cell, root)
+    if cell.scoring is not None:
+        cell.scoring.reset_peak()
+    t_wall = time.perf_counter()
+    result = run(root, cell.clock, period_s=period_s, max_ticks=max_ticks, arm=cell.arm,
+                 show_tree_every=show_tree_every, on_tick=probe, print_fn=print_fn)
+    wall = time.perf_counter() - t_wall
+    pred = bb.get(keys.PI_TAC_GRASP) if bb.exists(keys.PI_TAC_GRASP) else None
+    attempts = int(bb.get(keys.ATTEMPTS)) if bb.exists(keys.ATTEMPTS) else 0
+    descents = int(bb.get(KEY_DESCENTS)) if bb.exists(KEY_DESCENTS) else 0
+    outcome = bb.get(KEY_OUTCOME) if bb.exists(KEY_OUTCOME) else "fault"
+    wrench = bb.get(keys.WRENCH) if bb.exists(keys.WRENCH) else None
+    gt = probe.at_termination if probe.at_termination is not None else snapshot_ground_truth(cell)
+    end = snapshot_ground_truth(cell)
+    tree_ok = result.succeeded
+    if cell.scoring is not None:
+        success = bool(end.get("seated", False)) and tree_ok
+        # paper: gripper within 5 mm of the target (the pose that seats the part) after at most H iterations
+        paper = bool(probe.at_termination is not None and gt["tcp_to_seated_pose_mm"] <= 5.0
+                     and attempts <= params.horizon)
+    else:
+        success, paper = tree_ok, None
+        if probe.at_termination is not None and bb.exists(KEY_FINAL_POSE):
+            T_goal = T_given @ frames.grasp_offset(*setup.grasp_h)
+            d = float(np.linalg.norm(np.asarray(bb.get(KEY_FINAL_POSE))[:3, 3] - T_goal[:3, 3]))
+            paper = bool(d <= 0.005 and attempts <= params.horizon)
+    failure = None
+    if not success:
+        if not tree_ok:
+            failure = f"{result.failed_node}: {result.message}" if result.failed_node else (result.message or str(result))
+        else:
+            failure = (f"tree terminated on the seating force but the part is not seated (depth "
+                       f"{end.get('depth_mm', float('nan')):.2f} mm, lateral {end.get('lateral_error_mm', float('nan')):.3f} mm)")
+    true_g = None
+    if cell.scoring is not None:
+        true_g = grasp_in_h(cell.scoring.true_grasp())
+    record = {
+        "grasp": _mm(setup.grasp_h),
+        "predicted_grasp": _mm(pred) if pred is not None else None,
+        "tactile_error": ({k: v - _mm(setup.grasp_h)[k] for k, v in _mm(pred).items()} if pred is not None else None),
+        "true_grasp_at_end": _mm(true_g) if true_g is not None else None,
+        "success": success,
+        "paper_criterion": paper,
+        "outcome": outcome,
+        "tree_status": result.status.value,
+        "depth_mm": end.get("depth_mm"),
+        "lateral_error_mm": end.get("lateral_error_mm"),
+        "at_termination": probe.at_termination,
+        "iterations": attempts,
+        "descents": descents,
+        "final_fz_n": float(wrench.force_n[2]) if wrench is not None else None,
+        "peak_force_n": probe.peak_f_n,
+        "peak_force_before_final_descent_n": probe.peak_f_before_last_descent_n,
+        "peak_contact_force_n": end.get("peak_contact_force_n"),
+        "peak_contact_force_before_final_descent_n": (probe.peak_contact_before_last_descent_n
+                                                      if cell.scoring is not None else None),
+        "slip_mm": end.get("slip_mm"),
+        "wall_s": wall,
+        "robot_s": result.cell_time_s,
+        "ticks": result.ticks,
+        "failure_reason": failure,
+        "seed": setup.seed,
+        "target_noise_mm": setup.target_noise_m * 1e3,
+        "target_offset_mm": [ndx * 1e3, ndy * 1e3],
+        "policy": setup.policy,
+        "driver": cell.name,
+    }
+    return record, probe.trace
+
+
+# --- cell state -------------------------------------------------------------------------------------------
+def ensure_sim_state(state_dir: Optional[str], print_fn=print, calibration_seed: int = 0):
+    """The sim's cell state (T~_R_h, z_min), computed with the calibration trees on first use and cached."""
+    from recordings import cell_state as cs
+
+    d = Path(state_dir) if state_dir else cs.default_state_dir("sim")
+    path = cs.state_path(d)
+    st = cs.load_or_new(path, "sim")
+    common = ["--state", str(d), "--seed", str(calibration_seed)]
+    if st.taught is None or st.refined is None or st.z_min is None:
+        print_fn(f"[insert] phase 0: no complete cell state in {path}: computing it once (teach, refine, z_min; "
+                 f"calibration seed {calibration_seed})")
+        from trees import find_zmin, refine_target, teach
+
+        steps = []
+        if st.taught is None:
+            steps.append(("teach", teach.main))
+        if st.taught is None or st.refined is None:
+            steps.append(("refine_target", refine_target.main))
+        steps.append(("find_zmin", find_zmin.main))
+        for name, fn in steps:
+            py_trees.blackboard.Blackboard.clear()
+            rc = fn(common)
+            if rc != 0:
+                raise RuntimeError(f"calibration step trees/{name}.py failed (exit {rc}); see its output above")
+        st = cs.load_state(path)
+    else:
+        print_fn(f"[insert] phase 0: cell state from {path} (refined {st.refined.obtained.utc}, "
+                 f"z_min {st.z_min.z_min_m * 1e3:.1f} mm)")
+    return st, path
+
+
+# --- command line -----------------------------------------------------------------------------------------
+def parse_grasp(text: str) -> tuple:
+    """'X_MM,Z_MM,BETA_RAD' -> (x_m, z_m, beta_rad)."""
+    parts = [s.strip() for s in str(text).split(",")]
+    if len(parts) != 3:
+        raise ValueError(f"--grasp: expected X_MM,Z_MM,BETA_RAD (three numbers), got {text!r}")
+    try:
+        x, z, b = (float(s) for s in parts)
+    except ValueError:
+        raise ValueError(f"--grasp: expected three numbers X_MM,Z_MM,BETA_RAD, got {text!r}") from None
+    if not all(math.isfinite(v) for v in (x, z, b)):
+        raise ValueError(f"--grasp: expected finite numbers, got {text!r}")
+    return x * 1e-3, z * 1e-3, b
+
+
+def draw_test_grasp(seed: int) -> tuple:
+    """A grasp uniform over the paper's test ranges (x, z, beta), draw 0 of ``seed``."""
+    x, z, b = draw_uniform(seed, 0, [TEST_X_RANGE_M, TEST_Z_RANGE_M, TEST_BETA_RANGE_RAD])
+    return x, z, b
+
+
+def add_params_args(parser: argparse.ArgumentParser) -> None:
+    d = InsertParams()
+    g = parser.add_argument_group("Algorithm 1 (defaults are the paper's unless marked project)")
+    g.add_argument("--epsilon-m", type=float, default=d.epsilon_m, help=f"action norm threshold, m (paper {d.epsilon_m})")
+    g.add_argument("--d-z-m", type=float, default=d.d_z_m, help=f"descent step, m (paper {d.d_z_m})")
+    g.add_argument("--horizon", type=int, default=d.horizon, help=f"horizon H, attempts (paper {d.horizon})")
+    g.add_argument("--seat-force-n", type=float, default=d.seat_force_n,
+                   help=f"terminate when F_z exceeds this, N (paper {d.seat_force_n:g})")
+    g.add_argument("--start-height-factor", type=float, default=d.start_height_factor,
+                   help=f"alignment pose raised by this times z_min (paper {d.start_height_factor:g})")
+    g.add_argument("--move-limit-n", type=float, default=d.move_limit.force_n,
+                   help=f"guard of the alignment and servo moves, N (paper {d.move_limit.force_n:g})")
+    g.add_argument("--descent-limit-n", type=float, default=d.descent_limit.force_n,
+                   help=f"guard of the d_z descent, N; must exceed --seat-force-n (project {d.descent_limit.force_n:g})")
+    g.add_argument("--budget-s", type=float, default=d.budget_s, help=f"cell-time budget, s (project {d.budget_s:g})")
+
+
+def params_from_args(args: argparse.Namespace) -> InsertParams:
+    d = InsertParams()
+    return replace(d, epsilon_m=args.epsilon_m, d_z_m=args.d_z_m, horizon=args.horizon, seat_force_n=args.seat_force_n,
+                   start_height_factor=args.start_height_factor,
+                   move_limit=WrenchLimit(args.move_limit_n, d.move_limit.torque_nm),
+                   descent_limit=WrenchLimit(args.descent_limit_n, d.descent_limit.torque_nm), budget_s=args.budget_s)
+
+
+def add_policy_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoints", metavar="DIR", default=None,
+                        help="folder with pi_tac.pt and pi_vis.pt (default models/checkpoints)")
+    parser.add_argument("--policy", choices=("checkpoints", "standin"), default="checkpoints",
+                        help="'standin': DRY RUN with image-blind stand-in policies (tests the tree, never the "
+                             "method; its numbers are not policy results)")
+    parser.add_argument("--state", metavar="DIR", default=None,
+                        help="folder of the cell state file (default recordings/<cell>/)")
+    parser.add_argument("--target-noise-mm", type=float, default=0.0, metavar="R",
+                        help="uniform +-R mm noise on x and y of the target given to the policies (Sec. VI-B)")
+
+
+def get_policies(args):
+    from trees import _policies
+
+    if args.policy == "standin":
+        return _policies.standin_policies()
+    return _policies.load_policies(args.checkpoints)
+
+
+def fake_setup():
+    """A dry-run cell of fakes with a consistent target: (cell, T~_R_h, z_min). No ground truth."""
+    from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+
+    T_R_h = frames.translation(z_m=-0.05) @ DEFAULT_START_POSE
+    cell = make_fake_cell(arm=dict(contact_height_m=float(T_R_h[2, 3]), contact_stiffness_n_per_m=5000.0,
+                                   max_step_m=0.002))
+    return cell, T_R_h, 0.01
+
+
+def main(argv=None) -> int:
+    from trees import cli
+    from trees._policies import NoCheckpoints
+
+    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    parser.set_defaults(seed=None, max_ticks=200_000)
+    parser.add_argument("--grasp", metavar="X_MM,Z_MM,BETA_RAD", default=None,
+                        help="initial grasp relative to the taught grasp (default: drawn from the paper's test ranges)")
+    parser.add_argument("--out", metavar="FILE.json", default=None, help="write the result record here")
+    add_policy_args(parser)
+    add_params_args(parser)
+    args = parser.parse_args(argv)
+    try:
+        p = params_from_args(args)
+        grasp = parse_grasp(args.grasp) if args.grasp is not None else None
+    except ValueError as e:
+        parser.error(str(e))
+    if args.target_noise_mm < 0 or not math.isfinite(args.target_noise_mm):
+        parser.error(f"--target-noise-mm: expected a number >= 0, got {args.target_noise_mm}")
+    seed = args.seed if args.seed is not None else secrets.randbelow(2 ** 31)
+    print(f"[insert] seed {seed} (rerun with --seed {seed})")
+    if grasp is None:
+        grasp = draw_test_grasp(seed)
+        print("[insert] grasp drawn from the paper's test ranges (x in [-3, 3] mm, z in [-6, -2] mm, "
+              "beta in [-pi/20, pi/20])")
+    print(f"[insert] grasp x={grasp[0] * 1e3:+.3f} mm z={grasp[1] * 1e3:+.3f} mm beta={grasp[2]:+.4f} rad "
+          "(relative to the taught grasp)")
+    try:
+        pi_tac, pi_vis, policy_desc = get_policies(args)
+    except NoCheckpoints as e:
+        print(f"execute_insert: {e}", file=sys.stderr)
+        return 2
+    print(f"[insert] policies: {policy_desc}")
+    from recordings import cell_state as cs
+
+    try:
+        if args.driver == "sim":
+            st, path = ensure_sim_state(args.state)
+            T_R_h, z_min = st.refined.T_R_h, st.z_min.z_min_m
+            try:
+                cell = cli.make_cell(argparse.Namespace(**{**vars(args), "seed": seed}),
+                                     initial_grasp=sim_grasp(grasp), start_height_m=p.start_height_factor * z_min)
+            except ValueError as e:
+                print(f"execute_insert: cannot set up this grasp on the sim: {e}", file=sys.stderr)
+                return 2
+        elif args.driver == "hardware":
+            cell = cli.make_cell(args)
+            path = cs.state_path(Path(args.state) if args.state else cs.default_state_dir(cell.name))
+            st = cs.load_state(path)
+            if st.refined is None or st.z_min is None:
+                print(f"execute_insert: {path}: needs the refined target and z_min (run trees/teach.py, "
+                      "refine_target.py, find_zmin.py on this cell)", file=sys.stderr)
+                cell.close()
+                return 2
+            T_R_h, z_min = st.refined.T_R_h, st.z_min.z_min_m
+        else:
+            cell, T_R_h, z_min = fake_setup()
+    except cs.CellStateError as e:
+        print(f"execute_insert: {e}", file=sys.stderr)
+        return 2
+    try:
+        print(f"[insert] target T~_R_h at {np.round(T_R_h[:3, 3] * 1e3, 3).tolist()} mm, z_min {z_min * 1e3:.2f} mm; "
+              f"start {p.start_height_factor:g} z_min above; eps {p.epsilon_m * 1e3:g} mm, d_z {p.d_z_m * 1e3:g} mm, "
+              f"H {p.horizon}, stop at F_z > {p.seat_force_n:g} N")
+        setup = TrialSetup(T_R_h=T_R_h, z_min_m=z_min, grasp_h=grasp, seed=seed,
+                           target_noise_m=args.target_noise_mm * 1e-3, policy=policy_desc)
+        record, _ = run_trial(cell, setup, p, pi_tac, pi_vis, period_s=args.period, max_ticks=args.max_ticks,
+                              show_tree_every=args.show_tree)
+    finally:
+        cell.close()
+    _print_phases(record)
+    record["params"] = _jsonable(p)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(record, indent=1, default=float) + "\n")
+        print(f"[insert] record written to {args.out}")
+    return 0 if record["success"] else 1
+
+
+def _jsonable(v):
+    from trees.teach import jsonable
+
+    return jsonable(v)
+
+
+def _print_phases(r: dict) -> None:
+    pg = r["predicted_grasp"]
+    if pg is not None:
+        e = r["tactile_error"]
+        print(f"[insert] line 2 (pi_tac): predicted x={pg['x_mm']:+.3f} mm z={pg['z_mm']:+.3f} mm "
+              f"beta={pg['beta_rad']:+.4f} rad; error {e['x_mm']:+.3f} mm, {e['z_mm']:+.3f} mm, {e['beta_rad']:+.4f} rad")
+    print(f"[insert] lines 5-10 (pi_vis servo): {r['iterations']} attempts; line 11: {r['descents']} descents of d_z")
+    fz = r["final_fz_n"]
+    print(f"[insert] line 13: terminated on {r['outcome']}" + (f", F_z {fz:+.2f} N" if fz is not None else ""))
+    if r["depth_mm"] is not None:
+        print(f"[insert] ground truth (scoring): depth {r['depth_mm']:.2f} mm, lateral {r['lateral_error_mm']:.3f} mm, "
+              f"slip {r['slip_mm']:.3f} mm, peak contact {r['peak_contact_force_n']:.2f} N")
+    print(f"[insert] peak |f| {r['peak_force_n']:.2f} N ({r['peak_force_before_final_descent_n']:.2f} N before the "
+          f"final descent); wall {r['wall_s']:.2f} s, robot {r['robot_s']:.2f} s")
+    print(f"[insert] outcome: {'INSERTED' if r['success'] else 'FAILED'}; paper criterion: {r['paper_criterion']}"
+          + (f"; failure: {r['failure_reason']}" if r["failure_reason"] else ""))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
