@@ -47,6 +47,23 @@ class ModelConfig:
     #: pi_vis error bins by gripper-to-target distance (mm); the last bin is open-ended.
     distance_bins_mm: tuple = (0.0, 2.0, 4.0, 6.0, 8.0)
 
+    def __post_init__(self):
+        lengths = {"input_hw": 2, "image_mean": 3, "image_std": 3, "jitter_brightness": 2, "jitter_contrast": 2}
+        for name, n in lengths.items():
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"config {name}: expected {n} values, got {getattr(self, name)}")
+        for name in ("batch_size", "lr", "lr_decay_gamma", "lr_decay_every_steps", "steps", "eval_every_steps",
+                     "eval_curve_max_samples", "eval_batch_size"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"config {name}: expected a positive value, got {getattr(self, name)}")
+        for name in ("input_hw", "image_std"):
+            if min(getattr(self, name)) <= 0:
+                raise ValueError(f"config {name}: expected positive values, got {getattr(self, name)}")
+        if not 0 < self.val_fraction < 1:
+            raise ValueError(f"config val_fraction: expected a value in (0, 1), got {self.val_fraction}")
+        if list(self.distance_bins_mm) != sorted(self.distance_bins_mm):
+            raise ValueError(f"config distance_bins_mm: expected increasing edges, got {self.distance_bins_mm}")
+
 
 #: Named configurations: ``default`` trains and runs on a 2-core CPU; ``paper`` is Sec. IV-C's backbone.
 CONFIGS = {
@@ -88,8 +105,9 @@ def add_config_args(parser: argparse.ArgumentParser):
     parser.add_argument("--config", default="default", choices=sorted(CONFIGS))
     group = parser.add_argument_group("configuration overrides (see models/config.py)")
     for f in dataclasses.fields(ModelConfig):
+        defaults = "; ".join(f"{name}: {getattr(cfg, f.name)}" for name, cfg in CONFIGS.items())
         group.add_argument("--" + f.name.replace("_", "-"), dest=f.name, default=None,
-                           type=_parser_for(f.default), metavar=type(f.default).__name__.upper())
+                           type=_parser_for(f.default), metavar=type(f.default).__name__.upper(), help=defaults)
 
 
 def config_from_args(args: argparse.Namespace) -> ModelConfig:

@@ -110,7 +110,10 @@ def main(argv=None):
     p.add_argument("--data", required=True, type=Path, help="dataset store (recordings/NAME)")
     p.add_argument("--out", type=Path, help="report prefix (default: next to the checkpoint)")
     args = p.parse_args(argv)
-    report = evaluate_checkpoint(args.checkpoint, args.data)
+    try:
+        report = evaluate_checkpoint(args.checkpoint, args.data)
+    except (ValueError, FileNotFoundError) as e:  # CheckpointError is a ValueError
+        p.error(str(e))
     write_report(report, args.out or args.checkpoint.with_name(args.checkpoint.stem + f".eval-{args.data.name}"))
 
 

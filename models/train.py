@@ -121,8 +121,10 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=0, help="seed of the split, the initialisation and the jitter")
     add_config_args(p)
     args = p.parse_args(argv)
-    cfg = config_from_args(args)
-    train(args.kind, args.data, args.out, cfg, args.config, args.seed)
+    try:
+        train(args.kind, args.data, args.out, config_from_args(args), args.config, args.seed)
+    except (ValueError, FileNotFoundError) as e:
+        p.error(str(e))
 
 
 if __name__ == "__main__":

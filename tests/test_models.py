@@ -190,3 +190,19 @@ def test_configs_carry_the_paper_parameters():
         get_config("default", stepz=5)
     with pytest.raises(ValueError, match="config 'huge'"):
         get_config("huge")
+
+
+@pytest.mark.slow
+def test_pi_tac_learns_a_position_code(tmp_path):
+    """On images whose bright spot encodes (x, z), a short training beats predicting the mean by 2x."""
+    rng = np.random.default_rng(5)
+    path = tmp_path / "align"
+    with DatasetWriter(path, align_spec(HW), {"cell": "test"}, kind="align") as w:
+        for g in range(200):
+            x, z = rng.uniform(-3e-3, 3e-3), rng.uniform(-8e-3, -2e-3)
+            w.append(dict(tactile_rgb=_image(rng, x / 3e-3, (z + 5e-3) / 3e-3), x_m=x, z_m=z, beta_rad=0.0,
+                          T_R_G=np.eye(4), wrench_G=np.zeros(6), grasp_width_m=0.01, grasp_id=g))
+    report = train_module.train("tac", path, tmp_path / "p.pt", get_config(
+        "default", steps=300, batch_size=16, input_hw=(32, 32), lr_decay_every_steps=10), "default", 0)
+    assert report["overall"]["x_mm"]["mean"] < 0.5 * 1.5  # mean |x - mean(x)| of U[-3, 3] mm is 1.5 mm
+    assert report["overall"]["z_mm"]["mean"] < 0.5 * 1.5

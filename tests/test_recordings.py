@@ -117,18 +117,29 @@ while True:
 """
 
 
+def _kill_child(path, when: str, rng) -> list:
+    """Start the writer child, SIGKILL it at ``when`` (start, store folder created, mid-run); its output lines."""
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, text=True)
+    lines = []
+    if when == "created":
+        while not path.exists() and proc.poll() is None:
+            time.sleep(0.001)
+    elif when == "mid-run":
+        lines.append(proc.stdout.readline())  # blocks until the child has committed a sample
+        time.sleep(rng.uniform(0.0, 0.3))
+    os.kill(proc.pid, signal.SIGKILL)
+    out, _ = proc.communicate()
+    return [int(v) for v in lines + out.split() if v.strip()]
+
+
 def test_sigkill_at_any_moment_then_resume_loses_at_most_one_and_duplicates_none(tmp_path):
     path = tmp_path / "d"
     rng = np.random.default_rng(0)
     reported = -1
-    for delay_s in [0.05, *rng.uniform(0.6, 1.6, size=5)]:
-        proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, text=True)
-        time.sleep(delay_s)
-        os.kill(proc.pid, signal.SIGKILL)
-        out, _ = proc.communicate()
-        lines = out.split()
+    for when in ["start", "created", "mid-run", "mid-run", "mid-run", "mid-run", "mid-run"]:
+        lines = _kill_child(path, when, rng)
         if lines:
-            reported = int(lines[-1])
+            reported = lines[-1]
         if not (path / "zarr.json").exists():
             assert reported == -1
             continue
