@@ -117,6 +117,7 @@ def test_refinement_signal_wrench_grows_away_from_the_seated_pose():
     T_true = seated_pose(cell)
     cell.arm.move_to(T_true, LIMIT)
     run(cell)
+    cell.clock.advance(1.0)  # let the freshly seated part settle in its grasp before taring
     cell.arm.tare()
 
     def objective(T):
@@ -194,3 +195,16 @@ def test_same_seed_same_run():
 
     a, b = trace(11), trace(11)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
+
+
+def test_lead_in_guides_an_offset_within_clearance_plus_chamfer():
+    cell = make_sim_cell(seed=8, initial_grasp=(0.0, -0.005, 0.0))
+    T_seat = seated_pose(cell)
+    T_off = frames.translation(0.0004, 0, 0) @ T_seat  # 0.25 mm clearance + 0.2 mm lead-in > 0.4 mm
+    cell.arm.move_to(frames.translation(0, 0, 0.0135) @ T_off, LIMIT)
+    assert run(cell).status is MotionStatus.DONE
+    cell.arm.move_to(frames.translation(0, 0, -0.001) @ T_off, WrenchLimit(30.0, 3.0), speed_scale=0.1)
+    run(cell)
+    print(f"\n[lead-in] 0.4 mm off: depth {cell.scoring.insertion_depth_m() * 1e3:.3f} mm, seated "
+          f"{cell.scoring.is_seated()}, peak {cell.scoring.peak_contact_force_n():.2f} N")
+    assert cell.scoring.insertion_depth_m() > 0.011

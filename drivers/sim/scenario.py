@@ -23,6 +23,9 @@ class Scenario:
     receptacle_yaw_rad: float = 0.0
     #: Clearance per side between shell and opening along x and y of the receptacle, m.
     clearance_per_side_m: tuple = (0.00025, 0.00031)
+    #: 45-degree lead-in chamfer on each edge of the opening, m (a real USB-A receptacle's flared mouth);
+    #: a lateral error up to clearance + lead-in slides in, a larger one lands on the flat face.
+    lead_in_m: float = 0.0002
     #: Initial grasp (x_m, z_m, beta_rad) in F_G relative to the reference grasp.
     initial_grasp: tuple = (0.0, -0.005, 0.0)
     #: Height of the gripper above its seated pose at the start of a run, m (along -z of F_R).
@@ -49,6 +52,8 @@ class Scenario:
             raise ValueError(
                 f"scenario.initial_grasp: {self.initial_grasp} lies outside what the fingers can hold "
                 "(|x| <= 6 mm, z in [-12, 2] mm, |beta| <= 20 deg)")
+        if not (0.0 <= self.lead_in_m <= 0.002):
+            raise ValueError(f"scenario.lead_in_m: expected 0 to 2 mm, got {self.lead_in_m}")
         if min(self.clearance_per_side_m) < 0:
             raise ValueError(f"scenario.clearance_per_side_m: must be >= 0, got {self.clearance_per_side_m}")
 

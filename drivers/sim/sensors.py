@@ -76,12 +76,13 @@ class SimCamera:
             cv2.imwrite(path, cv2.GaussianBlur(img, (5, 5), 1.0))
             tex = pb.loadTexture(path, physicsClientId=w.client)
             os.unlink(path)
-        for i in range(w.board_visual_count):
-            is_rim = i < 4
-            kwargs = dict(rgbaColor=[*(rim if is_rim else board), 1.0])
-            if tex is not None and not is_rim and i < w.board_visual_count - 1:
-                kwargs["textureUniqueId"] = tex
-            pb.changeVisualShape(w.board, -1, shapeIndex=i, physicsClientId=w.client, **kwargs)
+        for body, colour, textured in ((w.receptacle, rim, False), (w.plate, board, True)):
+            n = pb.getVisualShapeData(body, physicsClientId=w.client)
+            for i in range(len(n)):
+                kwargs = dict(rgbaColor=[*colour, 1.0])
+                if tex is not None and textured and i < len(n) - 1:  # the last plate box is the hole's floor
+                    kwargs["textureUniqueId"] = tex
+                pb.changeVisualShape(body, -1, shapeIndex=i, physicsClientId=w.client, **kwargs)
 
     def T_R_C(self) -> np.ndarray:
         return self.world.T_R_G() @ self._T_G_C_true

@@ -58,12 +58,6 @@ class SimWorld:
         self._build_robot(keep_arm_visuals=gui)
 
     # --- construction ------------------------------------------------------------------------
-    def _box(self, half, pos, rgba=None, collide=True):
-        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=self.client) if collide else -1
-        vis = (pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=self.client)
-               if rgba is not None else -1)
-        return col, vis, pos
-
     def _build_board(self) -> None:
         sc, pt = self.scenario, self.part
         ox = pt.shell_size_m[0] + 2 * sc.clearance_per_side_m[0]
@@ -72,41 +66,65 @@ class SimWorld:
         d = pt.receptacle_depth_m
         L = BOARD_SIZE_M
         r = RIM_WIDTH_M
+        c = sc.lead_in_m
         # Boxes in a frame at the face centre with z up: walls from z=-d to 0, a bottom below the hole.
-        parts = []
+        parts = []  # (half extents, centre, quaternion, rgba)
 
-        def add(xmin, xmax, ymin, ymax, zmin, zmax, rgba):
+        def add(xmin, xmax, ymin, ymax, zmin, zmax, rgba, q=(0, 0, 0, 1)):
             half = ((xmax - xmin) / 2, (ymax - ymin) / 2, (zmax - zmin) / 2)
-            parts.append((half, ((xmax + xmin) / 2, (ymax + ymin) / 2, (zmax + zmin) / 2), rgba))
+            parts.append((half, ((xmax + xmin) / 2, (ymax + ymin) / 2, (zmax + zmin) / 2), q, rgba))
 
-        # Metal rim (the receptacle body) right around the opening, then the plate around it.
-        add(ox / 2, ox / 2 + r, -oy / 2 - r, oy / 2 + r, -d, 0, RIM_RGBA)
-        add(-ox / 2 - r, -ox / 2, -oy / 2 - r, oy / 2 + r, -d, 0, RIM_RGBA)
-        add(-ox / 2, ox / 2, oy / 2, oy / 2 + r, -d, 0, RIM_RGBA)
-        add(-ox / 2, ox / 2, -oy / 2 - r, -oy / 2, -d, 0, RIM_RGBA)
+        # Metal rim (the receptacle body) right around the opening: below the lead-in the walls meet
+        # the opening, above it they are set back by c and a 45-degree chamfer box bridges the step.
+        add(ox / 2, ox / 2 + r, -oy / 2 - r, oy / 2 + r, -d, -c, RIM_RGBA)
+        add(-ox / 2 - r, -ox / 2, -oy / 2 - r, oy / 2 + r, -d, -c, RIM_RGBA)
+        add(-ox / 2, ox / 2, oy / 2, oy / 2 + r, -d, -c, RIM_RGBA)
+        add(-ox / 2, ox / 2, -oy / 2 - r, -oy / 2, -d, -c, RIM_RGBA)
+        if c > 0:
+            add(ox / 2 + c, ox / 2 + r, -oy / 2 - r, oy / 2 + r, -c, 0, RIM_RGBA)
+            add(-ox / 2 - r, -ox / 2 - c, -oy / 2 - r, oy / 2 + r, -c, 0, RIM_RGBA)
+            add(-ox / 2 - c, ox / 2 + c, oy / 2 + c, oy / 2 + r, -c, 0, RIM_RGBA)
+            add(-ox / 2 - c, ox / 2 + c, -oy / 2 - r, -oy / 2 - c, -c, 0, RIM_RGBA)
+            h = c / math.sqrt(2)  # a square prism whose one face is the chamfer of each opening edge
+            for sx in (1, -1):
+                q = frames.to_pos_quat(frames.rot_y(sx * math.pi / 4))[1]
+                add(sx * (ox / 2 + c) - h, sx * (ox / 2 + c) + h, -oy / 2 - c, oy / 2 + c, -c - h, -c + h, RIM_RGBA, q)
+            for sy in (1, -1):
+                q = frames.to_pos_quat(frames.rot_x(-sy * math.pi / 4))[1]
+                add(-ox / 2 - c, ox / 2 + c, sy * (oy / 2 + c) - h, sy * (oy / 2 + c) + h, -c - h, -c + h, RIM_RGBA, q)
+        self.rim_visual_count = len(parts)
         a, b = ox / 2 + r, oy / 2 + r
         add(a, L / 2, -L / 2, L / 2, -d, 0, BOARD_RGBA)
         add(-L / 2, -a, -L / 2, L / 2, -d, 0, BOARD_RGBA)
         add(-a, a, b, L / 2, -d, 0, BOARD_RGBA)
         add(-a, a, -L / 2, -b, -d, 0, BOARD_RGBA)
         add(-L / 2, L / 2, -L / 2, L / 2, -d - BOARD_BOTTOM_M, -d, HOLE_RGBA)
+        T_R_face_up = frames.translation(*sc.receptacle_position_m) @ frames.rot_z(sc.receptacle_yaw_rad)
+        # pybullet takes at most 16 shapes per compound: the receptacle and the plate are two bodies.
+        n_rim = self.rim_visual_count
+        self.receptacle = self._static_compound(parts[:n_rim], T_R_face_up)
+        self.plate = self._static_compound(parts[n_rim:], T_R_face_up)
+        #: The static environment the part and the gripper can touch (what the F/T sensor feels).
+        self.environment = (self.receptacle, self.plate)
+
+    def _static_compound(self, parts, T_R_body: np.ndarray) -> int:
         halves = [p[0] for p in parts]
         poss = [p[1] for p in parts]
+        quats = [tuple(float(v) for v in p[2]) for p in parts]
         col = pb.createCollisionShapeArray([pb.GEOM_BOX] * len(parts), halfExtents=halves,
-                                           collisionFramePositions=poss, physicsClientId=self.client)
+                                           collisionFramePositions=poss, collisionFrameOrientations=quats,
+                                           physicsClientId=self.client)
         vis = pb.createVisualShapeArray([pb.GEOM_BOX] * len(parts), halfExtents=halves,
-                                        visualFramePositions=poss, rgbaColors=[p[2] for p in parts],
-                                        physicsClientId=self.client)
-        T_R_face_up = frames.translation(*sc.receptacle_position_m) @ frames.rot_z(sc.receptacle_yaw_rad)
-        p, q = frames.to_pos_quat(T_R_face_up)
-        self.board = pb.createMultiBody(0.0, col, vis, basePosition=p, baseOrientation=q,
-                                        physicsClientId=self.client)
-        self.board_visual_count = len(parts)
-        pb.changeDynamics(self.board, -1, lateralFriction=BOARD_LATERAL_FRICTION, physicsClientId=self.client)
+                                        visualFramePositions=poss, visualFrameOrientations=quats,
+                                        rgbaColors=[p[3] for p in parts], physicsClientId=self.client)
+        p, q = frames.to_pos_quat(T_R_body)
+        body = pb.createMultiBody(0.0, col, vis, basePosition=p, baseOrientation=q, physicsClientId=self.client)
+        pb.changeDynamics(body, -1, lateralFriction=BOARD_LATERAL_FRICTION, physicsClientId=self.client)
         # The plate, the receptacle's spring contacts and the grasp are not rigid: a contact stiffness
         # keeps an impact at insertion speed from being a one-cycle force step.
-        pb.changeDynamics(self.board, -1, contactStiffness=BOARD_CONTACT_STIFFNESS_N_PER_M,
+        pb.changeDynamics(body, -1, contactStiffness=BOARD_CONTACT_STIFFNESS_N_PER_M,
                           contactDamping=BOARD_CONTACT_DAMPING, physicsClientId=self.client)
+        return body
 
     def _build_part(self) -> None:
         pt = self.part

@@ -43,13 +43,14 @@ class ContactWrenchSensor:
         f_tot = np.zeros(3)
         t_tot = np.zeros(3)
         peak = 0.0
-        for body in (w.plug, w.robot):
-            for c in pb.getContactPoints(bodyA=body, bodyB=w.board, physicsClientId=w.client):
-                n = np.asarray(c[7])  # normal on B pointing to A
-                f = c[9] * n + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
-                f_tot += f
-                t_tot += np.cross(np.asarray(c[5]) - p_tcp, f)
-                peak = max(peak, c[9])
+        contacts = [c for body in (w.plug, w.robot) for env in w.environment
+                    for c in pb.getContactPoints(bodyA=body, bodyB=env, physicsClientId=w.client)]
+        for c in contacts:
+            n = np.asarray(c[7])  # normal on B pointing to A
+            f = c[9] * n + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
+            f_tot += f
+            t_tot += np.cross(np.asarray(c[5]) - p_tcp, f)
+            peak = max(peak, c[9])
         return f_tot, t_tot, peak
 
     def update(self) -> None:
