@@ -33,6 +33,7 @@ class Dataset:
         self.specs = {k: ArraySpec.from_json(v) for k, v in attrs["arrays"].items()}
         self._n = int(attrs[layout.COMMITTED])
         self._n_rejected = int(attrs[layout.REJECTED_COMMITTED])
+        self._arrays = {}
 
     def __len__(self) -> int:
         return self._n
@@ -49,7 +50,9 @@ class Dataset:
         spec = self.specs[key]
         if stop <= start:
             return np.empty((0, *spec.shape), dtype=spec.dtype)
-        return self._root[f"{layout.DATA_GROUP}/{key}"][start:stop]
+        if key not in self._arrays:
+            self._arrays[key] = self._root[f"{layout.DATA_GROUP}/{key}"]
+        return self._arrays[key][start:stop]
 
     def __getitem__(self, index: int) -> dict:
         """One sample as a dict of numpy arrays."""
