@@ -133,7 +133,7 @@ def test_sim_end_to_end_labels_match_the_true_grasp(tmp_path):
     from drivers.sim import make_sim_cell
 
     n, seed = 10, 11
-    cell = make_sim_cell(seed=0)
+    cell = make_sim_cell(seed=0, initial_grasp=ca.SIM_TEACH_GRASP)  # as the CLI sets up the sim
     try:
         cell.arm.teach()  # the simulated operator seats the held part
         sc = cell.info["scenario"]

@@ -76,6 +76,13 @@ from trees._sampling import check_range, draw_uniform
 DEFAULT_OUT = "recordings/align"
 #: The dataset kind in the store's attributes.
 KIND = "align"
+#: The simulated cell's grasp for this procedure (``--sim-initial-grasp``): the reference grasp, fingertips
+#: at the housing's bottom edge. The paper's offsets are relative to the taught grasp and run up the
+#: housing (z in [-8, -2] mm), so the operator must teach at the low grasp where that range starts. The
+#: sim's default scenario grasps at z = -5 mm; sampled from a target taught there, z reaches -13 mm from
+#: the reference, where the pads hold only the housing's top edge and levered the part 4 mm out of the
+#: receptacle in our runs.
+SIM_TEACH_GRASP = (0.0, 0.0, 0.0)
 #: Reason logged for a grasp that closed on nothing.
 REJECT_NOT_HELD = "part not held"
 
@@ -730,6 +737,10 @@ def main(argv=None) -> int:
                         help="how the part gets seated before the first sample (auto: teach seats it; "
                              "with a stored or state target, the sim's operator re-seats it, hardware: none)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--sim-initial-grasp", type=float, nargs=3, default=list(SIM_TEACH_GRASP),
+                        metavar=("X_M", "Z_M", "BETA_RAD"),
+                        help="sim only: the grasp the part is held at when taught, relative to the reference "
+                             f"grasp (default {SIM_TEACH_GRASP}: the low grasp where the paper's z range starts)")
     _add_param_args(parser)
     args = parser.parse_args(argv)
     try:
@@ -737,7 +748,7 @@ def main(argv=None) -> int:
     except (ValueError, TypeError) as e:
         parser.error(str(e))
 
-    cell = cli.make_cell(args)
+    cell = cli.make_cell(args, **({"initial_grasp": tuple(args.sim_initial_grasp)} if args.driver == "sim" else {}))
     try:
         store = ZarrStore(args.out, align_arrays(cell), resume=args.resume)
     except (FileExistsError, ValueError, KeyError) as e:
