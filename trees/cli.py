@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Callable, Optional
 
 from behaviours import params
@@ -26,6 +27,12 @@ def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return parser
 
 
+def _usage_error(message: str) -> None:
+    """Bad usage or input: say why and exit with status 2 (the trees' convention)."""
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def make_cell(args: argparse.Namespace, fake_factory: Optional[Callable[[], object]] = None, **sim_overrides):
     """The cell ``args.driver`` names; drivers are imported only here, so trees import without them."""
     if args.driver == "sim":
@@ -35,12 +42,17 @@ def make_cell(args: argparse.Namespace, fake_factory: Optional[Callable[[], obje
     if args.driver == "hardware":
         cell_file = getattr(args, "cell_file", None)
         if not cell_file:
-            raise SystemExit("--driver hardware needs --cell-file CELL.toml (example: drivers/cells/example.toml)")
+            _usage_error("--driver hardware needs --cell-file CELL.toml (example: drivers/cells/example.toml)")
+        from drivers.cell_file import CellFileError
+        from drivers.hardware import HardwareUnavailable, make_hardware_cell
+
         try:
-            from drivers.hardware import make_hardware_cell
-        except ImportError as e:
-            raise SystemExit(f"--driver hardware: the hardware drivers are not available ({e})")
-        return make_hardware_cell(cell_file)
+            return make_hardware_cell(cell_file)
+        except (CellFileError, HardwareUnavailable) as e:
+            _usage_error(f"--driver hardware: {e}")
+        except ConnectionError as e:  # a device did not answer: nothing moved
+            print(f"error: --driver hardware: {e}", file=sys.stderr)
+            raise SystemExit(1)
     if fake_factory is not None:
         return fake_factory()
     from drivers.fake import make_fake_cell
