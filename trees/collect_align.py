@@ -32,8 +32,9 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
 Where the target comes from (``--target-from``): ``teach`` asks the operator (``arm.teach()``; on the
 sim the simulated operator seats the held part and reports its pose with about 1 mm / 1 deg error);
 ``state`` reads the refined target T~_R_h from the cell state file that ``trees/refine_target.py``
-writes (``recordings.cell_state``; if that module is missing the run says so and fails: use
-``--target-from teach``). On ``--resume`` the target is the one stored in the dataset's metadata, so
+writes (``recordings.cell_state``, ``--state DIR``). On the sim the part must then be held at the grasp
+the state was taught with (``--sim-initial-grasp``), and the paper's ranges assume that grasp is the low
+reference grasp (see ``SIM_TEACH_GRASP``). On ``--resume`` the target is the one stored in the dataset's metadata, so
 every label of the store keeps one meaning; the part is (re)seated by ``--seat`` (``auto``: the sim's
 operator re-seats it, hardware assumes it is still seated).
 
@@ -533,27 +534,19 @@ class SampleLoop(py_trees.decorators.Decorator):
 
 
 # --- the tree ----------------------------------------------------------------------------------------
-def load_refined_target(cell) -> np.ndarray:
-    """The refined target T~_R_h from the cell state file (``recordings.cell_state``, refine_target.py)."""
-    try:
-        from recordings import cell_state  # type: ignore[attr-defined]
-    except ImportError:
-        raise BadInput("recordings.cell_state is not available here; use --target-from teach") from None
-    for fn_name in ("refined_target", "load_refined_target"):
-        fn = getattr(cell_state, fn_name, None)
-        if callable(fn):
-            return np.asarray(fn(cell), dtype=float)
-    load = getattr(cell_state, "load", None) or getattr(cell_state, "read", None)
-    if not callable(load):
-        raise BadInput("recordings.cell_state has no refined_target/load function; use --target-from teach")
-    state = load(cell)
-    for attr in ("refined_T_R_h", "T_R_h_refined", "refined"):
-        value = state.get(attr) if isinstance(state, dict) else getattr(state, attr, None)
-        if isinstance(value, dict):
-            value = value.get("T_R_h") or value.get("pose")
-        if value is not None:
-            return np.asarray(value, dtype=float)
-    raise BadInput("the cell state file holds no refined target T~_R_h; run trees/refine_target.py first")
+def load_refined_target(cell, state_dir=None) -> np.ndarray:
+    """The refined target T~_R_h from the cell state file (``recordings.cell_state``, refine_target.py).
+
+    ``state_dir``: the folder of the state file (default ``recordings/<cell name>/``). Raises
+    ``recordings.cell_state.CellStateError`` (a ValueError) naming the file when there is no refined target.
+    """
+    from recordings import cell_state as cs
+
+    path = cs.state_path(Path(state_dir) if state_dir else cs.default_state_dir(cell.name))
+    state = cs.load_state(path)
+    if state.refined is None:
+        raise cs.CellStateError(f"{path}: no refined target T~_R_h (run trees/refine_target.py first)")
+    return np.asarray(state.refined.T_R_h, dtype=float)
 
 
 def build_tree(cell, params: Optional[AlignParams] = None, *, store=None, seed: int = 0,
@@ -733,6 +726,8 @@ def main(argv=None) -> int:
     parser.add_argument("--resume", action="store_true", help="continue the interrupted collection in --out")
     parser.add_argument("--target-from", choices=("teach", "state"), default="teach",
                         help="target pose: ask the operator (teach) or the refined T~_R_h of the cell state file")
+    parser.add_argument("--state", metavar="DIR", default=None,
+                        help="folder of the cell state file for --target-from state (default recordings/<cell name>/)")
     parser.add_argument("--seat", choices=("auto", "none", "teach", "insert"), default="auto",
                         help="how the part gets seated before the first sample (auto: teach seats it; "
                              "with a stored or state target, the sim's operator re-seats it, hardware: none)")
@@ -755,8 +750,13 @@ def main(argv=None) -> int:
         cell.close()
         parser.error(str(e))
     target, source = None, "teach"
-    if args.target_from == "state":
-        target, source = (lambda: load_refined_target(cell)), "state"
+    if args.target_from == "state" and store.stored_target is None:
+        try:
+            T_state = load_refined_target(cell, args.state)
+        except ValueError as e:
+            cell.close()
+            parser.error(f"--target-from state: {e}")
+        target, source = (lambda: T_state), "state (refined T~_R_h)"
     seat = args.seat
     if seat == "auto":
         uses_teach = target is None and store.stored_target is None
