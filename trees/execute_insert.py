@@ -38,9 +38,10 @@ exit 2 when they are missing). ``--policy standin`` runs the tree with image-bli
 of the procedure, never a policy result. Exit status 0 inserted, 1 failed, 2 bad usage or input.
 
 Grasps (x, z, beta) are the paper's, in F_G relative to the grasp at which the target was taught (the
-labels of the alignment set are offsets from T~_R_h). On the sim the target is taught with the
-scenario's default grasp ``TEACH_GRASP``, so a trial grasp g is set up as the sim grasp
-grasp_offset(TEACH_GRASP) @ grasp_offset(g) (a pure shift in z for the default).
+labels of the alignment set are offsets from T~_R_h). The sim's calibration here teaches at the
+alignment collection's grasp (trees/collect_align.py SIM_TEACH_GRASP) and records it in the state; a
+state taught by trees/teach.py was taught at the scenario's default grasp. A trial grasp g is set up
+as the sim grasp grasp_offset(teach grasp) @ grasp_offset(g).
 """
 from __future__ import annotations
 
@@ -497,6 +498,8 @@ class TrialSetup:
     seed: int
     target_noise_m: float = 0.0
     policy: str = ""
+    #: sim only: the sim grasp (relative to the reference grasp) at which T~_R_h was taught
+    teach_grasp: Optional[tuple] = None
 
 
 def noisy_target(T_R_h: np.ndarray, noise_m: float, seed: int) -> tuple:
@@ -606,7 +609,7 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
                        f"{end.get('depth_mm', float('nan')):.2f} mm, lateral {end.get('lateral_error_mm', float('nan')):.3f} mm)")
     true_g = None
     if cell.scoring is not None:
-        true_g = grasp_in_h(cell.scoring.true_grasp())
+        true_g = grasp_in_h(cell.scoring.true_grasp(), setup.teach_grasp)
     record = {
         "grasp": _mm(setup.grasp_h),
         "predicted_grasp": _mm(pred) if pred is not None else None,
@@ -636,40 +639,94 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
         "target_noise_mm": setup.target_noise_m * 1e3,
         "target_offset_mm": [ndx * 1e3, ndy * 1e3],
         "policy": setup.policy,
+        "teach_grasp_sim": list(setup.teach_grasp) if setup.teach_grasp is not None else None,
         "driver": cell.name,
     }
     return record, probe.trace
 
 
 # --- cell state -------------------------------------------------------------------------------------------
+def sim_teach_grasp_default() -> tuple:
+    """The sim grasp at which this module teaches: the alignment collection's (trees/collect_align.py)."""
+    try:
+        from trees.collect_align import SIM_TEACH_GRASP
+
+        return tuple(float(v) for v in SIM_TEACH_GRASP)
+    except (ImportError, AttributeError):
+        return (0.0, 0.0, 0.0)
+
+
+def teach_grasp_of(state) -> tuple:
+    """The sim grasp the state's target was taught at: recorded by :func:`calibrate_sim`; a state taught by
+    trees/teach.py (no record) was taught at the scenario's default grasp."""
+    par = state.taught.obtained.parameters if state.taught is not None else {}
+    g = par.get("sim_initial_grasp") if isinstance(par, dict) else None
+    if g is not None and len(g) == 3:
+        return tuple(float(v) for v in g)
+    return teach_grasp()
+
+
+def calibrate_sim(path: Path, seed: int, print_fn=print):
+    """Teach (at ``sim_teach_grasp_default()``), refine and find z_min on one sim cell with the existing
+    trees (teach, refine_target, find_zmin); write the cell state to ``path``; return it."""
+    import argparse as _ap
+
+    from behaviours.runner import run
+    from drivers.sim import make_sim_cell
+    from recordings import cell_state as cs
+    from trees import find_zmin as fz, refine_target as rt, teach as tt
+
+    g = sim_teach_grasp_default()
+    bb = py_trees.blackboard.Blackboard
+    ns = _ap.Namespace(driver="sim", seed=seed)
+    cell = make_sim_cell(seed=seed, initial_grasp=g)
+    try:
+        st = cs.CellState(cell=cell.name)
+
+        def run_one(root, what):
+            t0 = time.perf_counter()
+            r = run(root, cell.clock, arm=cell.arm, max_ticks=500_000, print_fn=print_fn)
+            print_fn(f"[insert]   {what}: {r}; wall {time.perf_counter() - t0:.1f} s")
+            if not r.succeeded:
+                raise RuntimeError(f"calibration step {what} failed: {r}")
+
+        bb.clear()
+        tp = tt.TeachParams()
+        run_one(tt.build_tree(cell, tp), "teach (trees/teach.py tree)")
+        st.set_taught(bb.get(keys.TARGET_T_R_H),
+                      tt.obtained(tt.PROCEDURE, {"params": tp, "sim_initial_grasp": list(g),
+                                                 "by": PROCEDURE}, ns, cell.clock.now()))
+        rp = rt.RefineParams()
+        run_one(rt.build_tree(cell, rp), "refine (trees/refine_target.py tree)")
+        k = rt.RefineKeys.with_prefix()
+        T_ref = bb.get(k.result)
+        st.set_refined(T_ref, bb.get(k.aligned), bb.get(k.measurements), bb.get(k.best),
+                       tt.obtained(rt.PROCEDURE, rp, ns, cell.clock.now()))
+        zk = fz.ZminKeys.with_prefix()
+        bb.set(zk.start, T_ref)
+        zp = fz.ZminParams()
+        run_one(fz.build_tree(cell, zp, zk), "z_min (trees/find_zmin.py tree)")
+        st.set_z_min(float(bb.get(zk.z_min)), bb.get(zk.steps), tt.obtained(fz.PROCEDURE, zp, ns, cell.clock.now()))
+        cs.save_state(st, path)
+        return st
+    finally:
+        cell.close()
+        bb.clear()
+
+
 def ensure_sim_state(state_dir: Optional[str], print_fn=print, calibration_seed: int = 0):
-    """The sim's cell state (T~_R_h, z_min), computed with the calibration trees on first use and cached."""
+    """The sim's cell state (T~_R_h, z_min): loaded when complete, else computed once and cached."""
     from recordings import cell_state as cs
 
     d = Path(state_dir) if state_dir else cs.default_state_dir("sim")
     path = cs.state_path(d)
     st = cs.load_or_new(path, "sim")
-    common = ["--state", str(d), "--seed", str(calibration_seed)]
     if st.taught is None or st.refined is None or st.z_min is None:
-        print_fn(f"[insert] phase 0: no complete cell state in {path}: computing it once (teach, refine, z_min; "
-                 f"calibration seed {calibration_seed})")
-        from trees import find_zmin, refine_target, teach
-
-        steps = []
-        if st.taught is None:
-            steps.append(("teach", teach.main))
-        if st.taught is None or st.refined is None:
-            steps.append(("refine_target", refine_target.main))
-        steps.append(("find_zmin", find_zmin.main))
-        for name, fn in steps:
-            py_trees.blackboard.Blackboard.clear()
-            rc = fn(common)
-            if rc != 0:
-                raise RuntimeError(f"calibration step trees/{name}.py failed (exit {rc}); see its output above")
-        st = cs.load_state(path)
-    else:
-        print_fn(f"[insert] phase 0: cell state from {path} (refined {st.refined.obtained.utc}, "
-                 f"z_min {st.z_min.z_min_m * 1e3:.1f} mm)")
+        print_fn(f"[insert] phase 0: no complete cell state in {path}: computing it once (teach at the sim grasp "
+                 f"{sim_teach_grasp_default()}, refine, z_min; calibration seed {calibration_seed}); cached for later runs")
+        st = calibrate_sim(path, calibration_seed, print_fn)
+    print_fn(f"[insert] phase 0: cell state {path}: T~_R_h refined {st.refined.obtained.utc}, "
+             f"z_min {st.z_min.z_min_m * 1e3:.1f} mm, taught at sim grasp {teach_grasp_of(st)}")
     return st, path
 
 
@@ -784,13 +841,15 @@ def main(argv=None) -> int:
     print(f"[insert] policies: {policy_desc}")
     from recordings import cell_state as cs
 
+    teach_g = None
     try:
         if args.driver == "sim":
             st, path = ensure_sim_state(args.state)
-            T_R_h, z_min = st.refined.T_R_h, st.z_min.z_min_m
+            T_R_h, z_min, teach_g = st.refined.T_R_h, st.z_min.z_min_m, teach_grasp_of(st)
             try:
                 cell = cli.make_cell(argparse.Namespace(**{**vars(args), "seed": seed}),
-                                     initial_grasp=sim_grasp(grasp), start_height_m=p.start_height_factor * z_min)
+                                     initial_grasp=sim_grasp(grasp, teach_g),
+                                     start_height_m=p.start_height_factor * z_min)
             except ValueError as e:
                 print(f"execute_insert: cannot set up this grasp on the sim: {e}", file=sys.stderr)
                 return 2
@@ -814,7 +873,8 @@ def main(argv=None) -> int:
               f"start {p.start_height_factor:g} z_min above; eps {p.epsilon_m * 1e3:g} mm, d_z {p.d_z_m * 1e3:g} mm, "
               f"H {p.horizon}, stop at F_z > {p.seat_force_n:g} N")
         setup = TrialSetup(T_R_h=T_R_h, z_min_m=z_min, grasp_h=grasp, seed=seed,
-                           target_noise_m=args.target_noise_mm * 1e-3, policy=policy_desc)
+                           target_noise_m=args.target_noise_mm * 1e-3, policy=policy_desc,
+                           teach_grasp=teach_g)
         record, _ = run_trial(cell, setup, p, pi_tac, pi_vis, period_s=args.period, max_ticks=args.max_ticks,
                               show_tree_every=args.show_tree)
     finally:

@@ -1,0 +1,255 @@
+"""trees/execute_insert.py: the tree follows Algorithm 1 step for step (tick level, fake cell, scripted pi_vis),
+faults end in the safe state, the CLI's checkpoint path fails clearly, and (when shipped checkpoints exist)
+one full insertion on the sim succeeds."""
+import json
+import math
+
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from behaviours import keys, params as bp
+from behaviours.guard_check import CHECKED_ATTR, check_guards
+from behaviours.policies import ConstantTactilePolicy, gripper_in_h
+from behaviours.runner import run
+from drivers import frames
+from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+from drivers.protocol import Frame, MotionStatus, Wrench
+from trees import _policies
+from trees import execute_insert as ei
+
+T_R_H = frames.translation(z_m=-0.05) @ DEFAULT_START_POSE  # target 5 cm below the start, top-down
+Z_MIN = 0.003  # the alignment pose is 6 mm above T~_R_h T_p_G
+GRASP = (0.001, -0.004, 0.05)  # what the scripted pi_tac predicts
+
+
+class ScriptedVis:
+    """pi_vis returning a scripted sequence of actions (then the last one); records its inputs."""
+
+    def __init__(self, actions):
+        self.actions = [tuple(a) for a in actions]
+        self.inputs = []
+
+    def __call__(self, image, g):
+        self.inputs.append(tuple(g))
+        return self.actions[min(len(self.inputs) - 1, len(self.actions) - 1)]
+
+
+def setup_bb(T_R_h=T_R_H, z_min=Z_MIN):
+    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, T_R_h)
+    py_trees.blackboard.Blackboard.set(ei.KEY_Z_MIN, z_min)
+
+
+def contact_cell(plane_below_align_m, stiffness=6000.0, **arm):
+    """Fake cell whose contact plane lies ``plane_below_align_m`` below the alignment pose's height."""
+    align_z = float((frames.translation(z_m=2 * Z_MIN) @ T_R_H @ frames.grasp_offset(*GRASP))[2, 3])
+    return make_fake_cell(arm=dict(contact_height_m=align_z - plane_below_align_m,
+                                   contact_stiffness_n_per_m=stiffness, motion_ticks=2, **arm))
+
+
+def motions(cell):
+    return [c for c in cell.arm.calls if c[0] in ("move_to", "move_by")]
+
+
+def run_tree(cell, vis, params=None, tac=None):
+    setup_bb()
+    root = ei.build_tree(cell, params or ei.InsertParams(), tac or ConstantTactilePolicy(*GRASP), vis)
+    return root, run(root, cell.clock, arm=cell.arm, max_ticks=20_000)
+
+
+def test_tree_matches_algorithm_1_step_for_step():
+    p = ei.InsertParams()
+    # plane 4 mm below the alignment pose: descents 1, 2 free (3 mm), 3 -> 0.5 mm (3 N), 4 -> 2 mm (12 N),
+    # 5 -> 3.5 mm (21 N > 15 N): terminate after 5 descents.
+    cell = contact_cell(0.004)
+    eps = p.epsilon_m
+    vis = ScriptedVis([
+        (0.0010, -0.0005, 0.2),   # L5: norm 1.12 mm > eps -> move (dbeta ignored)
+        (0.0004, 0.0004, -0.1),   # L10: norm 0.57 mm > eps -> move
+        (eps, 0.0, 0.3),          # L10: norm == eps -> converged (the loop needs > eps)
+        (0.0001, 0.0, 0.0),       # L5 (2nd outer iteration): converged at once -> descend
+        (0.0, 0.0006, 0.0),       # L5 (3rd): move once more
+        (0.0, 0.0, 0.0),          # then converged for good
+    ])
+    root, result = run_tree(cell, vis)
+    assert result.status == Status.SUCCESS, result
+    bb = py_trees.blackboard.Blackboard
+    # line 2: median of 5 tactile frames, then pi_tac
+    assert len(cell.tactile.calls) == 5
+    assert bb.get(keys.PI_TAC_GRASP) == pytest.approx(GRASP)
+    m = motions(cell)
+    # line 3: T~_R_h T_p_G raised by 2 z_min straight up in F_R, under the 15 N limit
+    name, T, limit = m[0][0], m[0][1], m[0][2]
+    assert name == "move_to"
+    expected = frames.translation(z_m=2 * Z_MIN) @ T_R_H @ frames.grasp_offset(*GRASP)
+    np.testing.assert_allclose(T, expected, atol=1e-12)
+    assert limit == p.move_limit and limit.force_n == 15.0
+    # lines 7-11: the servo moves by (dx, dy) in F_R, no rotation, and the descents of d_z in F_G
+    kinds = []
+    for c in m[1:]:
+        _, off, frame, lim = c[0], c[1], c[2], c[3]
+        if frame == Frame.ROBOT:
+            np.testing.assert_allclose(off[:3, :3], np.eye(3))
+            assert off[2, 3] == 0.0 and lim == p.move_limit
+            kinds.append(("servo", round(off[0, 3] * 1e4), round(off[1, 3] * 1e4)))
+        else:
+            np.testing.assert_allclose(off, frames.translation(z_m=p.d_z_m))
+            assert lim == p.descent_limit and lim.force_n > p.seat_force_n
+            kinds.append(("descend",))
+    assert kinds == [("servo", 10, -5), ("servo", 4, 4), ("descend",), ("descend",), ("servo", 0, 6),
+                     ("descend",), ("descend",), ("descend",)]
+    # line 9: one attempt per servo move; pi_vis queried at the top of each outer iteration and after each move
+    assert bb.get(keys.ATTEMPTS) == 3
+    assert len(vis.inputs) == 3 + 5  # 3 after the moves, 5 outer iterations
+    # pi_vis's input is the gripper's (beta, x, y) in F_h at the aligned pose
+    assert vis.inputs[0] == pytest.approx(gripper_in_h(T_R_H, expected))
+    # line 13: terminated on F_z > 15 N after the 5th descent (the 4th read 12 N and went on)
+    assert bb.get(ei.KEY_OUTCOME) == "seating_force"
+    assert bb.get(keys.WRENCH).force_n[2] > 15.0
+    assert bb.get(ei.KEY_DESCENTS) == 5
+    assert cell.arm.motion_state().status != MotionStatus.RUNNING
+
+
+def test_horizon_H_ends_the_servo_and_the_procedure():
+    p = ei.InsertParams(horizon=4)
+    cell = contact_cell(0.5)  # the plane is far: F_z never rises
+    vis = ScriptedVis([(0.001, 0.0, 0.0)])  # never converges
+    root, result = run_tree(cell, vis, p)
+    bb = py_trees.blackboard.Blackboard
+    m = motions(cell)
+    servo = [c for c in m if c[0] == "move_by" and c[2] == Frame.ROBOT]
+    descents = [c for c in m if c[0] == "move_by" and c[2] == Frame.GRIPPER and c[1][2, 3] > 0]
+    assert len(servo) == 4 and bb.get(keys.ATTEMPTS) == 4  # exactly H servo moves
+    assert len(descents) == 1  # attempts >= H: the inner loop ends, one descent, then terminate
+    assert bb.get(ei.KEY_OUTCOME) == "horizon"
+    assert result.status == Status.FAILURE  # the procedure reports it, and the arm retreated
+    assert "L14 SeatingForceReached" in result.failed_node and "horizon" in result.message
+    back_off = m[-1]
+    assert back_off[0] == "move_by" and back_off[2] == Frame.GRIPPER and back_off[1][2, 3] < 0
+    assert back_off[5] == bp.RETREAT_STIFFNESS
+
+
+def test_epsilon_is_a_strict_bound_and_overridable():
+    cell = contact_cell(0.002, stiffness=20000.0)  # 2nd descent: 1 mm -> 20 N: terminate
+    vis = ScriptedVis([(0.0009, 0.0, 0.0), (0.0, 0.0, 0.0)])
+    root, result = run_tree(cell, vis, ei.InsertParams(epsilon_m=0.001))  # 0.9 mm <= 1 mm: no move
+    assert result.succeeded, result
+    assert not [c for c in motions(cell) if c[0] == "move_by" and c[2] == Frame.ROBOT]
+    assert py_trees.blackboard.Blackboard.get(keys.ATTEMPTS) == 0
+
+
+def test_guard_check_passes_and_limits_are_the_named_parameters():
+    cell = make_fake_cell()
+    root = ei.build_tree(cell)
+    assert getattr(root, CHECKED_ATTR) == bp.MAX_GUARD_LIMIT
+    check_guards(root, bp.MAX_GUARD_LIMIT)
+    p = ei.InsertParams()
+    leaves = {n.name: n for n in root.iterate() if getattr(n, "is_motion", False)}
+    assert leaves["L3 MoveToAlignment"].limit == p.move_limit
+    assert leaves["L8 MoveBy(dx,dy)"].limit == p.move_limit
+    assert leaves["L11 Descend(d_z)"].limit == p.descent_limit
+    with pytest.raises(ValueError, match="descent_limit"):
+        ei.InsertParams(descent_limit=bp.MAX_GUARD_LIMIT.__class__(force_n=15.0))
+
+
+def test_wrench_spike_mid_servo_ends_in_the_safe_state_with_the_arm_stopped():
+    cell = contact_cell(0.5)
+    arm = cell.arm
+
+    def spike(a):
+        # 20 N while the 2nd servo move (the 3rd motion: alignment, servo 1, servo 2) is in flight
+        if a.motions_started == 3 and a._motion is not None and a._motion[4] >= 1:
+            return Wrench([0.0, 0.0, 20.0], np.zeros(3))
+        return Wrench.zero()
+
+    arm.wrench_fn = spike
+    vis = ScriptedVis([(0.001, 0.0, 0.0)])
+    root, result = run_tree(cell, vis)
+    assert result.status == Status.FAILURE
+    assert "L8" in result.failed_node, result
+    names = arm.call_names()
+    i_spike = [i for i, c in enumerate(arm.calls) if c[0] == "move_by"][1]  # the 2nd servo move
+    assert "stop" in names[i_spike:]  # the arm was stopped after the spike ...
+    back_off = motions(cell)[-1]
+    assert back_off[2] == Frame.GRIPPER and back_off[1][2, 3] < 0  # ... and backed off along -z of F_G
+    assert arm.motion_state().status != MotionStatus.RUNNING  # and holds, stopped
+    assert py_trees.blackboard.Blackboard.get(keys.ATTEMPTS) == 1
+
+
+def test_bad_policy_output_is_a_fault_not_an_exception():
+    cell = contact_cell(0.5)
+    vis = ScriptedVis([(float("nan"), 0.0, 0.0)])
+    root, result = run_tree(cell, vis)
+    assert result.status == Status.FAILURE and "L5 QueryPiVis" in result.failed_node
+    assert not [c for c in motions(cell) if c[0] == "move_by" and c[2] == Frame.ROBOT]
+
+
+def test_loops_yield_every_iteration():
+    """While and DoUntil end an iteration per tick at most, so a loop never starves the runner."""
+    class Count(py_trees.behaviour.Behaviour):
+        def __init__(self):
+            super().__init__("count")
+            self.n = 0
+
+        def update(self):
+            self.n += 1
+            return Status.SUCCESS
+
+    c = Count()
+    loop = ei.While("w", condition=py_trees.behaviours.Success("yes"), body=c, max_iterations=3)
+    statuses = []
+    for _ in range(4):
+        loop.tick_once()
+        statuses.append(loop.status)
+    assert statuses == [Status.RUNNING] * 3 + [Status.FAILURE]  # one body per tick; then the safety net
+    assert c.n == 3
+    d = ei.DoUntil("d", body=Count(), until=py_trees.behaviours.Failure("never"), max_iterations=2)
+    d.tick_once()
+    assert d.status == Status.RUNNING and d.body.n == 1
+    d.tick_once()
+    assert d.status == Status.FAILURE and d.body.n == 2
+
+
+def test_cli_without_checkpoints_exits_2_with_a_clear_message(tmp_path, capsys):
+    rc = ei.main(["--driver", "fake", "--seed", "1", "--checkpoints", str(tmp_path / "none")])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "no checkpoint folder" in err and "models/train.py" in err
+
+
+def test_cli_bad_grasp_is_usage_error():
+    with pytest.raises(SystemExit) as e:
+        ei.main(["--driver", "fake", "--grasp", "1,2"])
+    assert e.value.code == 2
+
+
+def test_cli_dry_run_on_the_fake_cell_writes_the_record(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    rc = ei.main(["--driver", "fake", "--policy", "standin", "--seed", "5", "--grasp", "0,0,0", "--out", str(out)])
+    assert rc == 0
+    rec = json.loads(out.read_text())
+    for k in ("grasp", "predicted_grasp", "success", "paper_criterion", "depth_mm", "lateral_error_mm", "iterations",
+              "peak_force_n", "wall_s", "robot_s", "failure_reason", "params"):
+        assert k in rec
+    assert rec["success"] is True and rec["outcome"] == "seating_force" and "standin" in rec["policy"]
+    text = capsys.readouterr().out
+    assert "L6 WhileTrue" in text and "seed 5" in text and "outcome: INSERTED" in text
+
+
+def test_sim_grasp_conversion_round_trips():
+    g = (0.002, -0.005, 0.1)
+    t = (0.0, -0.005, 0.0)
+    assert ei.grasp_in_h(ei.sim_grasp(g, t), t) == pytest.approx(g)
+    assert ei.sim_grasp(g, t) == pytest.approx((0.002, -0.010, 0.1))
+
+
+@pytest.mark.skipif(not _policies.has_checkpoints(),
+                    reason="no shipped checkpoints in models/checkpoints/ (pi_tac.pt, pi_vis.pt): they come from "
+                           "the training issue; this test runs one full sim insertion with them once they exist")
+def test_full_insertion_on_the_sim_with_shipped_checkpoints(tmp_path):
+    out = tmp_path / "r.json"
+    rc = ei.main(["--seed", "0", "--grasp", "1.5,-4,0.1", "--out", str(out)])
+    rec = json.loads(out.read_text())
+    assert rc == 0 and rec["success"], rec["failure_reason"]
+    assert rec["peak_force_before_final_descent_n"] <= 15.0
