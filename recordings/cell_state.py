@@ -101,10 +101,12 @@ class GridPoint:
     force_n: list  # settled force in F_G, 3 values
     torque_nm: list  # settled torque in F_G, 3 values
     settled: bool = True  # False: the wrench had not settled at the timeout (window mean recorded)
+    stage: str = "paper grid"  # which grid of the procedure measured it ("paper grid" | "fine grid")
 
     def to_json(self) -> dict:
         return {"dx_m": self.dx_m, "dy_m": self.dy_m, "dgamma_rad": self.dgamma_rad, "value": self.value,
-                "force_n": list(self.force_n), "torque_nm": list(self.torque_nm), "settled": self.settled}
+                "force_n": list(self.force_n), "torque_nm": list(self.torque_nm), "settled": self.settled,
+                "stage": self.stage}
 
 
 @dataclass
@@ -377,5 +379,8 @@ def _grid_point(g: Any, full: str) -> GridPoint:
     settled = g.get("settled", True)
     if not isinstance(settled, bool):
         raise CellStateError(f"field '{full}.settled': expected true or false, got {settled!r}")
+    stage = g.get("stage", "paper grid")
+    if not isinstance(stage, str):
+        raise CellStateError(f"field '{full}.stage': expected a string, got {stage!r}")
     return GridPoint(vals["dx_m"], vals["dy_m"], vals["dgamma_rad"], vals["value"], vec["force_n"], vec["torque_nm"],
-                     settled)
+                     settled, stage)

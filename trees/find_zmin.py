@@ -156,7 +156,7 @@ class AddHeight(Leaf):
         self.writes(k.height)
 
     def step(self) -> Status:
-        h = float(self.read(self.k.height)) + self.delta_z_m
+        h = (round(float(self.read(self.k.height)) / self.delta_z_m) + 1) * self.delta_z_m  # n steps, no drift
         self.write(self.k.height, h)
         self.feedback_message = f"height {h * 1e3:.2f} mm"
         return Status.SUCCESS

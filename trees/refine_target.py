@@ -12,14 +12,19 @@ Tree (every motion under a WrenchGuard; checked when built):
     RefineTarget (Selector: guarded())
       RefineTargetProcedure (Sequence)
         ZAxisAlign                      T_R_h -> T_R_h aligned (z straight down, same yaw, same TCP)
-        LayOutGrid                      the 5 x 5 x 4 offsets T_delta = Trans(x, y, 0) Rot_z(gamma), in F_h
-        ForEachGridPose (Repeat x 100)
-          GridPose (Sequence)
-            NextGridPose                goal = T_R_h_aligned @ T_delta[i]
-            GridMoveGuard -> MoveToGridPose
-            WaitWrenchSettled
-            RecordObjective             |f| + |tau| of the settled wrench
-        PickArgmin                      T~_R_h = the grid pose of least |f| + |tau|
+        PaperGrid (Sequence)
+          LayOutGrid                    the 5 x 5 x 4 offsets T_delta = Trans(x, y, 0) Rot_z(gamma), in F_h
+          ForEachGridPose (Repeat x 100)
+            GridPose (Sequence)
+              NextGridPose              goal = T_R_h_aligned @ T_delta[i]
+              GridMoveGuard -> MoveToGridPose
+              WaitWrenchSettled         (at the timeout the window mean is taken, marked unsettled)
+              RecordObjective           |f| + |tau| of the settled wrench
+          PickArgmin                    T~_R_h = the grid pose of least |f| + |tau|
+        FineGrid (Sequence)             project, on by default (RefineParams.fine_pass): the same
+                                        LayOutGrid / ForEachGridPose / PickArgmin over 3 x 3 x 3 poses
+                                        around the paper grid's argmin at half its spacing; the
+                                        argmin is taken over both grids
         FinalMoveGuard -> MoveToRefinedPose
         WaitWrenchSettled
       OnFailure: NoteFailure, SafeRetreat, ProcedureFailed
@@ -70,7 +75,7 @@ KEY_PREFIX = "/vt/refine"
 #: load (sim, measured; a real arm's estimate is noisier), so the library's free-air tolerance (0.3 N) is
 #: too tight; the window mean over 0.3 s is what is recorded. After the timeout the window mean is taken
 #: anyway and the point is marked unsettled (such points carry large forces, never the argmin).
-REFINE_SETTLE = bp.SettleParams(window_s=0.3, force_tol_n=1.5, torque_tol_nm=0.05, timeout_s=3.0)
+REFINE_SETTLE = bp.SettleParams(window_s=0.3, force_tol_n=1.5, torque_tol_nm=0.05, timeout_s=1.0)
 
 
 @dataclass(frozen=True)
@@ -89,6 +94,16 @@ class RefineParams:
     gamma_half_range_rad: float = GRID_GAMMA_HALF_RANGE_RAD
     #: paper (assumption 1, top-down pose): align the z axis of T_R_h with -z of F_R before the grid.
     z_align: bool = True
+    #: project (not in the paper): after the paper's grid, a finer grid around its argmin. The paper's
+    #: spacing (0.5 mm, 2/3 deg) leaves up to 0.25 mm per axis and 1/3 deg to the true seated pose; the
+    #: fine grid halves the x/y spacing (3 values in +-0.25 mm) and the gamma spacing (3 values in
+    #: +-1/3 deg). False: the paper's grid alone.
+    fine_pass: bool = True
+    fine_n_x: int = 3
+    fine_n_y: int = 3
+    fine_n_gamma: int = 3
+    fine_xy_half_range_m: float = GRID_XY_HALF_RANGE_M / 4
+    fine_gamma_half_range_rad: float = GRID_GAMMA_HALF_RANGE_RAD / 3
     #: project: guard (and reflex) of every grid move; the part is seated, up to ~2 mm and 2 deg off.
     move_limit: WrenchLimit = WrenchLimit(force_n=25.0, torque_nm=2.5)
     #: project: speed scale of the grid moves (sub-mm moves; the jerk limits dominate).
@@ -98,18 +113,20 @@ class RefineParams:
     safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
 
     def __post_init__(self):
-        for k in ("n_x", "n_y", "n_gamma"):
+        for k in ("n_x", "n_y", "n_gamma", "fine_n_x", "fine_n_y", "fine_n_gamma"):
             v = getattr(self, k)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"RefineParams.{k}: expected an integer >= 1, got {v!r}")
-        for k in ("xy_half_range_m", "gamma_half_range_rad"):
+        for k in ("xy_half_range_m", "gamma_half_range_rad", "fine_xy_half_range_m", "fine_gamma_half_range_rad"):
             v = getattr(self, k)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"RefineParams.{k}: expected a finite number >= 0, got {v!r}")
 
     @property
     def n_grid(self) -> int:
-        return self.n_x * self.n_y * self.n_gamma
+        """Grid poses measured: the paper's grid, plus the fine grid when on."""
+        n = self.n_x * self.n_y * self.n_gamma
+        return n + (self.fine_n_x * self.fine_n_y * self.fine_n_gamma if self.fine_pass else 0)
 
 
 def _values(n: int, half: float) -> np.ndarray:
@@ -117,12 +134,19 @@ def _values(n: int, half: float) -> np.ndarray:
 
 
 def grid_offsets(p: RefineParams) -> list[tuple[float, float, float]]:
-    """The (dx_m, dy_m, dgamma_rad) of Eq. (1)'s grid in F_h, in the order visited.
+    """The (dx_m, dy_m, dgamma_rad) of Eq. (1)'s grid in F_h, in the order visited."""
+    return _serpentine(_values(p.n_x, p.xy_half_range_m), _values(p.n_y, p.xy_half_range_m),
+                       _values(p.n_gamma, p.gamma_half_range_rad))
 
-    gamma outermost, then x, then y in a serpentine so that consecutive poses are one step apart.
-    """
-    xs, ys, gs = (_values(p.n_x, p.xy_half_range_m), _values(p.n_y, p.xy_half_range_m),
-                  _values(p.n_gamma, p.gamma_half_range_rad))
+
+def fine_grid_offsets(p: RefineParams) -> list[tuple[float, float, float]]:
+    """The fine grid's offsets in F_h of the paper grid's argmin (project, see RefineParams.fine_pass)."""
+    return _serpentine(_values(p.fine_n_x, p.fine_xy_half_range_m), _values(p.fine_n_y, p.fine_xy_half_range_m),
+                       _values(p.fine_n_gamma, p.fine_gamma_half_range_rad))
+
+
+def _serpentine(xs, ys, gs) -> list[tuple[float, float, float]]:
+    """gamma outermost, then x, then y in a serpentine so that consecutive poses are one step apart."""
     out, k = [], 0
     for g in gs:
         for x in xs:
@@ -207,91 +231,96 @@ class SettleOrTimeout(WaitWrenchSettled):
 
 
 class LayOutGrid(Leaf):
-    """Write the grid offsets (dx, dy, dgamma) in F_h, reset the index and the measurements."""
+    """Start a grid stage: its offsets (dx, dy, dgamma) in F_h, its centre pose (copied from
+    ``center_from``), index 0; the first stage also empties the measurements."""
 
-    def __init__(self, name: str, offsets: list, *, grid_key: str, index_key: str, measurements_key: str):
+    def __init__(self, name: str, offsets: list, stage: str, *, center_from: str, k: "RefineKeys",
+                 reset_measurements: bool):
         super().__init__(name)
-        self.offsets = list(offsets)
-        self.grid_key, self.index_key, self.measurements_key = grid_key, index_key, measurements_key
-        self.writes(grid_key, index_key, measurements_key)
+        self.offsets, self.stage, self.center_from, self.k = list(offsets), stage, center_from, k
+        self.reset_measurements = reset_measurements
+        self.reads(center_from)
+        self.writes(k.center, k.grid, k.index, k.stage, *([k.measurements] if reset_measurements else []))
 
     def step(self) -> Status:
-        self.write(self.grid_key, list(self.offsets))
-        self.write(self.index_key, 0)
-        self.write(self.measurements_key, [])
-        self.feedback_message = f"{len(self.offsets)} grid poses"
+        self.write(self.k.center, self.read_pose(self.center_from).copy())
+        self.write(self.k.grid, list(self.offsets))
+        self.write(self.k.index, 0)
+        self.write(self.k.stage, self.stage)
+        if self.reset_measurements:
+            self.write(self.k.measurements, [])
+        self.feedback_message = f"{self.stage}: {len(self.offsets)} grid poses"
         return Status.SUCCESS
 
 
 class NextGridPose(Leaf):
-    """goal = T_R_h_aligned @ T_delta[i] for the current index i (F_R)."""
+    """goal = T_center @ T_delta[i] for the current index i (F_R)."""
 
-    def __init__(self, name: str, *, aligned_key: str, grid_key: str, index_key: str, goal_key: str):
+    def __init__(self, name: str, k: "RefineKeys"):
         super().__init__(name)
-        self.aligned_key, self.grid_key, self.index_key, self.goal_key = aligned_key, grid_key, index_key, goal_key
-        self.reads(aligned_key, grid_key, index_key)
-        self.writes(goal_key)
+        self.k = k
+        self.reads(k.center, k.grid, k.index)
+        self.writes(k.goal)
 
     def step(self) -> Status:
-        T = self.read_pose(self.aligned_key)
-        grid, i = self.read(self.grid_key), self.read(self.index_key)
+        T = self.read_pose(self.k.center)
+        grid, i = self.read(self.k.grid), self.read(self.k.index)
         if not (isinstance(i, int) and 0 <= i < len(grid)):
             raise BadInput(f"grid index {i!r} outside the grid of {len(grid)} poses")
         dx, dy, dg = grid[i]
-        self.write(self.goal_key, T @ offset_pose(dx, dy, dg))
+        self.write(self.k.goal, T @ offset_pose(dx, dy, dg))
         self.feedback_message = (f"grid pose {i + 1}/{len(grid)}: x {dx * 1e3:+.2f} mm, y {dy * 1e3:+.2f} mm, "
                                  f"gamma {math.degrees(dg):+.3f} deg")
         return Status.SUCCESS
 
 
 class RecordObjective(Leaf):
-    """Append the grid pose's offset and |f| + |tau| of the settled wrench; advance the index."""
+    """Append the grid pose (as an offset from T_R_h_aligned in F_h) and |f| + |tau| of the settled wrench;
+    advance the index."""
 
-    def __init__(self, name: str, *, wrench_key: str, settled_key: str, grid_key: str, index_key: str,
-                 measurements_key: str):
+    def __init__(self, name: str, k: "RefineKeys"):
         super().__init__(name)
-        self.wrench_key, self.grid_key, self.index_key, self.measurements_key = (wrench_key, grid_key,
-                                                                                  index_key, measurements_key)
-        self.settled_key = settled_key
-        self.reads(wrench_key, settled_key, grid_key)
-        self.writes(index_key, measurements_key)
+        self.k = k
+        self.reads(k.wrench, k.settled, k.aligned, k.goal, k.grid, k.stage)
+        self.writes(k.index, k.measurements)
 
     def step(self) -> Status:
-        w = check_wrench(self.read(self.wrench_key), f"blackboard key {self.wrench_key}")
-        grid, i = self.read(self.grid_key), self.read(self.index_key)
-        dx, dy, dg = grid[i]
+        k = self.k
+        w = check_wrench(self.read(k.wrench), f"blackboard key {k.wrench}")
+        e = frames.inv(self.read_pose(k.aligned)) @ self.read_pose(k.goal)
+        dx, dy, dg = float(e[0, 3]), float(e[1, 3]), math.atan2(e[1, 0], e[0, 0])
         value = w.force_norm_n + w.torque_norm_nm
-        m = list(self.read(self.measurements_key))
+        m = list(self.read(k.measurements))
         m.append({"dx_m": dx, "dy_m": dy, "dgamma_rad": dg, "value": float(value),
                   "force_n": [float(v) for v in w.force_n], "torque_nm": [float(v) for v in w.torque_nm],
-                  "settled": bool(self.read(self.settled_key))})
-        self.write(self.measurements_key, m)
-        self.write(self.index_key, i + 1)
-        self.feedback_message = f"|f|+|tau| = {value:.3f} at grid pose {i + 1}/{len(grid)}"
+                  "settled": bool(self.read(k.settled)), "stage": self.read(k.stage)})
+        self.write(k.measurements, m)
+        i, n = self.read(k.index), len(self.read(k.grid))
+        self.write(k.index, i + 1)
+        self.feedback_message = f"|f|+|tau| = {value:.3f} at grid pose {i + 1}/{n}"
         return Status.SUCCESS
 
 
 class PickArgmin(Leaf):
-    """T~_R_h = T_R_h_aligned @ T_delta of the least |f| + |tau| (Eq. 1); writes it and the best index."""
+    """T~_R_h = T_R_h_aligned @ T_delta of the least |f| + |tau| measured so far (Eq. 1)."""
 
-    def __init__(self, name: str, *, aligned_key: str, measurements_key: str, result_key: str, best_key: str):
+    def __init__(self, name: str, k: "RefineKeys"):
         super().__init__(name)
-        self.aligned_key, self.measurements_key, self.result_key, self.best_key = (aligned_key, measurements_key,
-                                                                                   result_key, best_key)
-        self.reads(aligned_key, measurements_key)
-        self.writes(result_key, best_key)
+        self.k = k
+        self.reads(k.aligned, k.measurements)
+        self.writes(k.result, k.best)
 
     def step(self) -> Status:
-        T = self.read_pose(self.aligned_key)
-        m = self.read(self.measurements_key)
+        T = self.read_pose(self.k.aligned)
+        m = self.read(self.k.measurements)
         if not m:
             raise BadInput("no grid measurement was recorded")
         best = int(np.argmin([e["value"] for e in m]))
         e = m[best]
-        self.write(self.result_key, check_pose(T @ offset_pose(e["dx_m"], e["dy_m"], e["dgamma_rad"]), "T~_R_h"))
-        self.write(self.best_key, best)
-        self.feedback_message = (f"argmin at x {e['dx_m'] * 1e3:+.2f} mm, y {e['dy_m'] * 1e3:+.2f} mm, gamma "
-                                 f"{math.degrees(e['dgamma_rad']):+.3f} deg: |f|+|tau| = {e['value']:.3f}")
+        self.write(self.k.result, check_pose(T @ offset_pose(e["dx_m"], e["dy_m"], e["dgamma_rad"]), "T~_R_h"))
+        self.write(self.k.best, best)
+        self.feedback_message = (f"argmin ({e['stage']}) at x {e['dx_m'] * 1e3:+.3f} mm, y {e['dy_m'] * 1e3:+.3f} mm, "
+                                 f"gamma {math.degrees(e['dgamma_rad']):+.3f} deg: |f|+|tau| = {e['value']:.3f}")
         return Status.SUCCESS
 
 
@@ -301,23 +330,44 @@ class RefineKeys:
     """The blackboard keys of one refinement subtree."""
 
     start: str  # the pose to refine (read)
-    aligned: str
-    grid: str
+    aligned: str  # T_R_h after the z-axis alignment: the origin of every grid offset
+    center: str  # centre of the grid stage being measured
+    grid: str  # offsets of that stage
+    stage: str  # its name ("paper grid" | "fine grid")
     index: str
-    measurements: str
+    measurements: str  # every grid pose measured, all stages (list of dicts)
     goal: str
     wrench: str
     settled: str
     result: str  # T~_R_h (written)
-    best: str
+    best: str  # index of the argmin in measurements
 
     @staticmethod
     def with_prefix(prefix: str = KEY_PREFIX, start: str = keys.TARGET_T_R_H,
                     result: Optional[str] = None) -> "RefineKeys":
-        return RefineKeys(start=start, aligned=f"{prefix}/T_R_h_aligned", grid=f"{prefix}/grid",
-                          index=f"{prefix}/index", measurements=f"{prefix}/measurements",
-                          goal=f"{prefix}/T_R_G_goal", wrench=f"{prefix}/wrench", settled=f"{prefix}/settled",
+        return RefineKeys(start=start, aligned=f"{prefix}/T_R_h_aligned", center=f"{prefix}/grid_center",
+                          grid=f"{prefix}/grid", stage=f"{prefix}/stage", index=f"{prefix}/index",
+                          measurements=f"{prefix}/measurements", goal=f"{prefix}/T_R_G_goal",
+                          wrench=f"{prefix}/wrench", settled=f"{prefix}/settled",
                           result=result or f"{prefix}/T_R_h_refined", best=f"{prefix}/best_index")
+
+
+def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, offsets: list, center_from: str,
+                first: bool) -> py_trees.behaviour.Behaviour:
+    """LayOutGrid, then for each grid pose: next pose, guarded move, settle, record; then the argmin."""
+    arm, clock = cell.arm, cell.clock
+    move = MoveTo("MoveToGridPose", arm, p.move_limit, target_key=k.goal, speed_scale=p.speed_scale)
+    grid_pose = py_trees.composites.Sequence("GridPose", memory=True, children=[
+        NextGridPose("NextGridPose", k),
+        WrenchGuard("GridMoveGuard", move, arm, p.move_limit),
+        SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
+        RecordObjective("RecordObjective", k),
+    ])
+    return py_trees.composites.Sequence(name, memory=True, children=[
+        LayOutGrid("LayOutGrid", offsets, stage, center_from=center_from, k=k, reset_measurements=first),
+        py_trees.decorators.Repeat("ForEachGridPose", child=grid_pose, num_success=len(offsets)),
+        PickArgmin("PickArgmin", k),
+    ])
 
 
 def refinement_subtree(cell, params: Optional[RefineParams] = None, *, rkeys: Optional[RefineKeys] = None,
@@ -325,31 +375,27 @@ def refinement_subtree(cell, params: Optional[RefineParams] = None, *, rkeys: Op
     """The refinement as a Sequence (not guarded(), not checked: the caller does both).
 
     Reads the pose to refine from ``rkeys.start`` (default /vt/target/T_R_h) at tick time; writes
-    T~_R_h to ``rkeys.result``, the grid measurements to ``rkeys.measurements``; ends at T~_R_h.
+    T~_R_h to ``rkeys.result``, every grid measurement to ``rkeys.measurements``; ends at T~_R_h.
+    With ``params.z_align`` False (e.g. a grasp whose seated pose is not top-down) the grid is laid
+    around the start pose as given.
     """
     p = params or RefineParams()
     k = rkeys or RefineKeys.with_prefix()
     arm, clock = cell.arm, cell.clock
-    move = MoveTo("MoveToGridPose", arm, p.move_limit, target_key=k.goal, speed_scale=p.speed_scale)
-    grid_pose = py_trees.composites.Sequence("GridPose", memory=True, children=[
-        NextGridPose("NextGridPose", aligned_key=k.aligned, grid_key=k.grid, index_key=k.index, goal_key=k.goal),
-        WrenchGuard("GridMoveGuard", move, arm, p.move_limit),
-        SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
-        RecordObjective("RecordObjective", wrench_key=k.wrench, settled_key=k.settled, grid_key=k.grid,
-                        index_key=k.index, measurements_key=k.measurements),
-    ])
-    offsets = grid_offsets(p)
-    final = MoveTo("MoveToRefinedPose", arm, p.move_limit, target_key=k.result, speed_scale=p.speed_scale)
-    return py_trees.composites.Sequence(name, memory=True, children=[
+    children = [
         ZAxisAlign("ZAxisAlign", in_key=k.start, out_key=k.aligned, enabled=p.z_align),
-        LayOutGrid("LayOutGrid", offsets, grid_key=k.grid, index_key=k.index, measurements_key=k.measurements),
-        py_trees.decorators.Repeat("ForEachGridPose", child=grid_pose, num_success=len(offsets)),
-        PickArgmin("PickArgmin", aligned_key=k.aligned, measurements_key=k.measurements, result_key=k.result,
-                   best_key=k.best),
+        _grid_stage(cell, p, k, "PaperGrid", "paper grid", grid_offsets(p), k.aligned, first=True),
+    ]
+    if p.fine_pass:
+        children.append(_grid_stage(cell, p, k, "FineGrid", "fine grid", fine_grid_offsets(p), k.result,
+                                    first=False))
+    final = MoveTo("MoveToRefinedPose", arm, p.move_limit, target_key=k.result, speed_scale=p.speed_scale)
+    children += [
         WrenchGuard("FinalMoveGuard", final, arm, p.move_limit),
         SettleOrTimeout("WaitWrenchSettledAtRefined", arm, clock, settle=p.settle, key=k.wrench,
                         flag_key=k.settled),
-    ])
+    ]
+    return py_trees.composites.Sequence(name, memory=True, children=children)
 
 
 def build_tree(cell, params: Optional[RefineParams] = None,
@@ -373,13 +419,15 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--gamma-half-range-rad", type=float, default=d.gamma_half_range_rad,
                    help=f"gamma spans [-r, r] rad (paper pi/180 = {d.gamma_half_range_rad:.6f})")
     g.add_argument("--no-z-align", action="store_true", help="skip the z-axis alignment (not the paper's)")
+    g.add_argument("--no-fine-pass", action="store_true",
+                   help="the paper's grid only, without the project's finer grid around its argmin")
     g.add_argument("--speed-scale", type=float, default=d.speed_scale, help="speed scale of the grid moves")
 
 
 def params_from_args(args: argparse.Namespace) -> RefineParams:
     return replace(RefineParams(), n_x=args.n_x, n_y=args.n_y, n_gamma=args.n_gamma,
                    xy_half_range_m=args.xy_half_range_m, gamma_half_range_rad=args.gamma_half_range_rad,
-                   z_align=not args.no_z_align, speed_scale=args.speed_scale)
+                   z_align=not args.no_z_align, fine_pass=not args.no_fine_pass, speed_scale=args.speed_scale)
 
 
 def reseat_on_fresh_sim(cell, args) -> None:
@@ -391,17 +439,24 @@ def reseat_on_fresh_sim(cell, args) -> None:
         cell.arm.teach()
 
 
-def report_grid(measurements: list, best: int, p: RefineParams) -> None:
-    """One line per gamma: the |f|+|tau| table over x (rows) and y (columns)."""
-    vals = np.array([m["value"] for m in measurements])
-    for g in sorted({m["dgamma_rad"] for m in measurements}):
-        sel = [m for m in measurements if m["dgamma_rad"] == g]
-        xs, ys = sorted({m["dx_m"] for m in sel}), sorted({m["dy_m"] for m in sel})
-        table = {(m["dx_m"], m["dy_m"]): m["value"] for m in sel}
-        rows = "; ".join(" ".join(f"{table[(x, y)]:5.2f}" for y in ys) for x in xs)
-        print(f"[refine]   gamma {math.degrees(g):+.3f} deg, rows x {xs[0] * 1e3:+.1f}..{xs[-1] * 1e3:+.1f} mm, "
-              f"cols y: {rows}")
-    print(f"[refine]   min {vals.min():.3f}, median {np.median(vals):.3f}, max {vals.max():.3f} over {len(vals)} poses")
+def report_grid(measurements: list, best: int) -> None:
+    """The paper grid as one |f|+|tau| table per gamma (rows x, columns y), then the fine grid's extremes."""
+    paper = [m for m in measurements if m.get("stage", "paper grid") == "paper grid"]
+    for g in sorted({round(m["dgamma_rad"], 9) for m in paper}):
+        sel = [m for m in paper if round(m["dgamma_rad"], 9) == g]
+        xs, ys = sorted({round(m["dx_m"], 9) for m in sel}), sorted({round(m["dy_m"], 9) for m in sel})
+        table = {(round(m["dx_m"], 9), round(m["dy_m"], 9)): m["value"] for m in sel}
+        rows = "; ".join(" ".join(f"{table.get((x, y), math.nan):5.2f}" for y in ys) for x in xs)
+        print(f"[refine]   paper grid, gamma {math.degrees(g):+.3f} deg, rows x {xs[0] * 1e3:+.1f}..{xs[-1] * 1e3:+.1f}"
+              f" mm, columns y: {rows}")
+    for stage in sorted({m.get("stage", "paper grid") for m in measurements}):
+        vals = np.array([m["value"] for m in measurements if m.get("stage", "paper grid") == stage])
+        unsettled = sum(1 for m in measurements if m.get("stage", "paper grid") == stage and not m["settled"])
+        print(f"[refine]   {stage}: {len(vals)} poses, |f|+|tau| min {vals.min():.3f}, median {np.median(vals):.3f}, "
+              f"max {vals.max():.3f}; {unsettled} not settled within the timeout (window mean taken)")
+    e = measurements[best]
+    print(f"[refine]   argmin ({e.get('stage')}): x {e['dx_m'] * 1e3:+.3f} mm, y {e['dy_m'] * 1e3:+.3f} mm, gamma "
+          f"{math.degrees(e['dgamma_rad']):+.3f} deg in F_h of the aligned T_R_h: {e['value']:.3f}")
 
 
 def main(argv=None) -> int:
@@ -435,7 +490,9 @@ def main(argv=None) -> int:
         root = build_tree(cell, p)
         print(f"[refine] phase 1: z-axis alignment; phase 2: grid of {p.n_x} x {p.n_y} x {p.n_gamma} = "
               f"{p.n_grid} poses in F_h (x, y in +-{p.xy_half_range_m * 1e3:g} mm, gamma in "
-              f"+-{math.degrees(p.gamma_half_range_rad):g} deg); phase 3: move to the argmin")
+              f"+-{math.degrees(p.gamma_half_range_rad):g} deg)"
+              + (f"; phase 3: fine grid of {p.fine_n_x} x {p.fine_n_y} x {p.fine_n_gamma} around its argmin"
+                 if p.fine_pass else "") + "; then move to the argmin of all")
         t0 = cell.clock.now()
         result, wall = run_procedure(root, cell, args)
         if not result.succeeded:
@@ -444,7 +501,7 @@ def main(argv=None) -> int:
         k = RefineKeys.with_prefix()
         bb = py_trees.blackboard.Blackboard
         T_ref, T_al, m, best = bb.get(k.result), bb.get(k.aligned), bb.get(k.measurements), bb.get(k.best)
-        report_grid(m, best, p)
+        report_grid(m, best)
         state.set_refined(T_ref, T_al, m, best, obtained(PROCEDURE, p, args, cell.clock.now()))
         cs.save_state(state, path)
         d, a = frames.distance(state.taught.T_R_h, T_ref)
