@@ -114,6 +114,32 @@ def test_cli_on_the_fake_cell_exit_codes_store_and_resume(tmp_path, capsys):
     assert "5 samples" in capsys.readouterr().out
 
 
+def test_cli_target_from_the_cell_state_file(tmp_path):
+    from recordings import cell_state as cs
+
+    out, state_dir = str(tmp_path / "align"), tmp_path / "state"
+    common = ["--driver", "fake", "--out", out, "--quiet", "--samples", "2", "--target-from", "state",
+              "--state", str(state_dir)]
+    with pytest.raises(SystemExit) as e:  # no state file: bad usage, nothing moved
+        ca.main(common)
+    assert e.value.code == 2
+    T_ref = frames.translation(0.5, 0.01, 0.2) @ frames.rot_x(math.pi)
+    st = cs.CellState(cell="fake")
+    ob = cs.Obtained("test", {}, "fake", None, 0.0)
+    st.set_taught(T_ref, ob)
+    with pytest.raises(SystemExit) as e:  # taught but not refined
+        cs.save_state(st, cs.state_path(state_dir))
+        ca.main(common)
+    assert e.value.code == 2
+    st.set_refined(T_ref, T_ref, [cs.GridPoint(0, 0, 0, 0.1, [0, 0, 0], [0, 0, 0])], 0, ob)
+    cs.save_state(st, cs.state_path(state_dir))
+    assert ca.main(common) == 0
+    ds = open_dataset(out)
+    assert np.allclose(ds.metadata["target"]["T_R_h"], T_ref) and ds.metadata["target"]["source"].startswith("state")
+    T0 = T_ref @ frames.grasp_offset(*ca.draw_offset(0, 0, ca.AlignParams()))
+    assert np.allclose(ds.read("T_R_G")[0], T0, atol=1e-9)  # the fake arm reaches its targets exactly
+
+
 # --- simulated cell -----------------------------------------------------------------------------------
 class _ProbeStore(ca.ZarrStore):
     """A ZarrStore that also measures, at each append (the part held, tactile read), the true grasp."""
