@@ -217,7 +217,7 @@ class ZarrStore:
     """
 
     def __init__(self, path, spec: dict, *, resume: bool):
-        from recordings import open_dataset
+        from recordings import layout, open_dataset
 
         self.path, self.spec, self.resume = Path(path), spec, resume
         self.writer = None
@@ -232,7 +232,7 @@ class ZarrStore:
                 raise ValueError(f"{self.path}: a {ds.kind!r} dataset, not {KIND!r}")
             self.stored_metadata = ds.metadata
             self.stored_target = np.asarray(ds.metadata["target"]["T_R_h"], dtype=float)
-            self._counts = (len(ds), ds.attrs.get("rejected_committed", 0))
+            self._counts = (len(ds), int(ds.attrs[layout.REJECTED_COMMITTED]))
         else:
             self._counts = (0, 0)
 
