@@ -1,0 +1,64 @@
+"""trees/evaluate.py: the grasp sets, and a random:3 run (stand-in policies, fake cell) writes a well-formed
+results file and report. Stand-in numbers test the harness only (the files mark them policy_results: false)."""
+import json
+import math
+
+import pytest
+
+from trees import evaluate as ev
+
+
+def test_paper45_is_the_papers_grid():
+    g = ev.paper45()
+    assert len(g) == 45 and len(set(g)) == 45
+    assert sorted({b for _, _, b in g}) == pytest.approx([-math.pi / 20, -math.pi / 40, 0.0, math.pi / 40, math.pi / 20])
+    assert sorted({x for x, _, _ in g}) == pytest.approx([-0.003, 0.0, 0.003])
+    assert sorted({z for _, z, _ in g}) == pytest.approx([-0.006, -0.004, -0.002])
+
+
+def test_random_grasps_are_seeded_and_within_the_training_ranges():
+    a, _ = ev.random_grasps(20, 7)
+    b, _ = ev.random_grasps(20, 7)
+    assert a == b and ev.random_grasps(20, 8)[0] != a
+    (xr, zr, br) = ev.training_ranges()
+    for x, z, beta in a:
+        assert xr[0] <= x <= xr[1] and zr[0] <= z <= zr[1] and br[0] <= beta <= br[1]
+    cut, note = ev.random_grasps(50, 1, teach_grasp=(0.0, -0.005, 0.0))  # taught 5 mm up: z cut to >= -7 mm
+    assert note and min(z for _, z, _ in cut) >= -0.007 - 1e-12
+
+
+def test_bad_grasp_spec_is_usage_error():
+    with pytest.raises(SystemExit) as e:
+        ev.main(["--grasps", "random:0", "--driver", "fake", "--policy", "standin"])
+    assert e.value.code == 2
+
+
+def test_no_checkpoints_exit_2(tmp_path, capsys):
+    assert ev.main(["--grasps", "random:1", "--driver", "fake", "--checkpoints", str(tmp_path)]) == 2
+    assert "pi_tac.pt" in capsys.readouterr().err
+
+
+def test_random_3_writes_a_well_formed_results_file_and_report(tmp_path):
+    out = tmp_path / "eval" / "results.json"
+    rc = ev.main(["--grasps", "random:3", "--seed", "2", "--driver", "fake", "--policy", "standin", "--no-progress",
+                  "--out", str(out)])
+    assert rc in (0, 1)
+    d = json.loads(out.read_text())
+    s = d["summary"]
+    for k in ("trials", "successes", "paper_criterion_successes", "tactile_error_mean", "peak_force_n_max",
+              "median_wall_s", "median_robot_s"):
+        assert k in s, k
+    assert set(s["tactile_error_mean"]) == {"x_mm", "z_mm", "beta_rad"}
+    assert s["trials"] == 3 and len(d["trials"]) == 3 and s["policy_results"] is False
+    for t in d["trials"]:
+        for k in ("grasp", "predicted_grasp", "success", "paper_criterion", "depth_mm", "lateral_error_mm", "iterations",
+                  "peak_force_n", "wall_s", "robot_s", "failure_reason"):
+            assert k in t, k
+        assert set(t["grasp"]) == {"x_mm", "z_mm", "beta_rad"}
+    md = out.with_suffix(".md").read_text()
+    assert "DRY RUN" in md and "Success/Total" in md
+    rows = [ln for ln in md.split("## Trials")[1].splitlines() if ln.startswith("| ") and ln[2].isdigit()]
+    assert len(rows) == 3
+    for png in ("results_tactile_errors.png", "results_slowest_wrench.png"):
+        f = out.parent / png
+        assert f.exists() and f.read_bytes()[:4] == b"\x89PNG" and png in md
