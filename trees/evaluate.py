@@ -268,8 +268,9 @@ def main(argv=None) -> int:
     teach_g, note = None, ""
     if args.driver == "sim":
         try:
-            st, _ = ei.ensure_sim_state(args.state)
-        except cs.CellStateError as e:
+            tg = ei.parse_grasp(args.teach_grasp) if args.teach_grasp is not None else None
+            st, _ = ei.ensure_sim_state(args.state, teach_grasp=tg)
+        except (cs.CellStateError, ei.CalibrationFailed, ValueError) as e:
             print(f"evaluate: {e}", file=sys.stderr)
             return 2
         T_R_h, z_min, teach_g = st.refined.T_R_h, st.z_min.z_min_m, ei.teach_grasp_of(st)

@@ -666,9 +666,9 @@ def teach_grasp_of(state) -> tuple:
     return teach_grasp()
 
 
-def calibrate_sim(path: Path, seed: int, print_fn=print):
-    """Teach (at ``sim_teach_grasp_default()``), refine and find z_min on one sim cell with the existing
-    trees (teach, refine_target, find_zmin); write the cell state to ``path``; return it."""
+def calibrate_sim(path: Path, seed: int, print_fn=print, teach_grasp: Optional[tuple] = None):
+    """Teach (at ``teach_grasp``, default ``sim_teach_grasp_default()``), refine and find z_min on one sim
+    cell with the existing trees (teach, refine_target, find_zmin); write the cell state to ``path``."""
     import argparse as _ap
 
     from behaviours.runner import run
@@ -676,7 +676,7 @@ def calibrate_sim(path: Path, seed: int, print_fn=print):
     from recordings import cell_state as cs
     from trees import find_zmin as fz, refine_target as rt, teach as tt
 
-    g = sim_teach_grasp_default()
+    g = tuple(teach_grasp) if teach_grasp is not None else sim_teach_grasp_default()
     bb = py_trees.blackboard.Blackboard
     ns = _ap.Namespace(driver="sim", seed=seed)
     cell = make_sim_cell(seed=seed, initial_grasp=g)
@@ -688,7 +688,7 @@ def calibrate_sim(path: Path, seed: int, print_fn=print):
             r = run(root, cell.clock, arm=cell.arm, max_ticks=500_000, print_fn=print_fn)
             print_fn(f"[insert]   {what}: {r}; wall {time.perf_counter() - t0:.1f} s")
             if not r.succeeded:
-                raise RuntimeError(f"calibration step {what} failed: {r}")
+                raise CalibrationFailed(f"calibration step {what} at the sim teach grasp {g} failed: {r}")
 
         bb.clear()
         tp = tt.TeachParams()
@@ -714,7 +714,12 @@ def calibrate_sim(path: Path, seed: int, print_fn=print):
         bb.clear()
 
 
-def ensure_sim_state(state_dir: Optional[str], print_fn=print, calibration_seed: int = 0):
+class CalibrationFailed(RuntimeError):
+    """A calibration tree failed on the sim (the message names the step and its cause)."""
+
+
+def ensure_sim_state(state_dir: Optional[str], print_fn=print, calibration_seed: int = 0,
+                     teach_grasp: Optional[tuple] = None):
     """The sim's cell state (T~_R_h, z_min): loaded when complete, else computed once and cached."""
     from recordings import cell_state as cs
 
@@ -722,9 +727,10 @@ def ensure_sim_state(state_dir: Optional[str], print_fn=print, calibration_seed:
     path = cs.state_path(d)
     st = cs.load_or_new(path, "sim")
     if st.taught is None or st.refined is None or st.z_min is None:
+        g = tuple(teach_grasp) if teach_grasp is not None else sim_teach_grasp_default()
         print_fn(f"[insert] phase 0: no complete cell state in {path}: computing it once (teach at the sim grasp "
-                 f"{sim_teach_grasp_default()}, refine, z_min; calibration seed {calibration_seed}); cached for later runs")
-        st = calibrate_sim(path, calibration_seed, print_fn)
+                 f"{g}, refine, z_min; calibration seed {calibration_seed}); cached for later runs")
+        st = calibrate_sim(path, calibration_seed, print_fn, g)
     print_fn(f"[insert] phase 0: cell state {path}: T~_R_h refined {st.refined.obtained.utc}, "
              f"z_min {st.z_min.z_min_m * 1e3:.1f} mm, taught at sim grasp {teach_grasp_of(st)}")
     return st, path
@@ -784,6 +790,9 @@ def add_policy_args(parser: argparse.ArgumentParser) -> None:
                              "method; its numbers are not policy results)")
     parser.add_argument("--state", metavar="DIR", default=None,
                         help="folder of the cell state file (default recordings/<cell>/)")
+    parser.add_argument("--teach-grasp", metavar="X_MM,Z_MM,BETA_RAD", default=None,
+                        help="sim only, when the cell state must be computed: the grasp (from the sim's reference "
+                             "grasp) at which the target is taught (default: trees/collect_align.py SIM_TEACH_GRASP)")
     parser.add_argument("--target-noise-mm", type=float, default=0.0, metavar="R",
                         help="uniform +-R mm noise on x and y of the target given to the policies (Sec. VI-B)")
 
@@ -821,6 +830,7 @@ def main(argv=None) -> int:
     try:
         p = params_from_args(args)
         grasp = parse_grasp(args.grasp) if args.grasp is not None else None
+        teach_grasp_arg = parse_grasp(args.teach_grasp) if args.teach_grasp is not None else None
     except ValueError as e:
         parser.error(str(e))
     if args.target_noise_mm < 0 or not math.isfinite(args.target_noise_mm):
@@ -844,7 +854,7 @@ def main(argv=None) -> int:
     teach_g = None
     try:
         if args.driver == "sim":
-            st, path = ensure_sim_state(args.state)
+            st, path = ensure_sim_state(args.state, teach_grasp=teach_grasp_arg)
             T_R_h, z_min, teach_g = st.refined.T_R_h, st.z_min.z_min_m, teach_grasp_of(st)
             try:
                 cell = cli.make_cell(argparse.Namespace(**{**vars(args), "seed": seed}),
@@ -865,7 +875,7 @@ def main(argv=None) -> int:
             T_R_h, z_min = st.refined.T_R_h, st.z_min.z_min_m
         else:
             cell, T_R_h, z_min = fake_setup()
-    except cs.CellStateError as e:
+    except (cs.CellStateError, CalibrationFailed) as e:
         print(f"execute_insert: {e}", file=sys.stderr)
         return 2
     try:

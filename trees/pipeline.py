@@ -1,0 +1,144 @@
+"""The whole method in one command on the simulated cell: calibrate -> collect both sets -> train both -> evaluate.
+
+Steps (each a separate process of the project's own tools, run in this order; resumable):
+
+    calibrate       teach, refine, z_min (trees/execute_insert.py's calibrate_sim: the trees of teach.py,
+                    refine_target.py, find_zmin.py on one sim cell)      -> OUT/state/cell_state.json
+    collect_align   trees/collect_align.py --target-from state           -> OUT/align/
+    collect_insert  trees/collect_insert.py --calibration state          -> OUT/insert/
+    train_tac       models/train.py tac --data OUT/align                 -> OUT/checkpoints/pi_tac.pt
+    train_vis       models/train.py vis --data OUT/insert                -> OUT/checkpoints/pi_vis.pt
+    evaluate        trees/evaluate.py --checkpoints OUT/checkpoints      -> OUT/eval/results.json (+ .md, PNGs)
+
+``--scale`` picks the sizes (``SCALES`` below): ``smoke`` is a tiny end-to-end check of the plumbing
+(meant for CI; no success-rate assertion, its checkpoints learn next to nothing), ``small`` a quick
+real run, ``paper`` the paper's sizes (2000 alignment samples, 125 grasps x 375 poses, RegNet 3.2GF).
+
+Resume: ``OUT/pipeline.json`` records each finished step (command, exit status, wall time, artefact).
+A rerun skips finished steps whose artefact still exists and resumes an interrupted collection with
+its ``--resume``; ``--from STEP`` reruns from STEP on (earlier artefacts kept), ``--only STEP`` runs one.
+Exit 0 when every step finished (evaluate's own exit 1, "not every trial inserted", counts as finished:
+the pipeline works; the numbers are in the report), 1 when a step failed, 2 on bad usage.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+if __package__ in (None, ""):  # run as a script: make the project importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+ROOT = Path(__file__).resolve().parents[1]
+STEPS = ("calibrate", "collect_align", "collect_insert", "train_tac", "train_vis", "evaluate")
+
+#: Sizes per scale. project choices; smoke's are the smallest that exercise every step.
+SCALES = {
+    "smoke": {"align_samples": 16, "insert_grasps": 2, "insert_poses": 6, "insert_refine": "once",
+              "train": ["--steps", "10", "--batch-size", "8", "--eval-every-steps", "5", "--input-hw", "48,64"],
+              "evaluate": ["--grasps", "random:2"]},
+    "small": {"align_samples": 200, "insert_grasps": 10, "insert_poses": 60, "insert_refine": "per-grasp",
+              "train": ["--steps", "500"], "evaluate": ["--grasps", "paper45"]},
+    "paper": {"align_samples": 2000, "insert_grasps": 125, "insert_poses": 375, "insert_refine": "per-grasp",
+              "train": ["--config", "paper"], "evaluate": ["--grasps", "paper45"]},
+}
+
+
+def plan(scale: str, out: Path, seed: int) -> dict:
+    """step -> (command argv, artefact path, resume flag or None)."""
+    s = SCALES[scale]
+    py = sys.executable
+    state, ck = out / "state", out / "checkpoints"
+    return {
+        "calibrate": ([py, "-c", "import sys; from trees.execute_insert import ensure_sim_state; "
+                       f"ensure_sim_state({str(state)!r})"], state / "cell_state.json", None),
+        "collect_align": ([py, "trees/collect_align.py", "--samples", str(s["align_samples"]), "--out", str(out / "align"),
+                           "--target-from", "state", "--state", str(state), "--seed", str(seed), "--quiet"],
+                          out / "align", "--resume"),
+        "collect_insert": ([py, "trees/collect_insert.py", "--grasps", str(s["insert_grasps"]), "--poses-per-grasp",
+                            str(s["insert_poses"]), "--refine", s["insert_refine"], "--out", str(out / "insert"),
+                            "--calibration", "state", "--state", str(state), "--seed", str(seed), "--quiet"],
+                           out / "insert", "--resume"),
+        "train_tac": ([py, "models/train.py", "tac", "--data", str(out / "align"), "--out", str(ck / "pi_tac.pt"),
+                       "--seed", str(seed), *s["train"]], ck / "pi_tac.pt", None),
+        "train_vis": ([py, "models/train.py", "vis", "--data", str(out / "insert"), "--out", str(ck / "pi_vis.pt"),
+                       "--seed", str(seed), *s["train"]], ck / "pi_vis.pt", None),
+        "evaluate": ([py, "trees/evaluate.py", *s["evaluate"], "--checkpoints", str(ck), "--state", str(state),
+                      "--seed", str(seed), "--out", str(out / "eval" / "results.json")],
+                     out / "eval" / "results.json", None),
+    }
+
+
+def load_manifest(path: Path) -> dict:
+    if path.exists():
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError:
+            print(f"pipeline: {path} is not valid JSON; starting a new manifest")
+    return {"steps": {}}
+
+
+def save_manifest(path: Path, m: dict) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(m, indent=1) + "\n")
+    os.replace(tmp, path)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scale", choices=sorted(SCALES), default="smoke")
+    parser.add_argument("--out", default=None, help="artefact folder (default out/pipeline/<scale>)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--from", dest="from_step", choices=STEPS, default=None, help="rerun from this step on")
+    parser.add_argument("--only", choices=STEPS, default=None, help="run only this step")
+    parser.add_argument("--dry-run", action="store_true", help="print the plan, run nothing")
+    args = parser.parse_args(argv)
+    out = Path(args.out or ROOT / "out" / "pipeline" / args.scale).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    steps = plan(args.scale, out, args.seed)
+    mpath = out / "pipeline.json"
+    manifest = load_manifest(mpath)
+    if manifest.get("scale") not in (None, args.scale):
+        print(f"pipeline: {out} holds a {manifest['scale']!r} run; use another --out", file=sys.stderr)
+        return 2
+    manifest["scale"] = args.scale
+    todo = list(STEPS)
+    if args.only:
+        todo = [args.only]
+    elif args.from_step:
+        todo = list(STEPS[STEPS.index(args.from_step):])
+    print(f"pipeline: scale {args.scale}, artefacts under {out}")
+    for name in STEPS:
+        cmd, artefact, resume = steps[name]
+        done = manifest["steps"].get(name, {}).get("status") == "done" and artefact.exists()
+        forced = name in todo and (args.only or args.from_step)
+        if name not in todo or (done and not forced):
+            print(f"pipeline: [{name}] " + ("done earlier" if done else "skipped") + f": {artefact}")
+            continue
+        if resume and artefact.exists() and not forced:
+            cmd = cmd + [resume]
+        print(f"pipeline: [{name}] $ {' '.join(cmd)}")
+        if args.dry_run:
+            continue
+        t0 = time.perf_counter()
+        rc = subprocess.call(cmd, cwd=ROOT)
+        wall = time.perf_counter() - t0
+        ok = rc == 0 or (name == "evaluate" and rc == 1 and artefact.exists())
+        manifest["steps"][name] = {"status": "done" if ok else "failed", "rc": rc, "cmd": cmd, "wall_s": wall,
+                                   "artefact": str(artefact), "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        save_manifest(mpath, manifest)
+        if not ok:
+            print(f"pipeline: [{name}] FAILED (exit {rc}) after {wall:.0f} s; fix and rerun (finished steps are kept)")
+            return 1
+        print(f"pipeline: [{name}] done in {wall:.0f} s -> {artefact}")
+    if not args.dry_run:
+        print(f"pipeline: finished; manifest {mpath}; report {out / 'eval' / 'results.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
