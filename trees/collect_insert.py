@@ -552,6 +552,7 @@ class ZarrStore:
         """Close the writer; then, with ``summary``, write it to the store's root attribute ``insertions``."""
         if self.writer is None:
             return
+        self._counts = (len(self.writer), self.writer.n_rejected)
         self.writer.close()
         self.writer = None
         if summary is not None:

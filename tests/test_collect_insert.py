@@ -1,0 +1,279 @@
+"""trees/collect_insert.py: the insertion-set collection (Sec. IV-B-3), on the fake and the simulated cell.
+
+The sim tests are small (2 grasps x 9 poses with a 3 x 3 x 1 per-grasp refinement grid): the simulated
+physics runs at roughly 0.2 to 0.5 x real time on this machine, so each costs a few minutes of wall time.
+"""
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from behaviours.policies import gripper_in_h
+from behaviours.runner import run
+from drivers import frames
+from drivers.fake import make_fake_cell
+from recordings import open_dataset
+from trees import collect_insert as ci
+from trees.refine_target import RefineParams
+
+#: The sim's teach seed for the ablation test; the simulated operator's error there (x, y, yaw) is
+#: enough to make the z-axis-aligned taught pose (ZA) fail its first re-insertion.
+SIM_SEED = 0
+#: z_min the tests hand the collection on the sim: the 11.5 mm shell rounded up to find_zmin's 1 mm steps.
+SIM_ZMIN_M = 0.012
+
+
+def small_refine(**kw) -> RefineParams:
+    """A 3 x 3 x 1 refinement grid (the paper's is 5 x 5 x 4), without the project's fine pass if it has one."""
+    fields = {f.name for f in dataclasses.fields(RefineParams)}
+    kw = dict(dict(z_align=False, n_x=3, n_y=3, n_gamma=1), **kw)
+    if "fine_pass" in fields:
+        kw.setdefault("fine_pass", False)
+    return RefineParams(**kw)
+
+
+# --- the plan ------------------------------------------------------------------------------------------
+def test_grasp_grid_and_order_are_the_papers_and_seeded():
+    p = ci.InsertParams()
+    grid = ci.grasp_grid(p)
+    assert len(grid) == 125
+    xs, zs, bs = (sorted({g[i] for g in grid}) for i in range(3))
+    assert np.allclose(xs, np.linspace(-0.003, 0.003, 5)) and np.allclose(zs, np.linspace(-0.008, -0.002, 5))
+    assert np.allclose(bs, np.linspace(-math.pi / 15, math.pi / 15, 5))
+    order = ci.grasp_order(3, p)
+    assert sorted(order) == list(range(125)) and order == ci.grasp_order(3, p) and order != ci.grasp_order(4, p)
+
+
+def test_pose_plan_is_high_to_low_with_rotations_bounded_by_height():
+    p = ci.InsertParams()
+    plan = ci.pose_plan(1, 17, p)
+    assert len(plan) == 375 and [q.index for q in plan] == list(range(375))
+    assert plan == ci.pose_plan(1, 17, p) and plan != ci.pose_plan(1, 18, p)
+    assert len({q.translation for q in plan}) == 125
+    hs = [q.height_m for q in plan]
+    assert hs == sorted(hs, reverse=True) and max(hs) == pytest.approx(0.005) and min(hs) == 0.0
+    assert all(-0.005 - 1e-12 <= q.x_m <= 0.005 + 1e-12 and -0.005 - 1e-12 <= q.y_m <= 0.005 + 1e-12 for q in plan)
+    for i in range(0, 375, 3):
+        a, b, c = plan[i:i + 3]
+        assert a.translation == b.translation == c.translation and a.rotation_rad == 0.0
+        bound = (a.height_m / 0.005) * math.pi / 15 + 1e-12
+        assert -bound <= b.rotation_rad <= 0.0 <= c.rotation_rad <= bound
+    assert max(abs(q.rotation_rad) for q in plan if q.height_m == 0.0) == 0.0  # none rotated on the lowest layer
+    assert max(abs(q.rotation_rad) for q in plan) > 0.8 * math.pi / 15  # the top layer spans the range
+    few = ci.pose_plan(1, 17, dataclasses.replace(p, poses_per_grasp=9))
+    assert len(few) == 9 and len({q.translation for q in few}) == 3
+    assert [q.height_m for q in few] == sorted([q.height_m for q in few], reverse=True)
+
+
+def test_label_is_the_action_back_to_t_unplug():
+    T_h = frames.translation(0.5, 0.0, 0.05) @ frames.rot_x(math.pi)
+    T_unplug = frames.translation(z_m=0.012) @ T_h @ frames.grasp_offset(0.001, -0.004, 0.1)
+    q = ci.PlannedPose(0, 0, 0.003, -0.002, 0.004, -0.05)
+    T = q.T_R_G(T_unplug)
+    dx, dy, db = ci.label_action(T_h, T, T_unplug)
+    assert (dx, dy) == pytest.approx((-0.003, 0.002), abs=1e-12) and db == pytest.approx(0.05, abs=1e-9)
+    beta, x, y = gripper_in_h(T_h, T)
+    assert beta == pytest.approx(0.1 - 0.05, abs=1e-9)
+
+
+def test_bad_params_are_refused():
+    with pytest.raises(ValueError, match="refine"):
+        ci.InsertParams(refine="twice").validated()
+    with pytest.raises(ValueError, match="grasps"):
+        ci.InsertParams(grasps=126).validated()
+    with pytest.raises(ValueError, match="height_range_m"):
+        ci.InsertParams(height_range_m=(-0.001, 0.005)).validated()
+
+
+# --- fake cell: the tree's logic -----------------------------------------------------------------------
+def _fake_params(**kw):
+    return ci.InsertParams(**dict(dict(grasps=2, poses_per_grasp=5, refine_params=small_refine(n_x=2, n_y=2),
+                                       calibration_refine=small_refine(z_align=True, n_x=2, n_y=2)), **kw))
+
+
+def _fake_calibration(cell):
+    T = cell.arm.pose()
+    return ci.Calibration(T, T @ frames.translation(0.0002, 0.0, 0.0), 0.012, "test")
+
+
+@pytest.mark.parametrize("mode", ci.REFINE_MODES)
+def test_fake_cell_dry_run_stores_every_pose_with_consistent_labels(mode):
+    cell = make_fake_cell()
+    cal = _fake_calibration(cell)
+    store = ci.MemoryStore()
+    p = _fake_params(refine=mode)
+    root = ci.build_tree(cell, p, store=store, seed=5, calibration=lambda: cal)
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=50000)
+    assert result.succeeded, result
+    assert len(store) == 10 and [e["success"] for e in store.insertions] == [True, True]
+    order = ci.grasp_order(5, p)
+    for i, s in enumerate(store.samples):
+        k, j = divmod(i, 5)
+        assert int(s["grasp_order"]) == k and int(s["grasp_id"]) == order[k] and int(s["pose_index"]) == j
+        assert tuple(s["grasp_xzb"]) == ci.grasp_grid(p)[order[k]]
+        assert (float(s["dx_m"]), float(s["dy_m"]), float(s["dbeta_rad"])) == \
+            ci.label_action(cal.T_R_h_refined, s["T_R_G"], s["T_R_unplug"])
+        assert (float(s["beta_h_rad"]), float(s["x_h_m"]), float(s["y_h_m"])) == gripper_in_h(cal.T_R_h_refined,
+                                                                                              s["T_R_G"])
+        assert s["camera_rgb"].ndim == 3
+    assert cell.gripper.count("grasp") == 2 and cell.gripper.calls[-1][0] == "open"
+
+
+def test_fake_cell_default_tree_calibrates_first():
+    cell = make_fake_cell()
+    store = ci.MemoryStore()
+    root = ci.build_tree(cell, _fake_params(grasps=1, poses_per_grasp=2), store=store)
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=50000)
+    assert result.succeeded, result
+    assert store.metadata["calibration"]["source"] == "calibrated in this run" and len(store) == 2
+    assert cell.arm.count("teach") == 1
+
+
+def test_failed_reinsertion_is_logged_and_ends_the_run():
+    # the fake arm's reflex trips every motion after 2 ticks once armed: arm it for the descent only
+    cell = make_fake_cell()
+    cal = _fake_calibration(cell)
+    store = ci.MemoryStore()
+    root = ci.build_tree(cell, _fake_params(refine="once"), store=store, seed=0, calibration=lambda: cal)
+
+    def arm_reflex(ticks, root):
+        tip = root.tip()
+        cell.arm.reflex_after_ticks = 2 if tip is not None and tip.name == "DescendToTarget" else None
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=50000, on_tick=arm_reflex)
+    assert not result.succeeded and "RecordFailedReinsertion" in (result.failed_node or "")
+    assert len(store) == 5 and store.n_rejected == 1 and store.rejected[0]["reason"] == ci.REJECT_REINSERTION
+    assert store.rejected[0]["record"]["grasp_order"] == 0
+    summary = ci.insertions_summary(store, _fake_params())
+    assert summary["successful_before_first_failure"] == 0 and summary["first_failure"]["grasp_order"] == 0
+
+
+def test_resume_redoes_the_grasp_setup_and_continues_at_the_next_pose(tmp_path):
+    p = _fake_params(refine="once", grasps=2, poses_per_grasp=5)
+    out = tmp_path / "insert"
+
+    def session(max_ticks, resume):
+        cell = make_fake_cell()
+        cal = _fake_calibration(cell)
+        store = ci.ZarrStore(out, ci.insert_arrays(cell), resume=resume)
+        root = ci.build_tree(cell, p, store=store, seed=2, calibration=lambda: cal)
+        result = run(root, cell.clock, arm=cell.arm, max_ticks=max_ticks)
+        store.close(ci.insertions_summary(store, p))
+        return result, cell, store
+    # stop mid-way through grasp 1 (the tick budget runs out: an interruption)
+    full, _, _ = session(50000, False)
+    n_ticks = full.ticks
+    import shutil
+    shutil.rmtree(out)
+    r1, _, s1 = session(int(n_ticks * 0.7), False)
+    assert not r1.succeeded and 5 < len(s1) < 10
+    stopped_at = len(s1)
+    r2, cell2, s2 = session(50000, True)
+    assert r2.succeeded, r2
+    ds = open_dataset(out)
+    assert len(ds) == 10 and len(ds.attrs["resumes"]) == 1 and ds.attrs["resumes"][0]["committed"] == stopped_at
+    assert [int(v) for v in ds.read("grasp_order")] == [0] * 5 + [1] * 5
+    assert [int(v) for v in ds.read("pose_index")] == list(range(5)) * 2  # none skipped, none duplicated
+    assert cell2.gripper.count("grasp") == 1  # grasp 1 was set up again before its remaining poses
+    assert ds.attrs["insertions"]["successful_before_first_failure"] == 2
+    log = json.loads((out / ci.INSERTION_LOG).read_text())["entries"]
+    assert [e["grasp_order"] for e in log] == [0, 1]
+
+
+def test_cli_on_the_fake_cell_exit_codes_store_and_metadata(tmp_path, capsys):
+    out, state = str(tmp_path / "insert"), str(tmp_path / "state")
+    common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3", "--state", state, "--refine-grid", "2", "2", "1"]
+    assert ci.main(common + ["--calibration", "state", "--grasps", "1", "--poses-per-grasp", "3"]) == 2  # no state file
+    assert ci.main(common + ["--grasps", "1", "--poses-per-grasp", "3"]) == 0  # auto: calibrates, writes the state
+    ds = open_dataset(out)
+    assert len(ds) == 3 and ds.kind == "insert"
+    md = ds.metadata
+    for k in ("cell", "camera", "parameters", "seeds", "calibration", "frames", "units"):
+        assert k in md
+    assert md["parameters"]["x_range_m"] == [-0.005, 0.005] and md["paper_name"] == "ZAWFG"
+    assert ds.attrs["insertions"]["successful_before_first_failure"] == 1
+    for name in ("camera_rgb", "T_R_G", "dx_m", "dy_m", "dbeta_rad", "x_h_m", "y_h_m", "beta_h_rad", "grasp_id"):
+        assert name in ds.specs
+    with pytest.raises(SystemExit) as e:  # exists, no --resume
+        ci.main(common + ["--grasps", "1", "--poses-per-grasp", "3"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:  # resume with other settings
+        ci.main(common + ["--grasps", "2", "--poses-per-grasp", "3", "--resume", "--grasp-force-n", "50"])
+    assert e.value.code == 2
+    assert ci.main(common + ["--grasps", "2", "--poses-per-grasp", "3", "--resume"]) == 0  # extends by a grasp
+    ds = open_dataset(out)
+    assert len(ds) == 6 and [int(v) for v in ds.read("grasp_order")] == [0, 0, 0, 1, 1, 1]
+    assert "2 successful re-insertions" in capsys.readouterr().out
+    other = str(tmp_path / "insert2")  # the state file written by the first run is used now
+    assert ci.main(["--driver", "fake", "--out", other, "--quiet", "--seed", "3", "--state", state,
+                    "--calibration", "state", "--grasps", "1", "--poses-per-grasp", "2"]) == 0
+    assert open_dataset(other).metadata["calibration"]["source"] == "state"
+
+
+# --- simulated cell ------------------------------------------------------------------------------------
+def _sim_run(tmp_path, mode, grasps, poses, name):
+    """One small collection on the sim (the operator seats the part at the reference grasp, with the
+    seed's teach error); T~_R_h is the true seated pose (ground truth, test only) and z_min the shell
+    length rounded up to 1 mm. Returns (result, store path, summary, truth)."""
+    from drivers.sim import make_sim_cell
+
+    cell = make_sim_cell(seed=SIM_SEED, initial_grasp=(0.0, 0.0, 0.0))
+    try:
+        sc = cell.info["scenario"]
+        T_taught = cell.arm.teach()
+        T_true = sc.T_R_rec() @ sc.T_rec_p_seated() @ frames.inv(cell.scoring.T_G_p())
+        cal = ci.Calibration(T_taught, T_true, SIM_ZMIN_M, "test: ground truth")
+        p = ci.InsertParams(grasps=grasps, poses_per_grasp=poses, refine=mode, refine_params=small_refine())
+        out = tmp_path / name
+        store = ci.ZarrStore(out, ci.insert_arrays(cell), resume=False)
+        root = ci.build_tree(cell, p, store=store, seed=1, calibration=lambda: cal)
+        cell.scoring.reset_peak()
+        result = run(root, cell.clock, arm=cell.arm, max_ticks=100000)
+        summary = ci.insertions_summary(store, p)
+        store.close(summary)
+        truth = {"peak_n": cell.scoring.peak_contact_force_n(), "seated_at_end": cell.scoring.is_seated(),
+                 "T_true": T_true, "cell_time_s": result.cell_time_s}
+    finally:
+        cell.close()
+    return result, out, summary, truth
+
+
+def test_sim_za_fails_its_first_reinsertion(tmp_path):
+    """ZA at small scale (Sec. VI-A): the z-axis-aligned taught pose misses the receptacle by the teach error."""
+    r_za, out_za, s_za, t_za = _sim_run(tmp_path, "none", 2, 3, "za")
+    print(f"\nZA: {s_za['successful_before_first_failure']}/2 before the first failure "
+          f"({s_za['first_failure']['why'] if s_za['first_failure'] else 'none'}); robot {t_za['cell_time_s']:.1f} s, "
+          f"peak {t_za['peak_n']:.1f} N")
+    assert not r_za.succeeded and s_za["successful_before_first_failure"] == 0
+    assert open_dataset(out_za).rejected[0]["reason"] == ci.REJECT_REINSERTION
+
+
+def test_sim_per_grasp_refinement_keeps_inserting_and_labels_match(tmp_path):
+    """ZAWFG at small scale, same teach error as the ZA test: both grasps re-inserted; the store holds 2 x 9
+    samples whose labels are the action from the recorded T_R_G back to T_unplug(g)."""
+    r_fg, out_fg, s_fg, t_fg = _sim_run(tmp_path, "per-grasp", 2, 9, "zawfg")
+    print(f"\nZAWFG: {s_fg['successful_before_first_failure']}/2 ({s_fg['first_failure']}); robot "
+          f"{t_fg['cell_time_s']:.1f} s, peak {t_fg['peak_n']:.1f} N")
+    assert r_fg.succeeded, r_fg
+    assert s_fg["successful_before_first_failure"] == 2 and t_fg["seated_at_end"]
+
+    ds = open_dataset(out_fg)
+    assert len(ds) == 18 and ds.rejected == []
+    assert ds.read("camera_rgb").shape == (18, 128, 128, 3) and ds.read("T_R_G").shape == (18, 4, 4)
+    assert [int(v) for v in ds.read("grasp_order")] == [0] * 9 + [1] * 9
+    order = ci.grasp_order(1, ci.InsertParams())
+    assert [int(v) for v in ds.read("grasp_id")] == [order[0]] * 9 + [order[1]] * 9
+    T_h = np.asarray(ds.metadata["calibration"]["T_R_h_refined"])
+    T, U = ds.read("T_R_G"), ds.read("T_R_unplug")
+    dx, dy, db = ds.read("dx_m"), ds.read("dy_m"), ds.read("dbeta_rad")
+    cmd = ds.read("offset_cmd")
+    for i in range(18):
+        assert (dx[i], dy[i], db[i]) == pytest.approx(ci.label_action(T_h, T[i], U[i]), abs=1e-12)
+        # the measured pose is the commanded one (sub-mm tracking): the label is the commanded offset back
+        q = ci.PlannedPose(0, 0, *cmd[i])
+        assert np.allclose(T[i][:3, 3], q.T_R_G(U[i])[:3, 3], atol=3e-4)
+        assert dx[i] == pytest.approx(-cmd[i][0], abs=3e-4) and dy[i] == pytest.approx(-cmd[i][1], abs=3e-4)
+        assert db[i] == pytest.approx(-cmd[i][3], abs=0.01)
+    imgs = ds.read("camera_rgb")
+    assert len({im.tobytes() for im in imgs}) >= 12  # distinct views (repeats: the unrotated lowest layer)
