@@ -253,3 +253,16 @@ def test_full_insertion_on_the_sim_with_shipped_checkpoints(tmp_path):
     rec = json.loads(out.read_text())
     assert rc == 0 and rec["success"], rec["failure_reason"]
     assert rec["peak_force_before_final_descent_n"] <= 15.0
+
+
+def test_a_fault_after_a_go_on_is_reported_at_its_own_node():
+    """The exit test's 'go on' (FAILURE of L13 between iterations) must not mask a later fault."""
+    cell = contact_cell(0.004)
+
+    def reflex_on_third_descent(a):
+        return Wrench([0.0, 0.0, 30.0 if a.motions_started == 4 and a._motion is not None else 0.0], np.zeros(3))
+
+    cell.arm.wrench_fn = reflex_on_third_descent  # alignment, descent 1, descent 2, descent 3 -> 30 N > 25 N
+    root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
+    assert result.status == Status.FAILURE
+    assert "L11" in result.failed_node and "L13" not in result.failed_node, result

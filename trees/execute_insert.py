@@ -296,6 +296,9 @@ class DoUntil(py_trees.composites.Composite):
             self.stop(Status.SUCCESS)
         elif st == Status.FAILURE:
             self._testing = False
+            # "go on" is the exit test's normal answer, not a fault: clear it, so a later failure of the
+            # body is the one failure-cause reports find (behaviours.introspect.deepest_failure)
+            self.until.stop(Status.INVALID)
             if self.iterations >= self.max_iterations:
                 self.feedback_message = f"safety net: more than {self.max_iterations} iterations"
                 self.stop(Status.FAILURE)
