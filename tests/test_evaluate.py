@@ -62,3 +62,14 @@ def test_random_3_writes_a_well_formed_results_file_and_report(tmp_path):
     for png in ("results_tactile_errors.png", "results_slowest_wrench.png"):
         f = out.parent / png
         assert f.exists() and f.read_bytes()[:4] == b"\x89PNG" and png in md
+
+
+def test_pipeline_plan_names_every_step_and_artefact(tmp_path, capsys):
+    from trees import pipeline
+
+    assert pipeline.main(["--scale", "smoke", "--out", str(tmp_path / "p"), "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    for step in pipeline.STEPS:
+        assert f"[{step}] $ " in text
+    assert "collect_align.py --samples 16" in text and "evaluate.py --grasps random:2" in text
+    assert not (tmp_path / "p" / "pipeline.json").exists()
