@@ -244,6 +244,7 @@ def test_sim_grasp_conversion_round_trips():
     assert ei.sim_grasp(g, t) == pytest.approx((0.002, -0.010, 0.1))
 
 
+@pytest.mark.slow  # one sim insertion, plus the sim calibration (minutes) when no cell state is cached
 @pytest.mark.skipif(not _policies.has_checkpoints(),
                     reason="no shipped checkpoints in models/checkpoints/ (pi_tac.pt, pi_vis.pt): they come from "
                            "the training issue; this test runs one full sim insertion with them once they exist")
@@ -266,3 +267,37 @@ def test_a_fault_after_a_go_on_is_reported_at_its_own_node():
     root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
     assert result.status == Status.FAILURE
     assert "L11" in result.failed_node and "L13" not in result.failed_node, result
+
+
+@pytest.mark.slow  # ~25-70 s on the 2-core CPU: trains two tiny RegNets
+def test_checkpoint_path_runs_the_tree_through_models_inference(tmp_path):
+    """The real-policy path end to end on the fake cell: tiny checkpoints (2 training steps on generated
+    stores of the fake cell's image shapes) -> _policies.load_policies -> the adapters -> the tree. Checks
+    the plumbing only; such checkpoints predict nothing useful."""
+    from models import train as train_module
+    from recordings import DatasetWriter, align_spec, insert_spec
+
+    cell = make_fake_cell()
+    tac_hw, cam_hw = cell.tactile.frame_shape[:2], (cell.camera.intrinsics.height, cell.camera.intrinsics.width)
+    rng = np.random.default_rng(0)
+    with DatasetWriter(tmp_path / "align", align_spec(tac_hw), {"cell": "test"}, kind="align") as w:
+        for g in range(8):
+            w.append(dict(tactile_rgb=rng.integers(0, 255, (*tac_hw, 3), dtype=np.uint8), x_m=rng.uniform(-3e-3, 3e-3),
+                          z_m=rng.uniform(-8e-3, -2e-3), beta_rad=rng.uniform(-0.2, 0.2), T_R_G=np.eye(4),
+                          wrench_G=np.zeros(6), grasp_width_m=0.01, grasp_id=g))
+    with DatasetWriter(tmp_path / "insert", insert_spec(cam_hw), {"cell": "test"}, kind="insert") as w:
+        for g in range(8):
+            w.append(dict(camera_rgb=rng.integers(0, 255, (*cam_hw, 3), dtype=np.uint8), T_R_G=np.eye(4),
+                          x_h_m=0.001, y_h_m=0.0, z_h_m=-0.001, beta_h_rad=0.0, dx_m=-0.001, dy_m=0.0, dbeta_rad=0.0,
+                          grasp_id=g))
+    ck = tmp_path / "ck"
+    tiny = ["--steps", "2", "--batch-size", "4", "--input-hw", "32,32", "--eval-every-steps", "1", "--val-fraction", "0.25"]
+    train_module.main(["tac", "--data", str(tmp_path / "align"), "--out", str(ck / "pi_tac.pt"), *tiny])
+    train_module.main(["vis", "--data", str(tmp_path / "insert"), "--out", str(ck / "pi_vis.pt"), *tiny])
+    out = tmp_path / "r.json"
+    rc = ei.main(["--driver", "fake", "--checkpoints", str(ck), "--seed", "0", "--grasp", "0,-4,0", "--horizon", "3",
+                  "--out", str(out)])
+    assert rc in (0, 1)
+    rec = json.loads(out.read_text())
+    assert "checkpoints" in rec["policy"] and str(ck) in rec["policy"]
+    assert rec["predicted_grasp"] is not None and all(math.isfinite(v) for v in rec["predicted_grasp"].values())
