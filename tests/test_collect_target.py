@@ -98,7 +98,7 @@ def test_refined_pose_is_near_the_true_seated_pose(calibrated):
     print("\n" + describe(o))
     dt, at = frames.distance(o["taught"], o["truth_at_teach"])
     assert dt > 0 or at > 0  # the operator error is there to remove
-    assert [m["stage"] for m in o["grid"]] == ["paper grid"] * 100 + ["fine grid"] * 27
+    assert [m["stage"] for m in o["grid"]] == ["paper grid"] * 100 + ["fine grid"] * 25
     d, a = frames.distance(o["refined"], o["truth"])
     assert d <= TOL_M and a <= TOL_RAD, describe(o)
 
@@ -143,7 +143,7 @@ def test_cli_teach_refine_zmin_on_the_fake_cell(tmp_path, capsys):
     assert "[teach] result" in out and "[refine] result" in out and "[zmin] result" in out
     st = cs.load_state(cs.state_path(tmp_path))
     assert st.taught and st.refined and st.z_min
-    assert [g.stage for g in st.refined.grid] == ["paper grid"] * 4 + ["fine grid"] * 27
+    assert [g.stage for g in st.refined.grid] == ["paper grid"] * 4 + ["fine grid"] * 25
     assert st.refined.obtained.parameters["n_x"] == 2
     assert st.refined.obtained.driver == "fake" and st.z_min.z_min_m == pytest.approx(0.001)
 

@@ -94,16 +94,15 @@ class RefineParams:
     gamma_half_range_rad: float = GRID_GAMMA_HALF_RANGE_RAD
     #: paper (assumption 1, top-down pose): align the z axis of T_R_h with -z of F_R before the grid.
     z_align: bool = True
-    #: project (not in the paper): after the paper's grid, a finer grid around its argmin. The paper's
-    #: spacing (0.5 mm, 2/3 deg) leaves up to 0.25 mm per axis and 1/3 deg to the true seated pose; the
-    #: fine grid halves the x/y spacing (3 values in +-0.25 mm) and the gamma spacing (3 values in
-    #: +-1/3 deg). False: the paper's grid alone.
+    #: project (not in the paper): after the paper's grid, a finer grid around its argmin (5 x 5 in
+    #: +-0.5 mm: half the paper's spacing, over the whole neighbourhood of the argmin; gamma kept at the
+    #: argmin's). False: the paper's grid alone.
     fine_pass: bool = True
-    fine_n_x: int = 3
-    fine_n_y: int = 3
-    fine_n_gamma: int = 3
-    fine_xy_half_range_m: float = GRID_XY_HALF_RANGE_M / 4
-    fine_gamma_half_range_rad: float = GRID_GAMMA_HALF_RANGE_RAD / 3
+    fine_n_x: int = 5
+    fine_n_y: int = 5
+    fine_n_gamma: int = 1
+    fine_xy_half_range_m: float = GRID_XY_HALF_RANGE_M / 2
+    fine_gamma_half_range_rad: float = 0.0
     #: project: guard (and reflex) of every grid move; the part is seated, up to ~2 mm and 2 deg off.
     move_limit: WrenchLimit = WrenchLimit(force_n=25.0, torque_nm=2.5)
     #: project: speed scale of the grid moves (sub-mm moves; the jerk limits dominate).
