@@ -48,20 +48,24 @@ SCALES = {
 }
 
 
-def plan(scale: str, out: Path, seed: int) -> dict:
-    """step -> (command argv, artefact path, resume flag or None)."""
+def plan(scale: str, out: Path, seed: int, teach_grasp: tuple) -> dict:
+    """step -> (command argv, artefact path, resume flag or None). ``teach_grasp``: the sim grasp (m, rad,
+    from the reference grasp) at which the target is taught and both collections start: one for all."""
     s = SCALES[scale]
+    tg = [repr(float(v)) for v in teach_grasp]
     py = sys.executable
     state, ck = out / "state", out / "checkpoints"
     return {
         "calibrate": ([py, "-c", "import sys; from trees.execute_insert import ensure_sim_state; "
-                       f"ensure_sim_state({str(state)!r})"], state / "cell_state.json", None),
+                       f"ensure_sim_state({str(state)!r}, teach_grasp={tuple(float(v) for v in teach_grasp)!r})"], state / "cell_state.json", None),
         "collect_align": ([py, "trees/collect_align.py", "--samples", str(s["align_samples"]), "--out", str(out / "align"),
-                           "--target-from", "state", "--state", str(state), "--seed", str(seed), "--quiet"],
+                           "--target-from", "state", "--state", str(state), "--seed", str(seed), "--quiet",
+                           "--sim-initial-grasp", *tg],
                           out / "align", "--resume"),
         "collect_insert": ([py, "trees/collect_insert.py", "--grasps", str(s["insert_grasps"]), "--poses-per-grasp",
                             str(s["insert_poses"]), "--refine", s["insert_refine"], "--out", str(out / "insert"),
-                            "--calibration", "state", "--state", str(state), "--seed", str(seed), "--quiet"],
+                            "--calibration", "state", "--state", str(state), "--seed", str(seed), "--quiet",
+                            "--sim-initial-grasp", *tg],
                            out / "insert", "--resume"),
         "train_tac": ([py, "models/train.py", "tac", "--data", str(out / "align"), "--out", str(ck / "pi_tac.pt"),
                        "--seed", str(seed), *s["train"]], ck / "pi_tac.pt", None),
@@ -95,11 +99,20 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--from", dest="from_step", choices=STEPS, default=None, help="rerun from this step on")
     parser.add_argument("--only", choices=STEPS, default=None, help="run only this step")
+    parser.add_argument("--teach-grasp", metavar="X_MM,Z_MM,BETA_RAD", default=None,
+                        help="sim grasp (from the reference grasp) for teaching and both collections "
+                             "(default trees/collect_align.py SIM_TEACH_GRASP)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan, run nothing")
     args = parser.parse_args(argv)
+    from trees import execute_insert as ei
+
+    try:
+        tg = ei.parse_grasp(args.teach_grasp) if args.teach_grasp else ei.sim_teach_grasp_default()
+    except ValueError as e:
+        parser.error(str(e))
     out = Path(args.out or ROOT / "out" / "pipeline" / args.scale).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    steps = plan(args.scale, out, args.seed)
+    steps = plan(args.scale, out, args.seed, tg)
     mpath = out / "pipeline.json"
     manifest = load_manifest(mpath)
     if manifest.get("scale") not in (None, args.scale):
