@@ -86,6 +86,28 @@ def test_fake_cell_grasps_on_nothing_are_rejected_and_end_the_run():
     assert store.rejected[1]["record"]["x_m"] == ca.draw_offset(0, 1, ca.AlignParams())[0]
 
 
+def test_fake_cell_blocked_approach_is_rejected_and_the_collection_goes_on():
+    cell = make_fake_cell()
+    move_to, calls = cell.arm.move_to, []
+
+    def refuse_sample_1_move_in(T, limit, **kw):  # move_to calls: over, in, over, in, ...
+        calls.append(1)
+        if len(calls) == 4:
+            cell.arm.refuse_next = True
+        move_to(T, limit, **kw)
+
+    cell.arm.move_to = refuse_sample_1_move_in
+    store = ca.MemoryStore()
+    root = ca.build_tree(cell, ca.AlignParams(samples=3), store=store, seed=2)
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=5000)
+    assert result.succeeded, result
+    assert [int(s["grasp_id"]) for s in store.samples] == [0, 2, 3]
+    assert [(r["reason"], r["record"]["index"]) for r in store.rejected] == [(ca.REJECT_BLOCKED, 1)]
+    assert "refus" in store.rejected[0]["record"]["detail"]
+    assert cell.gripper.count("grasp") == 3  # no grasp at the blocked pose
+    assert store.reasons == {ca.REJECT_BLOCKED: 1}
+
+
 def test_cli_on_the_fake_cell_exit_codes_store_and_resume(tmp_path, capsys):
     out = str(tmp_path / "align")
     common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3"]

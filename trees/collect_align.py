@@ -6,7 +6,9 @@ pose ``T~_R_h @ grasp_offset(x, z, beta)`` (all guarded; the open fingers stradd
 close at 70 N, and if the gripper holds the part record the median of 5 tactile frames with the labels
 (x, z, beta) (the commanded offset, as in the paper), the wrench, the TCP pose and the grasp width; a
 grasp that holds nothing is rejected (logged in the store's rejected log, not stored as data). Then
-open. The offsets of sample ``i`` come from ``numpy.random.default_rng([seed, i])`` (``trees._sampling``),
+open. A motion in that meets the environment (the tilted fingertips on the receptacle's rim at the
+corner z = -2 mm, |beta| = pi/15 of the range) or that the driver refuses is rejected too ("approach
+blocked"): the arm backs out, guarded and compliant, and the next sample follows. The offsets of sample ``i`` come from ``numpy.random.default_rng([seed, i])`` (``trees._sampling``),
 ``i`` counting stored plus rejected samples, so ``--resume`` continues the same sequence.
 
 Tree (checked when built; every motion under a WrenchGuard; the procedure under guarded()):
@@ -20,12 +22,15 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
           SampleLoop (until --samples are stored)
             Sample (Sequence)
               DrawOffset, OpenGripper,
-              OutGuard -> MoveOut, OverGuard -> MoveOver, TareWrench, InGuard -> MoveIn,
-              CloseGripper (70 N),
-              KeepOrReject (Selector): [Reject: NotHolding, RejectSample],
-                                       [Keep: IsHolding, ReadTactile (median of 5), ReadWrench (+pose),
-                                              StoreSample]
-              Release (OpenGripper), RejectLimit (fail after too many rejects in a row)
+              OutGuard -> MoveOut, OverGuard -> MoveOver, TareWrench,
+              GraspOrSkip (Selector)
+                GraspAndRecord: InGuard -> MoveIn, CloseGripper (70 N),
+                  KeepOrReject (Selector): [Reject: NotHolding, RejectSample],
+                                           [Keep: IsHolding, ReadTactile (median of 5), ReadWrench (+pose),
+                                                  StoreSample],
+                  Release (OpenGripper)
+                ApproachBlocked: ApproachFailed, RejectBlocked, StopArm, BackOutGuard -> BackOut
+              RejectLimit (fail after too many rejects in a row)
           LeaveGuard -> LeaveSeatedPart   (back out along -z of F_G; the part stays seated, gripper open)
         OnFailure: NoteFailure, SafeRetreat, ProcedureFailed
 
@@ -65,7 +70,7 @@ from behaviours.base import BadInput, Leaf, check_pose
 from behaviours.gripper import CloseGripper, OpenGripper
 from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard
-from behaviours.motion import MoveBy, MoveTo
+from behaviours.motion import MoveBy, MoveTo, StopArm
 from behaviours.retreat import guarded
 from behaviours.sensing import ReadTactile, ReadWrench, TareWrench
 from behaviours.teach import Teach
@@ -86,6 +91,8 @@ KIND = "align"
 SIM_TEACH_GRASP = (0.0, 0.0, 0.0)
 #: Reason logged for a grasp that closed on nothing.
 REJECT_NOT_HELD = "part not held"
+#: Reason logged when the motion in met the environment (reflex / guard) or was refused before the grasp.
+REJECT_BLOCKED = "approach blocked"
 
 
 @dataclass(frozen=True)
@@ -185,6 +192,7 @@ class MemoryStore:
         self.rejected: list = []
         self.metadata: Optional[dict] = None
         self.stored_target: Optional[np.ndarray] = None
+        self.reasons: dict = {}  # reason -> rejects in this run
 
     def open(self, metadata: dict) -> None:
         self.metadata = metadata
@@ -194,6 +202,7 @@ class MemoryStore:
         return len(self.samples) - 1
 
     def reject(self, reason: str, record: Optional[dict] = None) -> int:
+        self.reasons[reason] = self.reasons.get(reason, 0) + 1
         self.rejected.append({"reason": reason, "record": dict(record or {})})
         return len(self.rejected) - 1
 
@@ -221,6 +230,7 @@ class ZarrStore:
 
         self.path, self.spec, self.resume = Path(path), spec, resume
         self.writer = None
+        self.reasons: dict = {}  # reason -> rejects in this run
         self.stored_target: Optional[np.ndarray] = None
         self.stored_metadata: Optional[dict] = None
         if (self.path / "zarr.json").exists():
@@ -265,7 +275,9 @@ class ZarrStore:
         return self.writer.append(sample)
 
     def reject(self, reason: str, record: Optional[dict] = None) -> int:
-        return self.writer.reject(reason, record)
+        index = self.writer.reject(reason, record)
+        self.reasons[reason] = self.reasons.get(reason, 0) + 1
+        return index
 
     def __len__(self) -> int:
         return len(self.writer) if self.writer is not None else self._counts[0]
@@ -434,16 +446,32 @@ class NotHolding(Leaf):
 class RejectSample(Leaf):
     """Log the sample in flight in the store's rejected log (reason and offset); SUCCESS."""
 
-    def __init__(self, name: str, store, gripper, *, reason: str = REJECT_NOT_HELD, key: str = keys.RECORD_LABEL):
+    def __init__(self, name: str, store, gripper, *, reason: str = REJECT_NOT_HELD, key: str = keys.RECORD_LABEL,
+                 detail: Optional[Callable[[], str]] = None, counter: Optional["RejectSample"] = None):
         super().__init__(name)
-        self.store, self.gripper, self.reason, self.key = store, gripper, reason, key
+        self.store, self.gripper, self.reason, self.key, self.detail = store, gripper, reason, key, detail
+        self.counter = counter  # share the in-a-row count with another RejectSample
         self.reads(key)
-        self.in_a_row = 0
+        self._in_a_row = 0
+
+    @property
+    def in_a_row(self) -> int:
+        return self.counter.in_a_row if self.counter is not None else self._in_a_row
+
+    @in_a_row.setter
+    def in_a_row(self, v: int) -> None:
+        if self.counter is not None:
+            self.counter.in_a_row = v
+        else:
+            self._in_a_row = v
 
     def step(self) -> Status:
         label = self.read(self.key)
+        record = dict(label.record(), grasp_width_m=float(self.gripper.width()))
+        if self.detail is not None:
+            record["detail"] = str(self.detail())
         try:
-            self.store.reject(self.reason, dict(label.record(), grasp_width_m=float(self.gripper.width())))
+            self.store.reject(self.reason, record)
         except (ValueError, OSError) as e:
             raise BadInput(f"store.reject: {e}") from None
         self.in_a_row += 1
@@ -463,6 +491,24 @@ class RejectLimit(Leaf):
             self.feedback_message = f"{self.rejecter.in_a_row} grasps in a row held nothing"
             return Status.FAILURE
         self.feedback_message = f"{self.rejecter.in_a_row} rejects in a row (limit {self.max_in_a_row})"
+        return Status.SUCCESS
+
+
+class ApproachFailed(Leaf):
+    """SUCCESS when the guarded motion in (``guard``) ended in FAILURE (contact before the grasp pose, or
+    the driver refused it), writing why to ``feedback_message``; FAILURE otherwise, so that any other
+    failure of the grasp still fails the procedure."""
+
+    def __init__(self, name: str, guard: WrenchGuard):
+        super().__init__(name)
+        self.guard = guard
+
+    def step(self) -> Status:
+        if self.guard.status != Status.FAILURE:
+            self.feedback_message = f"the motion in did not fail ({self.guard.status.value})"
+            return Status.FAILURE
+        msg = self.guard.feedback_message or self.guard.decorated.feedback_message or ""
+        self.feedback_message = msg[4:] if msg.startswith("ok: ") else msg
         return Status.SUCCESS
 
 
@@ -595,18 +641,13 @@ def build_tree(cell, params: Optional[AlignParams] = None, *, store=None, seed: 
         return collection_metadata(cell, p, seed=seed, T_R_h=T_R_h, target_source=target_source)
 
     rejecter = RejectSample("RejectSample", store, gripper)
-    sample = py_trees.composites.Sequence("Sample", memory=True, children=[
-        DrawOffset("DrawOffset", store, seed, p),
-        OpenGripper("OpenGripper", gripper, width_m=p.open_width_m),
-        WrenchGuard("OutGuard", MoveBy("MoveOut", arm, free, offset=back, frame=Frame.GRIPPER,
-                                       speed_scale=p.move_speed_scale), arm, free),
-        WrenchGuard("OverGuard", MoveTo("MoveOver", arm, free, target_key=keys.RECORD_LABEL,
-                                        convert=lambda lab: lab.T_R_G @ back, speed_scale=p.move_speed_scale),
-                    arm, free),
-        TareWrench("TareWrench", arm),
-        WrenchGuard("InGuard", MoveTo("MoveIn", arm, free, target_key=keys.RECORD_LABEL,
-                                      convert=lambda lab: lab.T_R_G, speed_scale=p.approach_speed_scale),
-                    arm, free),
+    retreat = p.safety.retreat
+    in_guard = WrenchGuard("InGuard", MoveTo("MoveIn", arm, free, target_key=keys.RECORD_LABEL,
+                                             convert=lambda lab: lab.T_R_G, speed_scale=p.approach_speed_scale),
+                           arm, free)
+    approach_failed = ApproachFailed("ApproachFailed", in_guard)
+    grasp_and_record = py_trees.composites.Sequence("GraspAndRecord", memory=True, children=[
+        in_guard,
         CloseGripper("CloseGripper", gripper, force_n=p.grasp_force_n, require_object=False),
         py_trees.composites.Selector("KeepOrReject", memory=True, children=[
             py_trees.composites.Sequence("Reject", memory=True, children=[
@@ -618,6 +659,28 @@ def build_tree(cell, params: Optional[AlignParams] = None, *, store=None, seed: 
                 StoreSample("StoreSample", store, gripper, rejecter)]),
         ]),
         OpenGripper("Release", gripper, width_m=p.open_width_m),
+    ])
+    # The fingers met the board or the rim on the way in (or the pose was refused): log the sample as
+    # rejected, back out compliantly along -z of F_G, guarded, and go on with the next sample.
+    blocked = py_trees.composites.Sequence("ApproachBlocked", memory=True, children=[
+        approach_failed,
+        RejectSample("RejectBlocked", store, gripper, reason=REJECT_BLOCKED, counter=rejecter,
+                     detail=lambda: approach_failed.feedback_message),
+        StopArm("StopArm", arm),
+        WrenchGuard("BackOutGuard", MoveBy("BackOut", arm, retreat.limit, offset=back, frame=Frame.GRIPPER,
+                                           speed_scale=retreat.speed_scale, stiffness=retreat.stiffness),
+                    arm, retreat.limit),
+    ])
+    sample = py_trees.composites.Sequence("Sample", memory=True, children=[
+        DrawOffset("DrawOffset", store, seed, p),
+        OpenGripper("OpenGripper", gripper, width_m=p.open_width_m),
+        WrenchGuard("OutGuard", MoveBy("MoveOut", arm, free, offset=back, frame=Frame.GRIPPER,
+                                       speed_scale=p.move_speed_scale), arm, free),
+        WrenchGuard("OverGuard", MoveTo("MoveOver", arm, free, target_key=keys.RECORD_LABEL,
+                                        convert=lambda lab: lab.T_R_G @ back, speed_scale=p.move_speed_scale),
+                    arm, free),
+        TareWrench("TareWrench", arm),
+        py_trees.composites.Selector("GraspOrSkip", memory=True, children=[grasp_and_record, blocked]),
         RejectLimit("RejectLimit", rejecter, int(p.max_consecutive_rejects)),
     ])
     procedure = py_trees.composites.Sequence("AlignCollection", memory=True, children=[
@@ -790,7 +853,7 @@ def main(argv=None) -> int:
     robot, wall = result.cell_time_s, monitor.wall_time_s()
     print(f"collect_align: {result}")
     print(f"  store {args.out}: {len(store)} samples ({kept} this run), {store.n_rejected} rejected "
-          f"({rejected} this run: {REJECT_NOT_HELD!r})")
+          f"({rejected} this run" + "".join(f"; {n} {r!r}" for r, n in sorted(store.reasons.items())) + ")")
     if not result.succeeded:
         print(f"  failure: {result.failed_node}: {result.message}")
     if peak is not None:
