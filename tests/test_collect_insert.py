@@ -18,9 +18,11 @@ from recordings import open_dataset
 from trees import collect_insert as ci
 from trees.refine_target import RefineParams
 
-#: The sim's teach seed for the ablation test; the simulated operator's error there (x, y, yaw) is
-#: enough to make the z-axis-aligned taught pose (ZA) fail its first re-insertion.
-SIM_SEED = 0
+#: The sim's seed for the ablation test: its simulated operator errs by (+0.96, -0.88) mm in x, y and
+#: -0.55 deg in yaw (1.3 mm off: 4 to 5 times the receptacle's clearance per side), so the z-axis-aligned
+#: taught pose (ZA) misses the receptacle. Seed 0 errs by 0.27 mm only (about the clearance): there ZA
+#: failed or succeeded depending on the approach path.
+SIM_SEED = 7
 #: z_min the tests hand the collection on the sim: the 11.5 mm shell rounded up to find_zmin's 1 mm steps.
 SIM_ZMIN_M = 0.012
 
@@ -245,7 +247,8 @@ def test_sim_za_fails_its_first_reinsertion(tmp_path):
     print(f"\nZA: {s_za['successful_before_first_failure']}/2 before the first failure "
           f"({s_za['first_failure']['why'] if s_za['first_failure'] else 'none'}); robot {t_za['cell_time_s']:.1f} s, "
           f"peak {t_za['peak_n']:.1f} N")
-    assert not r_za.succeeded and s_za["successful_before_first_failure"] == 0
+    assert not r_za.succeeded and s_za["successful_before_first_failure"] == 0, r_za
+    assert "RecordFailedReinsertion" in (r_za.failed_node or ""), r_za
     assert open_dataset(out_za).rejected[0]["reason"] == ci.REJECT_REINSERTION
 
 

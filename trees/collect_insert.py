@@ -30,9 +30,11 @@ Then per grasp ``g`` (grasp_order k):
    (h/5 mm) U[0, pi/15], h the height above T_unplug (the paper's |z|): 375 poses per grasp.
    ``--poses-per-grasp N`` keeps ceil(N/3) translations, the first of a seeded shuffle, and the first N
    of their poses. Visiting order: layer by layer from the highest to the lowest, a serpentine in each
-   layer, the three samples of a translation in a row; so a rotated pose is only ever reached from a
-   pose at least as high, and the rotation allowed shrinks as the arm comes down (it is 0 on the lowest
-   layer): the arm never sweeps low across the receptacle while rotated. Every move is guarded.
+   layer, the three samples of a translation in a row; each move goes across at the higher of its two
+   heights and then straight down, so no path runs below its end points; a rotated pose is only ever
+   reached from a pose at least as high, and the rotation allowed shrinks as the arm comes down (it is 0
+   on the lowest layer): the arm never sweeps low across the receptacle while rotated. Every move is
+   guarded.
 5. each sample: the wrist image, the measured T_R_G, the pose input ``gripper_in_h(T~_R_h, T_R_G)``
    (beta, x, y; F_h = the reference refined target T~_R_h of the calibration, exactly what the execution
    tree's QueryPiVis feeds pi_vis) and the height z_h, the label action back to T_unplug(g) in F_R
@@ -81,8 +83,9 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
               GraspTarget: [SetRefineStart, RefineTargetProcedure (per grasp)], SetGraspTarget
               UnplugGuard -> Unplug                  straight up (+z of F_R) to the highest layer
               PoseLoop (until this grasp's poses are stored)
-                Pose: NextPose, PoseGuard -> MoveToPose, ReadCamera, StoreSample
-              AboveGuard -> MoveToUnplug
+                Pose: NextPose, AcrossGuard -> MoveAcross (at the higher height), PoseGuard -> MoveToPose
+                      (straight down), ReadCamera, StoreSample
+              AboveGuard -> MoveOverUnplug, UnplugHeightGuard -> MoveToUnplug
               Reinsert (Selector): [ReinsertGuard -> DescendToTarget, ReachedTarget]
                                    | RecordFailedReinsertion (FAILURE: ends the run)
               OpenGripper (reset), RecordReinsertion
@@ -139,6 +142,10 @@ INSERTION_LOG = "insertions.json"
 #: Reason logged (rejected log) for a failed re-insertion.
 REJECT_REINSERTION = "re-insertion failed"
 REFINE_MODES = ("per-grasp", "once", "none")
+#: The simulated cell's grasp when the operator teaches (``--sim-initial-grasp``): the reference grasp,
+#: fingertips at the housing's bottom edge, where the paper's grasp z range ([-8, -2] mm, up the housing)
+#: starts (as trees/collect_align.py; the sim's default scenario grasps at z = -5 mm).
+SIM_TEACH_GRASP = (0.0, 0.0, 0.0)
 #: The paper's names of the three modes (Sec. VI-A).
 PAPER_NAMES = {"per-grasp": "ZAWFG", "once": "ZAWF", "none": "ZA"}
 
@@ -190,6 +197,9 @@ class InsertParams:
     retract_m: float = 0.010
     #: project: speed scale of the free motions (out, over, sample poses), in (0, 1].
     move_speed_scale: float = 1.0
+    #: project: speed scale of the straight-down leg onto a sample pose (each move goes across at the
+    #: higher of the two heights, then down), in (0, 1].
+    descent_speed_scale: float = 0.1
     #: project: speed scale of the motion in onto the grasp and of the unplug, in (0, 1].
     approach_speed_scale: float = 0.5
     #: project: guard (and reflex) of the free motions: nothing should touch (N, N·m).
@@ -204,8 +214,10 @@ class InsertParams:
     reinsert_torque_nm: float = 1.5
     #: project: speed scale of the re-insertion descent, in (0, 1].
     reinsert_speed_scale: float = 0.1
-    #: project: the re-insertion reached T~_R_h(g) when the TCP is within this along the insertion axis (m).
-    reached_tolerance_m: float = 0.0005
+    #: project: the re-insertion reached T~_R_h(g) when the TCP ends within this along the insertion axis (m).
+    #: A miss or a jam stops the 11.5 mm plug millimetres short (usually by the reflex); a part that slipped
+    #: in the grasp while seated (sim: up to 0.7 mm at the z = -8 mm grasps) seats with the TCP that much off.
+    reached_tolerance_m: float = 0.001
     #: project: guard of the teach hold in the in-tree calibration (the operator's push leaves a few N).
     teach_hold_limit: WrenchLimit = WrenchLimit(force_n=20.0, torque_nm=2.0)
     #: paper (Sec. IV-B-1) grids of the in-tree calibration (``--calibration run``).
@@ -239,7 +251,7 @@ class InsertParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be a positive number, got {v!r}")
-        for name in ("move_speed_scale", "approach_speed_scale", "reinsert_speed_scale"):
+        for name in ("move_speed_scale", "descent_speed_scale", "approach_speed_scale", "reinsert_speed_scale"):
             v = getattr(self, name)
             if not (0 < v <= 1):
                 raise ValueError(f"{name}: must be in (0, 1], got {v!r}")
@@ -804,18 +816,28 @@ class SetGraspTarget(Leaf):
         return Status.SUCCESS
 
 
-class NextPose(Leaf):
-    """The commanded pose of the next pose of the grasp (KEY_POSE)."""
+def via_at_height(T_goal: np.ndarray, T_now: np.ndarray) -> np.ndarray:
+    """``T_goal`` raised (+z of F_R) to the height of ``T_now`` when that is higher: the lateral leg of a
+    move that goes across first and then straight down, so it never runs lower than its end points."""
+    T = np.array(T_goal, dtype=float)
+    T[2, 3] = max(T[2, 3], float(T_now[2, 3]))
+    return T
 
-    def __init__(self, name: str):
+
+class NextPose(Leaf):
+    """The commanded pose of the next pose of the grasp and its via point (KEY_POSE: (plan, T_via, T_goal))."""
+
+    def __init__(self, name: str, arm):
         super().__init__(name)
+        self.arm = arm
         self.reads(KEY_GRASP)
         self.writes(KEY_POSE)
 
     def step(self) -> Status:
         g = self.read(KEY_GRASP)
         pp = g.plan[g.next_pose]
-        self.write(KEY_POSE, (pp, pp.T_R_G(g.T_unplug)))
+        T = pp.T_R_G(g.T_unplug)
+        self.write(KEY_POSE, (pp, via_at_height(T, check_pose(self.arm.pose(), "arm pose")), T))
         self.feedback_message = (f"pose {pp.index + 1}/{len(g.plan)}: x {pp.x_m * 1e3:+.1f} y {pp.y_m * 1e3:+.1f} "
                                  f"h {pp.height_m * 1e3:+.2f} mm, rot {math.degrees(pp.rotation_rad):+.2f} deg")
         return Status.SUCCESS
@@ -831,7 +853,7 @@ class StoreSample(Leaf):
 
     def step(self) -> Status:
         g, c = self.read(KEY_GRASP), self.read(KEY_CALIBRATION)
-        pp, _ = self.read(KEY_POSE)
+        pp = self.read(KEY_POSE)[0]
         img = check_image(self.read(self.image_key), f"blackboard key {self.image_key}")
         T = check_pose(self.arm.pose(), "arm pose")
         T_h = np.asarray(c.T_R_h_refined, float)
@@ -1026,9 +1048,11 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
     top = float(max(p.height_range_m))
 
     pose = py_trees.composites.Sequence("Pose", memory=True, children=[
-        NextPose("NextPose"),
-        WrenchGuard("PoseGuard", MoveTo("MoveToPose", arm, free, target_key=KEY_POSE, convert=lambda v: v[1],
-                                        speed_scale=p.move_speed_scale), arm, free),
+        NextPose("NextPose", arm),
+        WrenchGuard("AcrossGuard", MoveTo("MoveAcross", arm, free, target_key=KEY_POSE, convert=lambda v: v[1],
+                                          speed_scale=p.move_speed_scale), arm, free),
+        WrenchGuard("PoseGuard", MoveTo("MoveToPose", arm, free, target_key=KEY_POSE, convert=lambda v: v[2],
+                                        speed_scale=p.descent_speed_scale), arm, free),
         ReadCamera("ReadCamera", cell.camera),
         StoreSample("StoreSample", store, arm),
     ])
@@ -1044,8 +1068,12 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
                                           convert=lambda g: unplug_pose(arm.pose(), g.T_unplug, top),
                                           speed_scale=p.approach_speed_scale), arm, unplug),
         Loop("PoseLoop", pose, done=lambda: _poses_done(store, p)),
-        WrenchGuard("AboveGuard", MoveTo("MoveToUnplug", arm, free, target_key=KEY_GRASP,
-                                         convert=lambda g: g.T_unplug, speed_scale=p.move_speed_scale), arm, free),
+        WrenchGuard("AboveGuard", MoveTo("MoveOverUnplug", arm, free, target_key=KEY_GRASP,
+                                         convert=lambda g: via_at_height(g.T_unplug, arm.pose()),
+                                         speed_scale=p.move_speed_scale), arm, free),
+        WrenchGuard("UnplugHeightGuard", MoveTo("MoveToUnplug", arm, free, target_key=KEY_GRASP,
+                                                convert=lambda g: g.T_unplug, speed_scale=p.descent_speed_scale),
+                    arm, free),
         py_trees.composites.Selector("Reinsert", memory=True, children=[
             py_trees.composites.Sequence("ReinsertAndCheck", memory=True, children=[descent, reached]),
             RecordFailedReinsertion("RecordFailedReinsertion", store, clock, descent, reached)]),
@@ -1192,6 +1220,10 @@ def main(argv=None) -> int:
                         help="with a calibration from the state file or the store: how the part gets seated "
                              "first (auto: the sim's operator re-seats it; hardware: it is seated already)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--sim-initial-grasp", type=float, nargs=3, default=list(SIM_TEACH_GRASP),
+                        metavar=("X_M", "Z_M", "BETA_RAD"),
+                        help="sim only: the grasp the part is held at when taught, relative to the reference "
+                             f"grasp (default {SIM_TEACH_GRASP})")
     _add_param_args(parser)
     args = parser.parse_args(argv)
     try:
@@ -1199,7 +1231,7 @@ def main(argv=None) -> int:
     except (ValueError, TypeError) as e:
         parser.error(str(e))
 
-    cell = cli.make_cell(args)
+    cell = cli.make_cell(args, **({"initial_grasp": tuple(args.sim_initial_grasp)} if args.driver == "sim" else {}))
     try:
         store = ZarrStore(args.out, insert_arrays(cell), resume=args.resume)
     except (FileExistsError, FileNotFoundError, ValueError, KeyError) as e:
