@@ -182,3 +182,35 @@ def test_refinement_error_over_five_seeds():
           f"z_min error mm: max {zerr.max() * 1e3:.2f}")
     assert np.all(zerr <= ZMIN_TOL_M)
     assert np.all(errs[:, 0] <= TOL_M) and np.all(errs[:, 1] <= TOL_RAD)
+
+
+def test_z_axis_alignment_of_a_tilted_pose():
+    T = frames.translation(0.4, 0.1, 0.2) @ frames.rot_x(math.pi) @ frames.rot_z(0.3) @ frames.rot_x(0.02) \
+        @ frames.rot_y(-0.015)
+    A = refine_target.z_axis_aligned(T)
+    expected = frames.translation(0.4, 0.1, 0.2) @ frames.rot_x(math.pi) @ frames.rot_z(0.3)
+    d, a = frames.distance(A, expected)
+    assert d < 1e-12 and a < 4e-4  # the tilt removed, the yaw kept up to second order (0.02 * 0.015 rad)
+    assert np.allclose(A[:3, 2], [0, 0, -1])
+
+
+def _pick(measurements, **kw):
+    k = refine_target.RefineKeys.with_prefix()
+    leaf = refine_target.PickArgmin("Pick", k, **kw)
+    bb = py_trees.blackboard.Blackboard
+    bb.set(k.aligned, np.eye(4))
+    bb.set(k.measurements, measurements)
+    leaf.tick_once()
+    assert leaf.status == py_trees.common.Status.SUCCESS, leaf.feedback_message
+    return bb.get(k.result), bb.get(k.best)
+
+
+def test_pick_argmin_and_least_contact_centre():
+    m = [{"dx_m": x * 1e-3, "dy_m": 0.0, "dgamma_rad": 0.01, "value": v, "stage": "fine grid"}
+         for x, v in [(-0.5, 2.0), (-0.25, 0.31), (0.0, 0.30), (0.25, 0.28), (0.5, 1.5)]]
+    m.insert(0, {"dx_m": 0.0, "dy_m": 0.0, "dgamma_rad": 0.02, "value": 0.9, "stage": "paper grid"})
+    T, best = _pick(m)
+    assert best == 4 and T[0, 3] == pytest.approx(0.25e-3)
+    T, best = _pick(m, centre_tolerance=0.1, stage="fine grid")
+    assert best == 4 and T[0, 3] == pytest.approx(0.0) and T[1, 3] == pytest.approx(0.0)
+    assert math.atan2(T[1, 0], T[0, 0]) == pytest.approx(0.01)  # gamma of the argmin

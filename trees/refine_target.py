@@ -103,6 +103,9 @@ class RefineParams:
     fine_n_gamma: int = 1
     fine_xy_half_range_m: float = GRID_XY_HALF_RANGE_M / 2
     fine_gamma_half_range_rad: float = 0.0
+    #: project: with the fine grid, T~_R_h's x and y are the centre of the fine-grid poses whose
+    #: |f| + |tau| is within this much (N + N·m) of the least (see PickArgmin); None: the argmin (Eq. 1).
+    centre_tolerance: Optional[float] = None
     #: project: guard (and reflex) of every grid move; the part is seated, up to ~2 mm and 2 deg off.
     move_limit: WrenchLimit = WrenchLimit(force_n=25.0, torque_nm=2.5)
     #: project: speed scale of the grid moves (sub-mm moves; the jerk limits dominate).
@@ -301,11 +304,21 @@ class RecordObjective(Leaf):
 
 
 class PickArgmin(Leaf):
-    """T~_R_h = T_R_h_aligned @ T_delta of the least |f| + |tau| measured so far (Eq. 1)."""
+    """T~_R_h = T_R_h_aligned @ T_delta of the least |f| + |tau| measured so far (Eq. 1).
 
-    def __init__(self, name: str, k: "RefineKeys"):
+    With ``centre_tolerance`` (project, not the paper's), x and y are instead the mean offset of the
+    poses of ``stage`` whose |f| + |tau| is within ``centre_tolerance`` of that stage's least: the
+    centre of the least-contact region. Inside the clearance the part touches no wall, so |f| + |tau|
+    is flat there to within the sensor's noise and the argmin lands anywhere in it; its centre is the
+    seated pose. gamma stays the argmin's. ``best`` is the argmin's index either way.
+    """
+
+    def __init__(self, name: str, k: "RefineKeys", *, centre_tolerance: Optional[float] = None,
+                 stage: Optional[str] = None):
         super().__init__(name)
-        self.k = k
+        if centre_tolerance is not None and not (math.isfinite(centre_tolerance) and centre_tolerance >= 0):
+            raise ValueError(f"{name}: centre_tolerance must be a number >= 0, got {centre_tolerance!r}")
+        self.k, self.centre_tolerance, self.stage = k, centre_tolerance, stage
         self.reads(k.aligned, k.measurements)
         self.writes(k.result, k.best)
 
@@ -316,10 +329,21 @@ class PickArgmin(Leaf):
             raise BadInput("no grid measurement was recorded")
         best = int(np.argmin([e["value"] for e in m]))
         e = m[best]
-        self.write(self.k.result, check_pose(T @ offset_pose(e["dx_m"], e["dy_m"], e["dgamma_rad"]), "T~_R_h"))
+        dx, dy, dg = e["dx_m"], e["dy_m"], e["dgamma_rad"]
+        how = f"argmin ({e['stage']}): |f|+|tau| = {e['value']:.3f}"
+        if self.centre_tolerance is not None:
+            pool = [x for x in m if self.stage is None or x["stage"] == self.stage]
+            if not pool:
+                raise BadInput(f"no measurement of stage {self.stage!r}")
+            v0 = min(x["value"] for x in pool)
+            flat = [x for x in pool if x["value"] <= v0 + self.centre_tolerance]
+            dx, dy = float(np.mean([x["dx_m"] for x in flat])), float(np.mean([x["dy_m"] for x in flat]))
+            how = (f"centre of the {len(flat)} poses within {self.centre_tolerance:g} of the least "
+                   f"{v0:.3f}; gamma of the {how}")
+        self.write(self.k.result, check_pose(T @ offset_pose(dx, dy, dg), "T~_R_h"))
         self.write(self.k.best, best)
-        self.feedback_message = (f"argmin ({e['stage']}) at x {e['dx_m'] * 1e3:+.3f} mm, y {e['dy_m'] * 1e3:+.3f} mm, "
-                                 f"gamma {math.degrees(e['dgamma_rad']):+.3f} deg: |f|+|tau| = {e['value']:.3f}")
+        self.feedback_message = (f"x {dx * 1e3:+.3f} mm, y {dy * 1e3:+.3f} mm, gamma {math.degrees(dg):+.3f} deg "
+                                 f"in F_h: {how}")
         return Status.SUCCESS
 
 
@@ -352,7 +376,7 @@ class RefineKeys:
 
 
 def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, offsets: list, center_from: str,
-                first: bool) -> py_trees.behaviour.Behaviour:
+                first: bool, pick: PickArgmin) -> py_trees.behaviour.Behaviour:
     """LayOutGrid, then for each grid pose: next pose, guarded move, settle, record; then the argmin."""
     arm, clock = cell.arm, cell.clock
     move = MoveTo("MoveToGridPose", arm, p.move_limit, target_key=k.goal, speed_scale=p.speed_scale)
@@ -365,7 +389,7 @@ def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, o
     return py_trees.composites.Sequence(name, memory=True, children=[
         LayOutGrid("LayOutGrid", offsets, stage, center_from=center_from, k=k, reset_measurements=first),
         py_trees.decorators.Repeat("ForEachGridPose", child=grid_pose, num_success=len(offsets)),
-        PickArgmin("PickArgmin", k),
+        pick,
     ])
 
 
@@ -383,11 +407,14 @@ def refinement_subtree(cell, params: Optional[RefineParams] = None, *, rkeys: Op
     arm, clock = cell.arm, cell.clock
     children = [
         ZAxisAlign("ZAxisAlign", in_key=k.start, out_key=k.aligned, enabled=p.z_align),
-        _grid_stage(cell, p, k, "PaperGrid", "paper grid", grid_offsets(p), k.aligned, first=True),
+        _grid_stage(cell, p, k, "PaperGrid", "paper grid", grid_offsets(p), k.aligned, first=True,
+                    pick=PickArgmin("PickArgmin", k)),
     ]
     if p.fine_pass:
+        pick = (PickArgmin("PickArgmin", k) if p.centre_tolerance is None else
+                PickArgmin("PickLeastContactCentre", k, centre_tolerance=p.centre_tolerance, stage="fine grid"))
         children.append(_grid_stage(cell, p, k, "FineGrid", "fine grid", fine_grid_offsets(p), k.result,
-                                    first=False))
+                                    first=False, pick=pick))
     final = MoveTo("MoveToRefinedPose", arm, p.move_limit, target_key=k.result, speed_scale=p.speed_scale)
     children += [
         WrenchGuard("FinalMoveGuard", final, arm, p.move_limit),
