@@ -6,6 +6,12 @@ physics runs at roughly 0.2 to 0.5 x real time on this machine, so each costs a 
 import dataclasses
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +24,7 @@ from recordings import open_dataset
 from trees import collect_insert as ci
 from trees.refine_target import RefineParams
 
+REPO = Path(__file__).resolve().parents[1]
 #: The sim's seed for the ablation test: its simulated operator errs by (+0.96, -0.88) mm in x, y and
 #: -0.55 deg in yaw (1.3 mm off: 4 to 5 times the receptacle's clearance per side), so the z-axis-aligned
 #: taught pose (ZA) misses the receptacle. Seed 0 errs by 0.27 mm only (about the clearance): there ZA
@@ -185,7 +192,8 @@ def test_resume_redoes_the_grasp_setup_and_continues_at_the_next_pose(tmp_path):
 
 def test_cli_on_the_fake_cell_exit_codes_store_and_metadata(tmp_path, capsys):
     out, state = str(tmp_path / "insert"), str(tmp_path / "state")
-    common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3", "--state", state, "--refine-grid", "2", "2", "1"]
+    common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3", "--state", state, "--refine-grid", "2", "2", "1",
+              "--calibration-grid", "2", "2", "1"]
     assert ci.main(common + ["--calibration", "state", "--grasps", "1", "--poses-per-grasp", "3"]) == 2  # no state file
     assert ci.main(common + ["--grasps", "1", "--poses-per-grasp", "3"]) == 0  # auto: calibrates, writes the state
     ds = open_dataset(out)
@@ -211,6 +219,47 @@ def test_cli_on_the_fake_cell_exit_codes_store_and_metadata(tmp_path, capsys):
     assert ci.main(["--driver", "fake", "--out", other, "--quiet", "--seed", "3", "--state", state,
                     "--calibration", "state", "--grasps", "1", "--poses-per-grasp", "2"]) == 0
     assert open_dataset(other).metadata["calibration"]["source"] == "state"
+
+
+def _committed(path: Path) -> int:
+    try:
+        return int(json.loads((path / "zarr.json").read_text())["attributes"]["committed"])
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
+def test_cli_resume_after_sigkill_loses_at_most_one_and_duplicates_none(tmp_path):
+    """SIGKILL a fake-cell collection mid-grasp, resume: every (grasp, pose) once, in order, all complete."""
+    out, n_grasps, n_poses = tmp_path / "insert", 2, 60
+    cmd = [sys.executable, str(REPO / "trees" / "collect_insert.py"), "--driver", "fake", "--grasps", str(n_grasps),
+           "--poses-per-grasp", str(n_poses), "--refine", "once", "--out", str(out), "--state", str(tmp_path / "s"),
+           "--calibration-grid", "2", "2", "1", "--seed", "4", "--quiet"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 120
+        while _committed(out) < n_poses + 10 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.stdout.read().decode()[-2000:]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    before = _committed(out)
+    assert n_poses < before < 2 * n_poses
+    done = subprocess.run(cmd + ["--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert "grasp 1 from pose" in done.stdout
+    ds = open_dataset(out)
+    assert len(ds) == n_grasps * n_poses and ds.attrs["resumes"][0]["committed"] == before
+    pairs = list(zip((int(v) for v in ds.read("grasp_order")), (int(v) for v in ds.read("pose_index"))))
+    assert pairs == [(k, j) for k in range(n_grasps) for j in range(n_poses)]
+    assert np.allclose(ds.read("T_R_G")[:, 3, :], [0, 0, 0, 1]) and np.all(np.isfinite(ds.read("dx_m")))
+    assert ds.attrs["insertions"]["successful_before_first_failure"] == n_grasps
+    p = ci.InsertParams(grasps=n_grasps, poses_per_grasp=n_poses)
+    order = ci.grasp_order(4, p)
+    assert [int(v) for v in ds.read("grasp_id")] == [order[0]] * n_poses + [order[1]] * n_poses
 
 
 # --- simulated cell ------------------------------------------------------------------------------------

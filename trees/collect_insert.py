@@ -1130,8 +1130,9 @@ def _add_param_args(parser: argparse.ArgumentParser) -> None:
             g.add_argument(opt, type=type(default), default=None, help=f"default {default}")
     d = RefineParams()
     g.add_argument("--refine-grid", type=int, nargs=3, default=None, metavar=("NX", "NY", "NGAMMA"),
-                   help=f"per-grasp refinement grid (paper {d.n_x} {d.n_y} {d.n_gamma}; used by both the "
-                        "per-grasp refinement and the in-tree calibration)")
+                   help=f"grid of the per-grasp refinement (paper {d.n_x} {d.n_y} {d.n_gamma})")
+    g.add_argument("--calibration-grid", type=int, nargs=3, default=None, metavar=("NX", "NY", "NGAMMA"),
+                   help=f"grid of the in-tree calibration's refinement (paper {d.n_x} {d.n_y} {d.n_gamma})")
 
 
 def params_from_args(args: argparse.Namespace) -> InsertParams:
@@ -1145,6 +1146,8 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
     if args.refine_grid is not None:
         nx, ny, ng = args.refine_grid
         kw["refine_params"] = dataclasses.replace(RefineParams(z_align=False), n_x=nx, n_y=ny, n_gamma=ng)
+    if args.calibration_grid is not None:
+        nx, ny, ng = args.calibration_grid
         kw["calibration_refine"] = dataclasses.replace(RefineParams(), n_x=nx, n_y=ny, n_gamma=ng)
     return InsertParams(**kw).validated()
 
