@@ -414,8 +414,25 @@ class Calibration:
                            float(d["z_min_m"]), str(d.get("source", "stored")))
 
 
-def calibration_from_state(state, *, driver: str, seed: Optional[int]) -> Calibration:
-    """The calibration of a ``recordings.cell_state.CellState``, or ValueError saying what is missing."""
+def state_teach_grasp(state) -> tuple:
+    """The sim grasp the state's T_R_h was taught at: ``sim_initial_grasp`` in the teach's recorded parameters
+    (trees/execute_insert.py's calibrate_sim and this tree's in-tree calibration record it), else the sim
+    scenario's default grasp (trees/teach.py on a default cell)."""
+    par = state.taught.obtained.parameters if state.taught is not None else {}
+    g = par.get("sim_initial_grasp") if isinstance(par, dict) else None
+    if g is not None and len(g) == 3:
+        return tuple(float(v) for v in g)
+    from drivers.sim.scenario import Scenario
+
+    return tuple(float(v) for v in Scenario().initial_grasp)
+
+
+def calibration_from_state(state, *, driver: str, seed: Optional[int] = None,
+                           sim_initial_grasp: Optional[tuple] = None) -> Calibration:
+    """The calibration of a ``recordings.cell_state.CellState``, or ValueError saying what is missing or
+    does not fit this run (another driver; on the sim, a target taught at another grasp than the one the
+    part is held at now). A sim state from another seed is accepted: the receptacle is the scenario's, the
+    same for every seed (only the simulated operator's error and the sensor noise differ)."""
     missing = [n for n, v in (("taught T_R_h (trees/teach.py)", state.taught),
                               ("refined T~_R_h (trees/refine_target.py)", state.refined),
                               ("z_min (trees/find_zmin.py)", state.z_min)) if v is None]
@@ -425,8 +442,11 @@ def calibration_from_state(state, *, driver: str, seed: Optional[int]) -> Calibr
         o = entry.obtained
         if o.driver != driver:
             raise ValueError(f"{name} was obtained with --driver {o.driver}, not {driver}")
-        if driver == "sim" and o.seed != seed:
-            raise ValueError(f"{name} was obtained on the sim with seed {o.seed}, not {seed}")
+    if driver == "sim" and sim_initial_grasp is not None:
+        taught_at = state_teach_grasp(state)
+        if not np.allclose(taught_at, sim_initial_grasp, atol=1e-9):
+            raise ValueError(f"T_R_h was taught at the sim grasp {taught_at}, but this run holds the part at "
+                             f"{tuple(sim_initial_grasp)}: pass --sim-initial-grasp {' '.join(map(repr, taught_at))}")
     return Calibration(state.taught.T_R_h, state.refined.T_R_h, float(state.z_min.z_min_m), "state")
 
 
@@ -1264,9 +1284,14 @@ def main(argv=None) -> int:
     calibration, source = None, "run"
     if store.stored_calibration is None and args.calibration in ("auto", "state"):
         try:
-            c = calibration_from_state(cs.load_state(path), driver=args.driver,
-                                       seed=args.seed if args.driver == "sim" else None)
+            st = cs.load_state(path)
+            c = calibration_from_state(st, driver=args.driver, seed=args.seed if args.driver == "sim" else None,
+                                       sim_initial_grasp=tuple(args.sim_initial_grasp))
             calibration, source = (lambda: c), f"state file {path}"
+            if args.driver == "sim" and st.taught.obtained.seed != args.seed:
+                print(f"[insert] note: the state was calibrated on the sim with seed {st.taught.obtained.seed}, this "
+                      f"run has seed {args.seed} (same receptacle; the state's taught pose is the operator's of "
+                      "that seed)")
         except (cs.CellStateError, ValueError) as e:
             if args.calibration == "state":
                 cell.close()
@@ -1306,7 +1331,10 @@ def main(argv=None) -> int:
                 state = cs.load_or_new(path, cell.name)
                 rk = RefineKeys.with_prefix(start=keys.TARGET_T_R_H)
                 zk = ZminKeys.with_prefix(start=rk.result)
-                state.set_taught(c.T_R_h, obtained("trees/teach.py (in collect_insert)", p.teach_hold_limit, args, 0.0))
+                teach_par = {"hold_limit": p.teach_hold_limit}
+                if args.driver == "sim":
+                    teach_par["sim_initial_grasp"] = list(args.sim_initial_grasp)
+                state.set_taught(c.T_R_h, obtained("trees/teach.py (in collect_insert)", teach_par, args, 0.0))
                 state.set_refined(c.T_R_h_refined, bb.get(rk.aligned), bb.get(rk.measurements), bb.get(rk.best),
                                   obtained("trees/refine_target.py (in collect_insert)", p.calibration_refine, args, 0.0))
                 state.set_z_min(c.z_min_m, bb.get(zk.steps),
