@@ -60,9 +60,9 @@ def run_tree(cell, vis, params=None, tac=None):
 
 def test_tree_matches_algorithm_1_step_for_step():
     p = ei.InsertParams()
-    # plane 4 mm below the alignment pose: descents 1, 2 free (3 mm), 3 -> 0.5 mm (3 N), 4 -> 2 mm (12 N),
-    # 5 -> 3.5 mm (21 N > 15 N): terminate after 5 descents.
-    cell = contact_cell(0.004)
+    # plane 4 mm below the alignment pose, 5000 N/m: descents 1, 2 free (3 mm), 3 -> 0.5 mm (2.5 N),
+    # 4 -> 2 mm (10 N), 5 -> 3.5 mm (17.5 N > 15 N, below the 20 N descent limit): terminate after 5.
+    cell = contact_cell(0.004, stiffness=5000.0)
     eps = p.epsilon_m
     vis = ScriptedVis([
         (0.0010, -0.0005, 0.2),   # L5: norm 1.12 mm > eps -> move (dbeta ignored)
@@ -104,10 +104,11 @@ def test_tree_matches_algorithm_1_step_for_step():
     assert len(vis.inputs) == 3 + 5  # 3 after the moves, 5 outer iterations
     # pi_vis's input is the gripper's (beta, x, y) in F_h at the aligned pose
     assert vis.inputs[0] == pytest.approx(gripper_in_h(T_R_H, expected))
-    # line 13: terminated on F_z > 15 N after the 5th descent (the 4th read 12 N and went on)
+    # line 13: terminated on F_z > 15 N after the 5th descent (the 4th read 10 N and went on)
     assert bb.get(ei.KEY_OUTCOME) == "seating_force"
     assert bb.get(keys.WRENCH).force_n[2] > 15.0
     assert bb.get(ei.KEY_DESCENTS) == 5
+    assert cell.arm.calls[-1] == ("stop",)  # L13 HoldHere: hold where it stands, nothing moves after
     assert cell.arm.motion_state().status != MotionStatus.RUNNING
 
 
@@ -150,7 +151,9 @@ def test_guard_check_passes_and_limits_are_the_named_parameters():
     assert leaves["L8 MoveBy(dx,dy)"].limit == p.move_limit
     assert leaves["L11 Descend(d_z)"].limit == p.descent_limit
     with pytest.raises(ValueError, match="descent_limit"):
-        ei.InsertParams(descent_limit=bp.MAX_GUARD_LIMIT.__class__(force_n=15.0))
+        ei.InsertParams(descent_limit=bp.MAX_GUARD_LIMIT.__class__(force_n=15.0))  # F_z > 15 N unreachable
+    with pytest.raises(ValueError, match="safe retreat"):
+        ei.InsertParams(descent_limit=bp.MAX_GUARD_LIMIT.__class__(force_n=25.0))  # the retreat could not start
 
 
 def test_wrench_spike_mid_servo_ends_in_the_safe_state_with_the_arm_stopped():

@@ -17,6 +17,8 @@ Algorithm 1, line by line, and the node that does it (names carry the line numbe
     11     translate by d_z along the insertion axis    L11 DescendGuard -> L11 Descend
     12     F_z = measured force along z       L12 ReadWrench
     13     if F_z > 15 N or attempts >= H: terminate    L13 Terminate?
+       (project) hold where the arm stands    L13 HoldHere (StopArm: the commanded overtravel of the last
+                                              blocked descent is released; the part stays where it is)
        (project) the outcome                  L14 SeatingForceReached (FAILURE when the horizon ended it)
 
 One reading choice: the pseudo-code queries pi_vis once before the outer loop (line 5) and then only
@@ -67,7 +69,7 @@ from behaviours.base import BadInput, Leaf, check_finite_vector, check_pose, che
 from behaviours.conditions import AttemptsBelow, IncrementAttempts, ResetAttempts
 from behaviours.guard_check import checked
 from behaviours.guards import CellTimeout, WrenchGuard
-from behaviours.motion import Descend, MoveBy, MoveTo, action_to_offset
+from behaviours.motion import Descend, MoveBy, MoveTo, StopArm, action_to_offset
 from behaviours.policies import QueryPiTac, QueryPiVis
 from behaviours.retreat import guarded
 from behaviours.sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench
@@ -131,8 +133,10 @@ class InsertParams:
     start_height_factor: float = 2.0
     #: paper (15 N): guard and reflex of the alignment move and of every servo move.
     move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
-    #: project: guard and reflex of the d_z descent; above seat_force_n so that F_z > 15 N can be reached.
-    descent_limit: WrenchLimit = WrenchLimit(force_n=25.0, torque_nm=2.0)
+    #: project: guard and reflex of the d_z descent: above seat_force_n, so that F_z > 15 N can be reached
+    #: (a blocked 1.5 mm step adds ~9 N on the sim's stiff arm: 9, 18 N), and below the safe retreat's guard
+    #: (25 N), so the retreat can start from wherever a descent's reflex stopped the arm.
+    descent_limit: WrenchLimit = WrenchLimit(force_n=20.0, torque_nm=2.0)
     #: project: speed scales of the alignment move, the servo moves and the descent, in (0, 1].
     align_speed_scale: float = 1.0
     servo_speed_scale: float = 1.0
@@ -155,6 +159,9 @@ class InsertParams:
         if self.descent_limit.force_n <= self.seat_force_n:
             raise ValueError(f"InsertParams.descent_limit ({self.descent_limit}) must allow more than the seating "
                              f"force {self.seat_force_n:g} N, or F_z > {self.seat_force_n:g} N can never be seen")
+        if self.descent_limit.force_n >= self.safety.retreat.limit.force_n:
+            raise ValueError(f"InsertParams.descent_limit ({self.descent_limit}) must stay below the safe retreat's "
+                             f"guard ({self.safety.retreat.limit}), or a retreat from a stopped descent trips at once")
         for k in ("align_speed_scale", "servo_speed_scale", "descent_speed_scale"):
             v = getattr(self, k)
             if not (0.0 < v <= 1.0):
@@ -461,6 +468,7 @@ def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Beha
         DoUntil("L6 WhileTrue", body=iteration,
                 until=Terminate("L13 Terminate?", arm, seat_force_n=p.seat_force_n, horizon=p.horizon),
                 max_iterations=p.max_outer_iterations),
+        StopArm("L13 HoldHere", arm),
         SeatingForceReached("L14 SeatingForceReached", horizon=p.horizon),
     ]
     return py_trees.composites.Sequence("Algorithm1", memory=True, children=children)
@@ -604,9 +612,14 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
             d = float(np.linalg.norm(np.asarray(bb.get(KEY_FINAL_POSE))[:3, 3] - T_goal[:3, 3]))
             paper = bool(d <= 0.005 and attempts <= params.horizon)
     failure = None
+    note = find_node(root, "NoteFailure")
+    cause = (f"{note.cause.path}: {note.cause.message}" if getattr(note, "cause", None) is not None
+             and note.cause.path else None)
     if not success:
         if not tree_ok:
             failure = f"{result.failed_node}: {result.message}" if result.failed_node else (result.message or str(result))
+            if cause and result.failed_node and "SafeRetreat" in result.failed_node:
+                failure = f"{cause}; then the safe retreat failed too: {failure}"
         else:
             failure = (f"tree terminated on the seating force but the part is not seated (depth "
                        f"{end.get('depth_mm', float('nan')):.2f} mm, lateral {end.get('lateral_error_mm', float('nan')):.3f} mm)")
@@ -638,6 +651,7 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
         "robot_s": result.cell_time_s,
         "ticks": result.ticks,
         "failure_reason": failure,
+        "procedure_failure": cause,
         "seed": setup.seed,
         "target_noise_mm": setup.target_noise_m * 1e3,
         "target_offset_mm": [ndx * 1e3, ndy * 1e3],
@@ -813,7 +827,7 @@ def fake_setup():
     from drivers.fake import DEFAULT_START_POSE, make_fake_cell
 
     T_R_h = frames.translation(z_m=-0.05) @ DEFAULT_START_POSE
-    cell = make_fake_cell(arm=dict(contact_height_m=float(T_R_h[2, 3]), contact_stiffness_n_per_m=5000.0,
+    cell = make_fake_cell(arm=dict(contact_height_m=float(T_R_h[2, 3]), contact_stiffness_n_per_m=4000.0,
                                    max_step_m=0.002))
     return cell, T_R_h, 0.01
 
