@@ -263,13 +263,25 @@ def test_a_fault_after_a_go_on_is_reported_at_its_own_node():
     """The exit test's 'go on' (FAILURE of L13 between iterations) must not mask a later fault."""
     cell = contact_cell(0.004)
 
-    def reflex_on_third_descent(a):
-        return Wrench([0.0, 0.0, 30.0 if a.motions_started == 4 and a._motion is not None else 0.0], np.zeros(3))
+    def lateral_on_third_descent(a):  # a sideways 22 N during descent 3: over the 20 N limit, F_z ~ 0
+        return Wrench([22.0 if a.motions_started == 4 and a._motion is not None else 0.0, 0.0, 0.0], np.zeros(3))
 
-    cell.arm.wrench_fn = reflex_on_third_descent  # alignment, descent 1, descent 2, descent 3 -> 30 N > 25 N
+    cell.arm.wrench_fn = lateral_on_third_descent  # motions: alignment, descent 1, 2, 3
     root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
     assert result.status == Status.FAILURE
     assert "L11" in result.failed_node and "L13" not in result.failed_node, result
+    assert "not the seating force" in result.message
+
+
+def test_a_step_stopped_by_the_reflex_with_f_z_over_15_n_terminates_on_the_seating_force():
+    """The stiff arm adds ~9 N per blocked step and the impact spikes: a step whose reflex (20 N) stops it
+    with F_z > 15 N has met line 13's criterion within the step; F_z is the wrench at the stop."""
+    cell = contact_cell(0.004, stiffness=12000.0)  # descent 3: 0.5 mm (6 N), descent 4: 2 mm -> 24 N: reflex
+    root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
+    assert result.succeeded, result
+    bb = py_trees.blackboard.Blackboard
+    assert bb.get(ei.KEY_OUTCOME) == "seating_force" and bb.get(ei.KEY_DESCENTS) == 4
+    assert 20.0 < bb.get(keys.WRENCH).force_n[2] <= 24.0 + 1e-9  # the stop wrench, not the relaxed one
 
 
 @pytest.mark.slow  # ~25-70 s on the 2-core CPU: trains two tiny RegNets

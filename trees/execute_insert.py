@@ -14,8 +14,10 @@ Algorithm 1, line by line, and the node that does it (names carry the line numbe
     8          move gripper by (dx, dy)       L8 ServoGuard -> L8 MoveBy(dx,dy) in F_R (dbeta unused)
     9          attempts += 1                  L9 IncrementAttempts
     10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis
-    11     translate by d_z along the insertion axis    L11 DescendGuard -> L11 Descend
-    12     F_z = measured force along z       L12 ReadWrench
+    11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 Descend, or
+                                              L11 StoppedBySeatingForce? (the step's reflex/guard stopped it
+                                              with F_z > 15 N: the criterion met within the step)
+    12     F_z = measured force along z       L12 MeasureFz (the stop wrench, or the wrench read now)
     13     if F_z > 15 N or attempts >= H: terminate    L13 Terminate?
        (project) hold where the arm stands    L13 HoldHere (StopArm: the commanded overtravel of the last
                                               blocked descent is released; the part stays where it is)
@@ -74,7 +76,7 @@ from behaviours.policies import QueryPiTac, QueryPiVis
 from behaviours.retreat import guarded
 from behaviours.sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench
 from drivers import frames
-from drivers.protocol import Frame, WrenchLimit
+from drivers.protocol import Frame, MotionStatus, WrenchLimit
 from trees._sampling import draw_uniform
 
 PROCEDURE = "trees/execute_insert.py"
@@ -88,6 +90,8 @@ KEY_OUTCOME = "/vt/exec/outcome"
 KEY_FINAL_POSE = "/vt/exec/T_R_G_final"
 #: Number of descents of d_z so far.
 KEY_DESCENTS = "/vt/exec/descents"
+#: The wrench at which the force stopped the last d_z step (F_G).
+KEY_STOP_WRENCH = "/vt/exec/descent_stop_wrench"
 
 # --- the paper's test set (Sec. V-A) and the sim's teach grasp -----------------------------------------------
 #: paper: beta in [-pi/20, pi/20] rad (5 values on the grid).
@@ -133,14 +137,14 @@ class InsertParams:
     start_height_factor: float = 2.0
     #: paper (15 N): guard and reflex of the alignment move and of every servo move.
     move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
-    #: project: guard and reflex of the d_z descent: above seat_force_n, so that F_z > 15 N can be reached
-    #: (a blocked 1.5 mm step adds ~9 N on the sim's stiff arm: 9, 18 N), and below the safe retreat's guard
-    #: (25 N), so the retreat can start from wherever a descent's reflex stopped the arm.
+    #: project: guard and reflex of the d_z descent: above seat_force_n (a step stopped there with F_z > 15 N
+    #: has met the criterion: L11 StoppedBySeatingForce?), and below the safe retreat's guard (25 N), so the
+    #: retreat can start from wherever a descent's reflex stopped the arm (a fault: |f| over it, F_z not).
     descent_limit: WrenchLimit = WrenchLimit(force_n=20.0, torque_nm=2.0)
     #: project: speed scales of the alignment move, the servo moves and the descent, in (0, 1].
     align_speed_scale: float = 1.0
     servo_speed_scale: float = 1.0
-    descent_speed_scale: float = 0.5
+    descent_speed_scale: float = 0.25
     #: project: cell-time budget of the whole procedure (s); on expiry: safe retreat, FAILURE.
     budget_s: float = 120.0
     #: project: loop safety nets (iterations of the outer loop; the servo loop is bounded by H).
@@ -408,6 +412,52 @@ class Terminate(Leaf):
         return Status.FAILURE
 
 
+class StoppedBySeatingForce(Leaf):
+    """L11 (project): a d_z step stopped by its reflex or its guard with F_z above the seating force met line 13's
+    criterion within the step (the stiff arm adds ~9 N per blocked 1.5 mm step, and the housing's impact on the
+    face spikes higher): SUCCESS, and the stop wrench is the step's F_z. Any other stop is a fault: FAILURE.
+    """
+
+    def __init__(self, name: str, arm, guard: WrenchGuard, *, seat_force_n: float, key: str = KEY_STOP_WRENCH):
+        super().__init__(name)
+        self.arm, self.guard, self.seat_force_n, self.key = arm, guard, float(seat_force_n), key
+        self.writes(key)
+
+    def step(self) -> Status:
+        st = self.arm.motion_state()
+        w = st.wrench_at_stop if st.status == MotionStatus.STOPPED_BY_REFLEX else self.guard.tripped_wrench
+        if w is None:
+            self.feedback_message = f"the descent failed, not on a force: {self.guard.feedback_message}"
+            return Status.FAILURE
+        fz = float(w.force_n[2])
+        if not fz > self.seat_force_n:
+            self.feedback_message = (f"the descent was stopped at {w} with F_z = {fz:+.2f} N <= {self.seat_force_n:g} N: "
+                                     "a fault, not the seating force")
+            return Status.FAILURE
+        self.write(self.key, w)
+        self.feedback_message = f"stopped on F_z = {fz:+.2f} N > {self.seat_force_n:g} N within the step"
+        return Status.SUCCESS
+
+
+class MeasureFz(Leaf):
+    """L12: F_z of the step: the stop wrench when the force stopped the step, else the wrench read now."""
+
+    def __init__(self, name: str, arm, guard: WrenchGuard, *, key: str = keys.WRENCH, stop_key: str = KEY_STOP_WRENCH):
+        super().__init__(name)
+        self.arm, self.guard, self.key, self.stop_key = arm, guard, key, stop_key
+        self.writes(key)
+        self.reads(stop_key)
+
+    def step(self) -> Status:
+        if self.guard.status == Status.SUCCESS:
+            w, how = check_wrench(self.arm.wrench(), "arm wrench"), "read after the step"
+        else:
+            w, how = check_wrench(self.read(self.stop_key), f"blackboard key {self.stop_key}"), "at the stop"
+        self.write(self.key, w)
+        self.feedback_message = f"F_z = {w.force_n[2]:+.2f} N ({how})"
+        return Status.SUCCESS
+
+
 class SeatingForceReached(Leaf):
     """After the loop: SUCCESS when it terminated on the seating force, FAILURE when on the horizon H."""
 
@@ -448,12 +498,16 @@ def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Beha
         ]),
         max_iterations=p.horizon + 1)
     descend = Descend("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m, speed_scale=p.descent_speed_scale)
+    descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
     iteration = py_trees.composites.Sequence("Iteration", memory=True, children=[
         *query_vis("L5"),
         servo,
-        WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit),
+        py_trees.composites.Selector("L11 Step", memory=True, children=[
+            descend_guard,
+            StoppedBySeatingForce("L11 StoppedBySeatingForce?", arm, descend_guard, seat_force_n=p.seat_force_n),
+        ]),
         CountDescent("L11 descents+=1"),
-        ReadWrench("L12 ReadWrench(F_z)", arm),
+        MeasureFz("L12 MeasureFz", arm, descend_guard),
     ])
     align = MoveTo("L3 MoveToAlignment", arm, p.move_limit, target_key=keys.GOAL_T_R_G,
                    speed_scale=p.align_speed_scale)
@@ -641,7 +695,7 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
         "iterations": attempts,
         "descents": descents,
         "final_fz_n": float(wrench.force_n[2]) if wrench is not None else None,
-        "peak_force_n": probe.peak_f_n,
+        "peak_force_n": max(probe.peak_f_n, wrench.force_norm_n if wrench is not None else 0.0),  # incl. a stop wrench
         "peak_force_before_final_descent_n": probe.peak_f_before_last_descent_n,
         "peak_contact_force_n": end.get("peak_contact_force_n"),
         "peak_contact_force_before_final_descent_n": (probe.peak_contact_before_last_descent_n
@@ -788,6 +842,8 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
                    help=f"guard of the alignment and servo moves, N (paper {d.move_limit.force_n:g})")
     g.add_argument("--descent-limit-n", type=float, default=d.descent_limit.force_n,
                    help=f"guard of the d_z descent, N; must exceed --seat-force-n (project {d.descent_limit.force_n:g})")
+    g.add_argument("--descent-speed-scale", type=float, default=d.descent_speed_scale,
+                   help=f"speed scale of the d_z descent, (0, 1] (project {d.descent_speed_scale:g})")
     g.add_argument("--budget-s", type=float, default=d.budget_s, help=f"cell-time budget, s (project {d.budget_s:g})")
 
 
@@ -796,7 +852,8 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
     return replace(d, epsilon_m=args.epsilon_m, d_z_m=args.d_z_m, horizon=args.horizon, seat_force_n=args.seat_force_n,
                    start_height_factor=args.start_height_factor,
                    move_limit=WrenchLimit(args.move_limit_n, d.move_limit.torque_nm),
-                   descent_limit=WrenchLimit(args.descent_limit_n, d.descent_limit.torque_nm), budget_s=args.budget_s)
+                   descent_limit=WrenchLimit(args.descent_limit_n, d.descent_limit.torque_nm), budget_s=args.budget_s,
+                   descent_speed_scale=args.descent_speed_scale)
 
 
 def add_policy_args(parser: argparse.ArgumentParser) -> None:
