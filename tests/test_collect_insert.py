@@ -130,6 +130,31 @@ def test_fake_cell_dry_run_stores_every_pose_with_consistent_labels(mode):
     assert cell.gripper.count("grasp") == 2 and cell.gripper.calls[-1][0] == "open"
 
 
+def test_per_grasp_grid_moves_the_part_in_f_h_with_the_gripper_at_the_grasp():
+    """refine_grid_frame F_h: every grid move is T~_R_h @ T_delta @ grasp_offset(g) (x, y, gamma in F_h)."""
+    import py_trees
+    from trees.refine_target import offset_pose
+
+    cell = make_fake_cell()
+    cal = _fake_calibration(cell)
+    store = ci.MemoryStore()
+    p = _fake_params(grasps=1, poses_per_grasp=1)
+    root = ci.build_tree(cell, p, store=store, seed=1, calibration=lambda: cal)
+    assert run(root, cell.clock, arm=cell.arm, max_ticks=50000).succeeded
+    gid = ci.grasp_order(1, p)[0]
+    G = frames.grasp_offset(*ci.grasp_grid(p)[gid])
+    m = py_trees.blackboard.Blackboard.get(f"{ci.KEY_REFINE_PREFIX}/measurements")
+    targets = [c[1] for c in cell.arm.calls if c[0] == "move_to"]
+    assert len(m) >= 4
+    for e in m:
+        want = cal.T_R_h_refined @ offset_pose(e["dx_m"], e["dy_m"], e["dgamma_rad"]) @ G
+        assert any(np.allclose(T, want, atol=1e-12) for T in targets)
+    s0 = store.samples[0]
+    best = m[py_trees.blackboard.Blackboard.get(f"{ci.KEY_REFINE_PREFIX}/best_index")]
+    T_target = cal.T_R_h_refined @ offset_pose(best["dx_m"], best["dy_m"], best["dgamma_rad"]) @ G
+    assert np.allclose(s0["T_R_unplug"], frames.translation(z_m=0.012) @ T_target, atol=1e-12)
+
+
 def test_fake_cell_default_tree_calibrates_first():
     cell = make_fake_cell()
     store = ci.MemoryStore()

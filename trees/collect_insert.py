@@ -14,10 +14,12 @@ Then per grasp ``g`` (grasp_order k):
    new grasp pose raised by the same distance, in, close at 70 N (each motion guarded);
 2. the target of this grasp ``T~_R_h(g)`` by ``--refine``:
    ``per-grasp`` (the paper's ZAWFG): the min-wrench grid search of Eq. (1) (``trees/refine_target.py``'s
-   ``refinement_subtree``) laid around ``T~_R_h @ grasp_offset(g)``, without a second z-axis alignment (the
-   pose is already aligned: for beta != 0 the gripper is tilted *on purpose*); the grid's x, y, gamma are
-   in the gripper frame at that pose, so for beta != 0 an x step has a component of up to sin(pi/15) =
-   0.21 of it along the insertion axis;
+   ``refinement_subtree``, without a second z-axis alignment: for beta != 0 the gripper is tilted *on
+   purpose*) on this grasp: the grid moves the seated part by (x, y, gamma) in F_h of T~_R_h, the
+   gripper following at ``candidate @ grasp_offset(g)`` (the subtree's moves get that converter), and
+   T~_R_h(g) = argmin @ grasp_offset(g). (``refine_grid_frame = "gripper"`` lays the grid in the gripper
+   frame at T~_R_h @ grasp_offset(g) instead; there, for beta != 0, an x step pushes the seated part
+   along the insertion axis by sin(beta) of it, which tripped the reflex on the sim);
    ``once`` (ZAWF): ``T~_R_h @ grasp_offset(g)`` with T~_R_h from the single refinement;
    ``none`` (ZA): ``z_axis_aligned(T_R_h) @ grasp_offset(g)``, the taught pose only z-axis aligned;
 3. ``T_unplug(g)`` = ``T~_R_h(g)`` raised by ``z_min`` straight up (+z of F_R); the part is unplugged by
@@ -189,6 +191,12 @@ class InsertParams:
     #: paper (Sec. IV-B-1): the per-grasp refinement's grid (5 x 5 x 4 over +-1 mm, +-1 deg); no second
     #: z-axis alignment (the grasp pose is aligned by construction).
     refine_params: RefineParams = field(default_factory=lambda: RefineParams(z_align=False))
+    #: project: the frame the per-grasp grid is laid in. ``F_h`` (default): the grid moves the seated *part*
+    #: by (x, y, gamma) in F_h of T~_R_h, the gripper following at ``candidate @ grasp_offset(g)`` (the
+    #: paper: "x, y, gamma are in F_h"); ``gripper``: the grid in the gripper frame at T~_R_h @ grasp_offset(g)
+    #: (what refinement_subtree does on its own), where for beta != 0 an x step of 1 mm pushes the seated
+    #: part 0.21 mm along the insertion axis (sim: the reflex tripped at 28 N on the paper grid, beta = pi/15).
+    refine_grid_frame: str = "F_h"
     #: paper (Sec. IV-B): the gripper closes at 70 N.
     grasp_force_n: float = bp.GRASP_FORCE_N
     #: project: opening of the fingers for a re-grasp (m).
@@ -233,6 +241,8 @@ class InsertParams:
             raise ValueError(f"poses_per_grasp: must be in [1, {3 * self.n_translations}], got {self.poses_per_grasp!r}")
         if self.refine not in REFINE_MODES:
             raise ValueError(f"refine: expected one of {REFINE_MODES}, got {self.refine!r}")
+        if self.refine_grid_frame not in ("F_h", "gripper"):
+            raise ValueError(f"refine_grid_frame: expected F_h or gripper, got {self.refine_grid_frame!r}")
         for name in ("grasp_levels", "translation_levels"):
             v = getattr(self, name)
             if len(v) != 3 or any(int(n) < 1 for n in v):
@@ -792,28 +802,61 @@ class NextGrasp(Leaf):
         return Status.SUCCESS
 
 
-class SetRefineStart(Leaf):
-    """Per-grasp refinement: its start pose = T~_R_h @ grasp_offset(g)."""
+class GraspTool:
+    """The grasp offset the per-grasp refinement's motions apply (``refine_grid_frame`` F_h): set per grasp."""
 
-    def __init__(self, name: str, start_key: str):
+    def __init__(self):
+        self.G = np.eye(4)
+
+    def __call__(self, T_R_h_candidate) -> np.ndarray:
+        return np.asarray(T_R_h_candidate, dtype=float) @ self.G
+
+
+class SetRefineStart(Leaf):
+    """Per-grasp refinement: its start pose, T~_R_h (grid in F_h; ``tool`` set to the grasp offset) or
+    T~_R_h @ grasp_offset(g) (grid in the gripper frame, ``tool`` None)."""
+
+    def __init__(self, name: str, start_key: str, tool: Optional[GraspTool]):
         super().__init__(name)
-        self.start_key = start_key
-        self.reads(KEY_GRASP)
+        self.start_key, self.tool = start_key, tool
+        self.reads(KEY_GRASP, KEY_CALIBRATION)
         self.writes(start_key)
 
     def step(self) -> Status:
         g = self.read(KEY_GRASP)
-        self.write(self.start_key, g.T_R_G_grasp.copy())
-        self.feedback_message = "refinement around the grasp pose"
+        if self.tool is not None:
+            self.tool.G = frames.grasp_offset(g.x_m, g.z_m, g.beta_rad)
+            self.write(self.start_key, np.asarray(self.read(KEY_CALIBRATION).T_R_h_refined, float).copy())
+            self.feedback_message = "refinement of the part's pose in F_h, the gripper at candidate @ grasp"
+        else:
+            self.write(self.start_key, g.T_R_G_grasp.copy())
+            self.feedback_message = "refinement around the grasp pose, grid in the gripper frame"
         return Status.SUCCESS
+
+
+def attach_tool(subtree: py_trees.behaviour.Behaviour, tool: GraspTool) -> int:
+    """Make every MoveTo of ``subtree`` (the refinement's grid and final moves, which read part poses in F_R
+    from the blackboard) command ``tool(pose)``; returns how many. Raises when there is none or one that
+    already converts (the refinement subtree changed shape: then this tree needs a look)."""
+    n = 0
+    for node in subtree.iterate():
+        if isinstance(node, MoveTo):
+            src = getattr(node, "target", None)
+            if src is None or getattr(src, "key", None) is None or getattr(src, "convert", "missing") is not None:
+                raise RuntimeError(f"{node.name}: expected a MoveTo reading a blackboard key without a converter")
+            src.convert = tool
+            n += 1
+    if n == 0:
+        raise RuntimeError("the refinement subtree has no MoveTo to attach the grasp offset to")
+    return n
 
 
 class SetGraspTarget(Leaf):
     """T~_R_h(g) by the mode, and T_unplug(g) = T~_R_h(g) raised by z_min along +z of F_R."""
 
-    def __init__(self, name: str, mode: str, *, refined_key: Optional[str] = None):
+    def __init__(self, name: str, mode: str, *, refined_key: Optional[str] = None, tool: Optional[GraspTool] = None):
         super().__init__(name)
-        self.mode, self.refined_key = mode, refined_key
+        self.mode, self.refined_key, self.tool = mode, refined_key, tool
         self.reads(KEY_GRASP, KEY_CALIBRATION, *([refined_key] if refined_key else []))
 
     def step(self) -> Status:
@@ -821,6 +864,8 @@ class SetGraspTarget(Leaf):
         G = frames.grasp_offset(g.x_m, g.z_m, g.beta_rad)
         if self.mode == "per-grasp":
             T = self.read_pose(self.refined_key)
+            if self.tool is not None:
+                T = self.tool(T)
         elif self.mode == "once":
             T = np.asarray(c.T_R_h_refined, float) @ G
         else:
@@ -1059,10 +1104,14 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
     ])
     if p.refine == "per-grasp":
         rk_g = RefineKeys.with_prefix(KEY_REFINE_PREFIX, start=f"{KEY_REFINE_PREFIX}/start")
+        tool = GraspTool() if p.refine_grid_frame == "F_h" else None
+        refine = refinement_subtree(cell, p.refine_params, rkeys=rk_g, name="RefineTargetPerGrasp")
+        if tool is not None:
+            attach_tool(refine, tool)
         target = py_trees.composites.Sequence("GraspTarget", memory=True, children=[
-            SetRefineStart("SetRefineStart", rk_g.start),
-            refinement_subtree(cell, p.refine_params, rkeys=rk_g, name="RefineTargetPerGrasp"),
-            SetGraspTarget("SetGraspTarget", p.refine, refined_key=rk_g.result)])
+            SetRefineStart("SetRefineStart", rk_g.start, tool),
+            refine,
+            SetGraspTarget("SetGraspTarget", p.refine, refined_key=rk_g.result, tool=tool)])
     else:
         target = SetGraspTarget("SetGraspTarget", p.refine)
     top = float(max(p.height_range_m))
