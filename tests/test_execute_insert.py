@@ -85,16 +85,19 @@ def test_tree_matches_algorithm_1_step_for_step():
     expected = frames.translation(z_m=2 * Z_MIN) @ T_R_H @ frames.grasp_offset(*GRASP)
     np.testing.assert_allclose(T, expected, atol=1e-12)
     assert limit == p.move_limit and limit.force_n == 15.0
-    # lines 7-11: the servo moves by (dx, dy) in F_R, no rotation, and the descents of d_z in F_G
+    # lines 7-11: the servo moves by (dx, dy) in F_R, no rotation, and the descents of d_z along the
+    # insertion axis (z of F_h = T~_R_h's z axis, straight down here), in F_R
     kinds = []
     for c in m[1:]:
         _, off, frame, lim = c[0], c[1], c[2], c[3]
-        if frame == Frame.ROBOT:
-            np.testing.assert_allclose(off[:3, :3], np.eye(3))
-            assert off[2, 3] == 0.0 and lim == p.move_limit
+        assert frame == Frame.ROBOT
+        np.testing.assert_allclose(off[:3, :3], np.eye(3))
+        if off[2, 3] == 0.0:
+            assert lim == p.move_limit
             kinds.append(("servo", round(off[0, 3] * 1e4), round(off[1, 3] * 1e4)))
         else:
-            np.testing.assert_allclose(off, frames.translation(z_m=p.d_z_m))
+            np.testing.assert_allclose(off[:3, 3], T_R_H[:3, 2] * p.d_z_m)
+            np.testing.assert_allclose(off[:3, 3], [0.0, 0.0, -p.d_z_m], atol=1e-15)
             assert lim == p.descent_limit and lim.force_n > p.seat_force_n
             kinds.append(("descend",))
     assert kinds == [("servo", 10, -5), ("servo", 4, 4), ("descend",), ("descend",), ("servo", 0, 6),
@@ -119,8 +122,8 @@ def test_horizon_H_ends_the_servo_and_the_procedure():
     root, result = run_tree(cell, vis, p)
     bb = py_trees.blackboard.Blackboard
     m = motions(cell)
-    servo = [c for c in m if c[0] == "move_by" and c[2] == Frame.ROBOT]
-    descents = [c for c in m if c[0] == "move_by" and c[2] == Frame.GRIPPER and c[1][2, 3] > 0]
+    servo = [c for c in m if c[0] == "move_by" and c[2] == Frame.ROBOT and c[1][2, 3] == 0]
+    descents = [c for c in m if c[0] == "move_by" and c[2] == Frame.ROBOT and c[1][2, 3] < 0]
     assert len(servo) == 4 and bb.get(keys.ATTEMPTS) == 4  # exactly H servo moves
     assert len(descents) == 1  # attempts >= H: the inner loop ends, one descent, then terminate
     assert bb.get(ei.KEY_OUTCOME) == "horizon"
@@ -136,7 +139,7 @@ def test_epsilon_is_a_strict_bound_and_overridable():
     vis = ScriptedVis([(0.0009, 0.0, 0.0), (0.0, 0.0, 0.0)])
     root, result = run_tree(cell, vis, ei.InsertParams(epsilon_m=0.001))  # 0.9 mm <= 1 mm: no move
     assert result.succeeded, result
-    assert not [c for c in motions(cell) if c[0] == "move_by" and c[2] == Frame.ROBOT]
+    assert not [c for c in motions(cell) if c[0] == "move_by" and c[2] == Frame.ROBOT and c[1][2, 3] == 0]
     assert py_trees.blackboard.Blackboard.get(keys.ATTEMPTS) == 0
 
 
@@ -185,7 +188,7 @@ def test_bad_policy_output_is_a_fault_not_an_exception():
     vis = ScriptedVis([(float("nan"), 0.0, 0.0)])
     root, result = run_tree(cell, vis)
     assert result.status == Status.FAILURE and "L5 QueryPiVis" in result.failed_node
-    assert not [c for c in motions(cell) if c[0] == "move_by" and c[2] == Frame.ROBOT]
+    assert not [c for c in motions(cell) if c[0] == "move_by" and c[2] == Frame.ROBOT]  # nothing after line 3
 
 
 def test_loops_yield_every_iteration():
@@ -238,6 +241,13 @@ def test_cli_dry_run_on_the_fake_cell_writes_the_record(tmp_path, capsys):
     assert rec["success"] is True and rec["outcome"] == "seating_force" and "standin" in rec["policy"]
     text = capsys.readouterr().out
     assert "L6 WhileTrue" in text and "seed 5" in text and "outcome: INSERTED" in text
+
+
+def test_the_descent_follows_the_insertion_axis_not_the_tilted_gripper():
+    T = frames.rot_z(0.3) @ T_R_H  # any top-down target: its z axis is the insertion axis
+    np.testing.assert_allclose(ei.insertion_step(T, 0.0015)[:3, 3], [0.0, 0.0, -0.0015], atol=1e-15)
+    tilted = T_R_H @ frames.rot_x(0.1)
+    np.testing.assert_allclose(ei.insertion_step(tilted, 0.002)[:3, 3], tilted[:3, 2] * 0.002)
 
 
 def test_sim_grasp_conversion_round_trips():

@@ -14,7 +14,7 @@ Algorithm 1, line by line, and the node that does it (names carry the line numbe
     8          move gripper by (dx, dy)       L8 ServoGuard -> L8 MoveBy(dx,dy) in F_R (dbeta unused)
     9          attempts += 1                  L9 IncrementAttempts
     10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis
-    11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 Descend, or
+    11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 Descend (z of F_h, in F_R), or
                                               L11 StoppedBySeatingForce? (the step's reflex/guard stopped it
                                               with F_z > 15 N: the criterion met within the step)
     12     F_z = measured force along z       L12 MeasureFz (the stop wrench, or the wrench read now)
@@ -50,6 +50,7 @@ as the sim grasp grasp_offset(teach grasp) @ grasp_offset(g).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import secrets
@@ -71,7 +72,7 @@ from behaviours.base import BadInput, Leaf, check_finite_vector, check_pose, che
 from behaviours.conditions import AttemptsBelow, IncrementAttempts, ResetAttempts
 from behaviours.guard_check import checked
 from behaviours.guards import CellTimeout, WrenchGuard
-from behaviours.motion import Descend, MoveBy, MoveTo, StopArm, action_to_offset
+from behaviours.motion import MoveBy, MoveTo, StopArm, action_to_offset
 from behaviours.policies import QueryPiTac, QueryPiVis
 from behaviours.retreat import guarded
 from behaviours.sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench
@@ -476,6 +477,17 @@ class SeatingForceReached(Leaf):
 
 
 # --- the tree ------------------------------------------------------------------------------------------
+def insertion_step(T_R_h, d_z_m: float) -> np.ndarray:
+    """Line 11's offset in F_R: d_z along the insertion axis, z of F_h (the target's z axis).
+
+    Not +z of F_G: line 3 turns the gripper by beta so that the *part* is aligned with the insertion axis,
+    so the gripper's own z axis is tilted by beta from it (0.157 rad at the test set's edge: a 22 mm
+    descent along z_G would drift 3.5 mm sideways).
+    """
+    T = check_pose(T_R_h, "T~_R_h")
+    return frames.translation(*(T[:3, 2] * float(d_z_m)))
+
+
 def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
     """Algorithm 1 as a Sequence (not guarded, not checked; ``build_tree`` does both)."""
     arm = cell.arm
@@ -497,7 +509,10 @@ def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Beha
             *query_vis("L10"),
         ]),
         max_iterations=p.horizon + 1)
-    descend = Descend("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m, speed_scale=p.descent_speed_scale)
+    # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
+    descend = MoveBy("L11 Descend(d_z)", arm, p.descent_limit, offset_key=keys.TARGET_T_R_H,
+                     convert=functools.partial(insertion_step, d_z_m=p.d_z_m), frame=Frame.ROBOT,
+                     speed_scale=p.descent_speed_scale)
     descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
     iteration = py_trees.composites.Sequence("Iteration", memory=True, children=[
         *query_vis("L5"),
