@@ -72,6 +72,7 @@ from behaviours.base import BadInput, Leaf, check_finite_vector, check_pose, che
 from behaviours.conditions import AttemptsBelow, IncrementAttempts, ResetAttempts
 from behaviours.guard_check import checked
 from behaviours.guards import CellTimeout, WrenchGuard
+from behaviours.introspect import deepest_failure
 from behaviours.motion import MoveBy, MoveTo, StopArm, action_to_offset
 from behaviours.policies import QueryPiTac, QueryPiVis
 from behaviours.retreat import guarded
@@ -223,8 +224,9 @@ class While(py_trees.composites.Composite):
                 yield self
                 return
             if st == Status.FAILURE:
+                found = deepest_failure(self.condition)
                 self._finish(Status.SUCCESS, f"exit after {self.iterations} iterations: "
-                                             f"{self.condition.feedback_message}")
+                                             f"{found[1] if found else self.condition.feedback_message}")
                 yield self
                 return
             if self.iterations >= self.max_iterations:
@@ -598,8 +600,15 @@ def _mm(v) -> dict:
 class TrialProbe:
     """Runner hook: wrench trace per tick, the peak before each descent, ground truth at termination."""
 
-    def __init__(self, cell, root):
+    #: nodes whose every SUCCESS is reported live (with ``phase_print``): one line per phase / iteration
+    PHASE_NODES = ("L2 QueryPiTac", "L3 AlignmentGoal", "L3 MoveToAlignment", "L7 ServoWhile", "L12 MeasureFz",
+                   "L13 Terminate?")
+
+    def __init__(self, cell, root, phase_print: Optional[Callable[[str], None]] = None):
         self.cell, self.root = cell, root
+        self.phase_print = phase_print
+        self._phase = [find_node(root, n) for n in self.PHASE_NODES] if phase_print else []
+        self._phase_prev = {n.name: n.status for n in self._phase}
         self.terminate = find_node(root, "L13 Terminate?")
         self.descend = find_node(root, "L11 Descend(d_z)")
         self.trace: List[tuple] = []  # (cell time s, F_z N, |f| N)
@@ -622,6 +631,12 @@ class TrialProbe:
                 self.peak_contact_before_last_descent_n = sc.peak_contact_force_n()
         self._descend_was_running = running
         self.peak_f_n = max(self.peak_f_n, w.force_norm_n)
+        for n in self._phase:
+            if n.status == Status.SUCCESS and (self._phase_prev[n.name] != Status.SUCCESS or n.name == "L12 MeasureFz"
+                                               and n.feedback_message != getattr(n, "_last_print", None)):
+                self.phase_print(f"[insert] t={t:6.2f} s {n.name}: {n.feedback_message}")
+                n._last_print = n.feedback_message
+            self._phase_prev[n.name] = n.status
         if self.at_termination is None and self.terminate.status == Status.SUCCESS:
             self.at_termination = snapshot_ground_truth(self.cell)
             self.at_termination["robot_s"] = t
@@ -642,7 +657,7 @@ def snapshot_ground_truth(cell) -> dict:
 
 def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, period_s: float = bp.TICK_PERIOD_S,
               max_ticks: int = 200_000, show_tree_every: int = 0, print_fn: Callable[[str], None] = print,
-              print_tree: bool = True) -> tuple:
+              print_tree: bool = True, print_phases: bool = False) -> tuple:
     """Run Algorithm 1 once on ``cell``; (record dict, wrench trace). The cell stays open."""
     from behaviours.runner import run
 
@@ -654,7 +669,7 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
     root = build_tree(cell, params, pi_tac, pi_vis)
     if print_tree:
         print_fn(py_trees.display.unicode_tree(root))
-    probe = TrialProbe(cell, root)
+    probe = TrialProbe(cell, root, print_fn if print_phases else None)
     if cell.scoring is not None:
         cell.scoring.reset_peak()
     t_wall = time.perf_counter()
@@ -975,7 +990,7 @@ def main(argv=None) -> int:
                            target_noise_m=args.target_noise_mm * 1e-3, policy=policy_desc,
                            teach_grasp=teach_g)
         record, _ = run_trial(cell, setup, p, pi_tac, pi_vis, period_s=args.period, max_ticks=args.max_ticks,
-                              show_tree_every=args.show_tree)
+                              show_tree_every=args.show_tree, print_phases=True)
     finally:
         cell.close()
     _print_phases(record)
