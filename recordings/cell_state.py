@@ -124,6 +124,7 @@ class RefinedTarget:
 class ZminStep:
     height_m: float  # total upward distance from the refined pose at this step
     f_x_n: float  # settled f_x in F_G after moving by dx
+    settled: bool = True  # False: not settled at the timeout (window mean recorded)
 
 
 @dataclass
@@ -159,7 +160,8 @@ class CellState:
     def set_z_min(self, z_min_m: float, steps: list, obtained: Obtained) -> None:
         if not (math.isfinite(z_min_m) and z_min_m > 0):
             raise ValueError(f"z_min must be a positive number of m, got {z_min_m!r}")
-        st = [s if isinstance(s, ZminStep) else ZminStep(float(s["height_m"]), float(s["f_x_n"])) for s in steps]
+        st = [s if isinstance(s, ZminStep) else ZminStep(float(s["height_m"]), float(s["f_x_n"]),
+                                                         bool(s.get("settled", True))) for s in steps]
         self.z_min = Zmin(float(z_min_m), st, obtained)
 
     # --- JSON ---------------------------------------------------------------------------------------
@@ -179,7 +181,8 @@ class CellState:
         if self.z_min is not None:
             z = self.z_min
             out["z_min"] = {"z_min_m": z.z_min_m, "frame": "-z of F_G from T_R_h_refined",
-                            "steps": [{"height_m": s.height_m, "f_x_n": s.f_x_n} for s in z.steps],
+                            "steps": [{"height_m": s.height_m, "f_x_n": s.f_x_n, "settled": s.settled}
+                                      for s in z.steps],
                             "obtained": z.obtained.to_json()}
         return out
 
@@ -231,8 +234,11 @@ class CellState:
             for i, s in enumerate(steps):
                 q = f"{p}.steps[{i}]"
                 _need_type(s, dict, where, q)
+                settled = s.get("settled", True)
+                if not isinstance(settled, bool):
+                    raise CellStateError(f"{where}: field '{q}.settled': expected true or false, got {settled!r}")
                 out.append(ZminStep(_number(_field(s, "height_m", where, q), where, f"{q}.height_m"),
-                                    _number(_field(s, "f_x_n", where, q), where, f"{q}.f_x_n")))
+                                    _number(_field(s, "f_x_n", where, q), where, f"{q}.f_x_n"), settled))
             st.z_min = Zmin(z, out, _obtained(e, where, f"{p}.obtained"))
         return st
 

@@ -22,7 +22,7 @@ Tree (every motion under a WrenchGuard; checked when built):
             Step (Sequence)
               StepUpGuard -> StepUp          -dz along z of F_G; height += dz
               PushGuard -> PushSideways      +dx along x of F_G
-              WaitWrenchSettled
+              WaitWrenchSettled         (at the timeout the window mean is taken, marked unsettled)
               RecordFx                       |f_x| <= eta: z_min = height
               BackGuard -> MoveBack          -dx along x of F_G
         ZminFound                            FAILURE when no height up to max_height_m freed the part
@@ -46,9 +46,9 @@ from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard
 from behaviours.motion import MoveBy, MoveTo
 from behaviours.retreat import guarded
-from behaviours.sensing import WaitWrenchSettled
 from drivers import frames
 from drivers.protocol import Frame, WrenchLimit
+from trees.refine_target import SettleOrTimeout
 
 PROCEDURE = "trees/find_zmin.py"
 
@@ -64,7 +64,7 @@ KEY_PREFIX = "/vt/zmin"
 
 #: project: settling after the sideways probe (the sim's contact wrench chatters ~1 N peak to peak at a
 #: few N of load; see trees/refine_target.py).
-ZMIN_SETTLE = bp.SettleParams(window_s=0.3, force_tol_n=1.5, torque_tol_nm=0.05, timeout_s=3.0)
+ZMIN_SETTLE = bp.SettleParams(window_s=0.3, force_tol_n=1.5, torque_tol_nm=0.05, timeout_s=1.0)
 
 
 @dataclass(frozen=True)
@@ -109,13 +109,14 @@ class ZminKeys:
     height: str  # height climbed so far (m)
     found: str  # bool
     z_min: str  # m (written when found)
-    steps: str  # list of {height_m, f_x_n}
+    steps: str  # list of {height_m, f_x_n, settled}
     wrench: str
+    settled: str
 
     @staticmethod
     def with_prefix(prefix: str = KEY_PREFIX, start: str = "/vt/refine/T_R_h_refined") -> "ZminKeys":
         return ZminKeys(start=start, height=f"{prefix}/height_m", found=f"{prefix}/found", z_min=f"{prefix}/z_min_m",
-                        steps=f"{prefix}/steps", wrench=f"{prefix}/wrench")
+                        steps=f"{prefix}/steps", wrench=f"{prefix}/wrench", settled=f"{prefix}/settled")
 
 
 # --- leaves (small, specific to this procedure) ---------------------------------------------------------
@@ -168,14 +169,14 @@ class RecordFx(Leaf):
     def __init__(self, name: str, k: ZminKeys, eta_n: float):
         super().__init__(name)
         self.k, self.eta_n = k, eta_n
-        self.reads(k.wrench, k.height)
+        self.reads(k.wrench, k.height, k.settled)
         self.writes(k.steps, k.found, k.z_min)
 
     def step(self) -> Status:
         w = check_wrench(self.read(self.k.wrench), f"blackboard key {self.k.wrench}")
         h, fx = float(self.read(self.k.height)), float(w.force_n[0])
         steps = list(self.read(self.k.steps))
-        steps.append({"height_m": h, "f_x_n": fx})
+        steps.append({"height_m": h, "f_x_n": fx, "settled": bool(self.read(self.k.settled))})
         self.write(self.k.steps, steps)
         if abs(fx) <= self.eta_n:
             self.write(self.k.found, True)
@@ -219,14 +220,14 @@ def zmin_subtree(cell, params: Optional[ZminParams] = None, *, zkeys: Optional[Z
         AddHeight("AddHeight", k, p.delta_z_m),
         guard("PushGuard", MoveBy("PushSideways", arm, lim, offset=frames.translation(x_m=p.delta_x_m),
                                   frame=Frame.GRIPPER, speed_scale=s)),
-        WaitWrenchSettled("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench),
+        SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
         RecordFx("RecordFx", k, p.eta_n),
         guard("BackGuard", MoveBy("MoveBack", arm, lim, offset=frames.translation(x_m=-p.delta_x_m),
                                   frame=Frame.GRIPPER, speed_scale=s)),
     ])
     children = [
         guard("StartGuard", MoveTo("MoveToRefinedPose", arm, lim, target_key=k.start, speed_scale=s)),
-        WaitWrenchSettled("WaitWrenchSettledAtStart", arm, clock, settle=p.settle, key=k.wrench),
+        SettleOrTimeout("WaitWrenchSettledAtStart", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
         ResetSearch("ResetSearch", k),
         py_trees.decorators.Repeat("UpToMaxHeight", num_success=p.max_steps, child=py_trees.composites.Selector(
             "StepOrDone", memory=True, children=[Found("Found?", k), step])),

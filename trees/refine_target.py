@@ -16,7 +16,7 @@ Tree (every motion under a WrenchGuard; checked when built):
           LayOutGrid                    the 5 x 5 x 4 offsets T_delta = Trans(x, y, 0) Rot_z(gamma), in F_h
           ForEachGridPose (Repeat x 100)
             GridPose (Sequence)
-              NextGridPose              goal = T_R_h_aligned @ T_delta[i]
+              NextGridPose              goal = T_R_h_aligned @ T_delta[i], 0.5 mm above seated
               GridMoveGuard -> MoveToGridPose
               WaitWrenchSettled         (at the timeout the window mean is taken, marked unsettled)
               RecordObjective           |f| + |tau| of the settled wrench
@@ -25,7 +25,7 @@ Tree (every motion under a WrenchGuard; checked when built):
                                         LayOutGrid / ForEachGridPose / PickArgmin over 3 x 3 x 3 poses
                                         around the paper grid's argmin at half its spacing; the
                                         argmin is taken over both grids
-        FinalMoveGuard -> MoveToRefinedPose
+        FinalMoveGuard -> MoveToRefinedPose   down to the seated height at T~_R_h
         WaitWrenchSettled
       OnFailure: NoteFailure, SafeRetreat, ProcedureFailed
 
@@ -52,7 +52,7 @@ from behaviours.motion import MoveTo
 from behaviours.retreat import guarded
 from behaviours.sensing import WaitWrenchSettled
 from drivers import frames
-from drivers.protocol import Wrench, WrenchLimit
+from drivers.protocol import Stiffness, Wrench, WrenchLimit
 
 PROCEDURE = "trees/refine_target.py"
 
@@ -110,6 +110,17 @@ class RefineParams:
     move_limit: WrenchLimit = WrenchLimit(force_n=25.0, torque_nm=2.5)
     #: project: speed scale of the grid moves (sub-mm moves; the jerk limits dominate).
     speed_scale: float = 0.5
+    #: project (not in the paper): each grid pose is measured this far above the seated height (along -z
+    #: of F_h). The shell stays ~11 mm inside the opening, so the walls constrain x, y and gamma as when
+    #: seated, but the housing does not rest on the face: its friction made the reading depend on the
+    #: path (0.1 vs 0.3 N at one pose) and, in the sim, dragging it over the face wedged it (28-190 N
+    #: spikes of f_z). T~_R_h keeps the seated height of T_R_h; the arm ends there. 0: the paper's
+    #: seated measurement.
+    measure_lift_m: float = 0.0005
+    #: project: Cartesian impedance of the grid moves. Compliant, so that a pose up to ~2 mm past the
+    #: clearance presses the walls with a few N (the default stiff controller pressed 10-25 N, slipped the
+    #: part in the grasp and wedged it); |f| + |tau| still grows with the distance past the clearance.
+    stiffness: Optional[Stiffness] = Stiffness(translational_n_per_m=2000.0, rotational_nm_per_rad=100.0)
     #: project: when a grid pose's wrench counts as settled (window, tolerances, timeout).
     settle: bp.SettleParams = REFINE_SETTLE
     safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
@@ -119,7 +130,8 @@ class RefineParams:
             v = getattr(self, k)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"RefineParams.{k}: expected an integer >= 1, got {v!r}")
-        for k in ("xy_half_range_m", "gamma_half_range_rad", "fine_xy_half_range_m", "fine_gamma_half_range_rad"):
+        for k in ("xy_half_range_m", "gamma_half_range_rad", "fine_xy_half_range_m", "fine_gamma_half_range_rad",
+                  "measure_lift_m"):
             v = getattr(self, k)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"RefineParams.{k}: expected a finite number >= 0, got {v!r}")
@@ -256,11 +268,11 @@ class LayOutGrid(Leaf):
 
 
 class NextGridPose(Leaf):
-    """goal = T_center @ T_delta[i] for the current index i (F_R)."""
+    """goal = T_center @ T_delta[i] @ Trans(0, 0, -lift) for the current index i (F_R)."""
 
-    def __init__(self, name: str, k: "RefineKeys"):
+    def __init__(self, name: str, k: "RefineKeys", lift_m: float = 0.0):
         super().__init__(name)
-        self.k = k
+        self.k, self.lift_m = k, float(lift_m)
         self.reads(k.center, k.grid, k.index)
         self.writes(k.goal)
 
@@ -270,7 +282,7 @@ class NextGridPose(Leaf):
         if not (isinstance(i, int) and 0 <= i < len(grid)):
             raise BadInput(f"grid index {i!r} outside the grid of {len(grid)} poses")
         dx, dy, dg = grid[i]
-        self.write(self.k.goal, T @ offset_pose(dx, dy, dg))
+        self.write(self.k.goal, T @ offset_pose(dx, dy, dg) @ frames.translation(z_m=-self.lift_m))
         self.feedback_message = (f"grid pose {i + 1}/{len(grid)}: x {dx * 1e3:+.2f} mm, y {dy * 1e3:+.2f} mm, "
                                  f"gamma {math.degrees(dg):+.3f} deg")
         return Status.SUCCESS
@@ -379,9 +391,10 @@ def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, o
                 first: bool, pick: PickArgmin) -> py_trees.behaviour.Behaviour:
     """LayOutGrid, then for each grid pose: next pose, guarded move, settle, record; then the argmin."""
     arm, clock = cell.arm, cell.clock
-    move = MoveTo("MoveToGridPose", arm, p.move_limit, target_key=k.goal, speed_scale=p.speed_scale)
+    move = MoveTo("MoveToGridPose", arm, p.move_limit, target_key=k.goal, speed_scale=p.speed_scale,
+                  stiffness=p.stiffness)
     grid_pose = py_trees.composites.Sequence("GridPose", memory=True, children=[
-        NextGridPose("NextGridPose", k),
+        NextGridPose("NextGridPose", k, p.measure_lift_m),
         WrenchGuard("GridMoveGuard", move, arm, p.move_limit),
         SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
         RecordObjective("RecordObjective", k),
@@ -415,7 +428,8 @@ def refinement_subtree(cell, params: Optional[RefineParams] = None, *, rkeys: Op
                 PickArgmin("PickLeastContactCentre", k, centre_tolerance=p.centre_tolerance, stage="fine grid"))
         children.append(_grid_stage(cell, p, k, "FineGrid", "fine grid", fine_grid_offsets(p), k.result,
                                     first=False, pick=pick))
-    final = MoveTo("MoveToRefinedPose", arm, p.move_limit, target_key=k.result, speed_scale=p.speed_scale)
+    final = MoveTo("MoveToRefinedPose", arm, p.move_limit, target_key=k.result, speed_scale=p.speed_scale,
+                   stiffness=p.stiffness)
     children += [
         WrenchGuard("FinalMoveGuard", final, arm, p.move_limit),
         SettleOrTimeout("WaitWrenchSettledAtRefined", arm, clock, settle=p.settle, key=k.wrench,
@@ -447,13 +461,18 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--no-z-align", action="store_true", help="skip the z-axis alignment (not the paper's)")
     g.add_argument("--no-fine-pass", action="store_true",
                    help="the paper's grid only, without the project's finer grid around its argmin")
+    g.add_argument("--centre-tolerance", type=float, default=d.centre_tolerance, metavar="N",
+                   help="after the fine grid, take the centre of its poses within N (N + N·m) of the least "
+                        f"|f|+|tau| (project; default {d.centre_tolerance}; omit for the argmin of Eq. 1)")
+    g.add_argument("--argmin", action="store_true", help="T~_R_h is the argmin of Eq. (1), no centre estimate")
     g.add_argument("--speed-scale", type=float, default=d.speed_scale, help="speed scale of the grid moves")
 
 
 def params_from_args(args: argparse.Namespace) -> RefineParams:
     return replace(RefineParams(), n_x=args.n_x, n_y=args.n_y, n_gamma=args.n_gamma,
                    xy_half_range_m=args.xy_half_range_m, gamma_half_range_rad=args.gamma_half_range_rad,
-                   z_align=not args.no_z_align, fine_pass=not args.no_fine_pass, speed_scale=args.speed_scale)
+                   z_align=not args.no_z_align, fine_pass=not args.no_fine_pass, speed_scale=args.speed_scale,
+                   centre_tolerance=None if args.argmin else args.centre_tolerance)
 
 
 def reseat_on_fresh_sim(cell, args) -> None:
