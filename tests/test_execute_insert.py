@@ -326,3 +326,16 @@ def test_checkpoint_path_runs_the_tree_through_models_inference(tmp_path):
     rec = json.loads(out.read_text())
     assert "checkpoints" in rec["policy"] and str(ck) in rec["policy"]
     assert rec["predicted_grasp"] is not None and all(math.isfinite(v) for v in rec["predicted_grasp"].values())
+
+
+def test_target_noise_is_uniform_within_r_on_x_y_of_f_h_and_seeded():
+    offs = []
+    for seed in range(40):
+        T, (dx, dy) = ei.noisy_target(T_R_H, 0.001, seed)
+        assert abs(dx) <= 0.001 and abs(dy) <= 0.001
+        np.testing.assert_allclose(T, T_R_H @ frames.translation(dx, dy, 0.0))
+        offs.append((dx, dy))
+    assert ei.noisy_target(T_R_H, 0.001, 3)[1] == offs[3]  # seeded
+    assert max(abs(d) for o in offs for d in o) > 0.0007  # spreads over the range
+    T, off = ei.noisy_target(T_R_H, 0.0, 5)
+    assert off == (0.0, 0.0) and np.array_equal(T, T_R_H)
