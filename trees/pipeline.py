@@ -149,7 +149,9 @@ def main(argv=None) -> int:
             return 1
         print(f"pipeline: [{name}] done in {wall:.0f} s -> {artefact}")
     if not args.dry_run:
-        print(f"pipeline: finished; manifest {mpath}; report {out / 'eval' / 'results.md'}")
+        left = [n for n in STEPS if manifest["steps"].get(n, {}).get("status") != "done"]
+        print(f"pipeline: {'finished' if not left else 'steps not done yet: ' + ', '.join(left)}; manifest {mpath}; "
+              f"report {out / 'eval' / 'results.md'}")
     return 0
 
 
