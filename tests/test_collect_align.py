@@ -90,9 +90,9 @@ def test_fake_cell_blocked_approach_is_rejected_and_the_collection_goes_on():
     cell = make_fake_cell()
     move_to, calls = cell.arm.move_to, []
 
-    def refuse_sample_1_move_in(T, limit, **kw):  # move_to calls: over, in, over, in, ...
+    def refuse_sample_1_move_in(T, limit, **kw):  # move_to calls per sample: over, near, in
         calls.append(1)
-        if len(calls) == 4:
+        if len(calls) == 6:
             cell.arm.refuse_next = True
         move_to(T, limit, **kw)
 

@@ -24,7 +24,7 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
               DrawOffset, OpenGripper,
               OutGuard -> MoveOut, OverGuard -> MoveOver, TareWrench,
               GraspOrSkip (Selector)
-                GraspAndRecord: InGuard -> MoveIn, CloseGripper (70 N),
+                GraspAndRecord: NearGuard -> MoveNear, InGuard -> MoveIn (slow), CloseGripper (70 N),
                   KeepOrReject (Selector): [Reject: NotHolding, RejectSample],
                                            [Keep: IsHolding, ReadTactile (median of 5), ReadWrench (+pose),
                                                   StoreSample],
@@ -121,8 +121,13 @@ class AlignParams:
     retract_m: float = 0.010
     #: project: speed scale of the out and over motions, in (0, 1].
     move_speed_scale: float = 1.0
-    #: project: speed scale of the final motion in, onto the grasp pose, in (0, 1].
+    #: project: speed scale of the motion in, to ``contact_zone_m`` above the grasp pose, in (0, 1] ...
     approach_speed_scale: float = 0.5
+    #: ... and of its last ``contact_zone_m`` (m), slow: at the corner of the range (z = -2 mm,
+    #: |beta| = pi/15) the tilted fingertips can meet the receptacle's rim there, and a slow contact
+    #: stops at the reflex limit instead of pressing in past it.
+    contact_zone_m: float = 0.002
+    contact_speed_scale: float = 0.1
     #: project: the guard (and reflex) of the free motions: nothing should touch (N, N·m).
     free_motion_force_n: float = 10.0
     free_motion_torque_nm: float = 1.0
@@ -150,7 +155,9 @@ class AlignParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be a positive number, got {v!r}")
-        for name in ("move_speed_scale", "approach_speed_scale", "seat_speed_scale"):
+        if not (0 <= self.contact_zone_m < self.retract_m):
+            raise ValueError(f"contact_zone_m: must be in [0, retract_m), got {self.contact_zone_m!r}")
+        for name in ("move_speed_scale", "approach_speed_scale", "contact_speed_scale", "seat_speed_scale"):
             v = getattr(self, name)
             if not (0 < v <= 1):
                 raise ValueError(f"{name}: must be in (0, 1], got {v!r}")
@@ -499,15 +506,16 @@ class ApproachFailed(Leaf):
     the driver refused it), writing why to ``feedback_message``; FAILURE otherwise, so that any other
     failure of the grasp still fails the procedure."""
 
-    def __init__(self, name: str, guard: WrenchGuard):
+    def __init__(self, name: str, *guards: WrenchGuard):
         super().__init__(name)
-        self.guard = guard
+        self.guards = guards
 
     def step(self) -> Status:
-        if self.guard.status != Status.FAILURE:
-            self.feedback_message = f"the motion in did not fail ({self.guard.status.value})"
+        failed = [g for g in self.guards if g.status == Status.FAILURE]
+        if not failed:
+            self.feedback_message = "the motion in did not fail"
             return Status.FAILURE
-        msg = self.guard.feedback_message or self.guard.decorated.feedback_message or ""
+        msg = failed[0].feedback_message or failed[0].decorated.feedback_message or ""
         self.feedback_message = msg[4:] if msg.startswith("ok: ") else msg
         return Status.SUCCESS
 
@@ -642,11 +650,16 @@ def build_tree(cell, params: Optional[AlignParams] = None, *, store=None, seed: 
 
     rejecter = RejectSample("RejectSample", store, gripper)
     retreat = p.safety.retreat
+    near = frames.translation(z_m=-p.contact_zone_m)
+    near_guard = WrenchGuard("NearGuard", MoveTo("MoveNear", arm, free, target_key=keys.RECORD_LABEL,
+                                                 convert=lambda lab: lab.T_R_G @ near,
+                                                 speed_scale=p.approach_speed_scale), arm, free)
     in_guard = WrenchGuard("InGuard", MoveTo("MoveIn", arm, free, target_key=keys.RECORD_LABEL,
-                                             convert=lambda lab: lab.T_R_G, speed_scale=p.approach_speed_scale),
+                                             convert=lambda lab: lab.T_R_G, speed_scale=p.contact_speed_scale),
                            arm, free)
-    approach_failed = ApproachFailed("ApproachFailed", in_guard)
+    approach_failed = ApproachFailed("ApproachFailed", near_guard, in_guard)
     grasp_and_record = py_trees.composites.Sequence("GraspAndRecord", memory=True, children=[
+        near_guard,
         in_guard,
         CloseGripper("CloseGripper", gripper, force_n=p.grasp_force_n, require_object=False),
         py_trees.composites.Selector("KeepOrReject", memory=True, children=[
