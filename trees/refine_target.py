@@ -16,16 +16,16 @@ Tree (every motion under a WrenchGuard; checked when built):
           LayOutGrid                    the 5 x 5 x 4 offsets T_delta = Trans(x, y, 0) Rot_z(gamma), in F_h
           ForEachGridPose (Repeat x 100)
             GridPose (Sequence)
-              NextGridPose              goal = T_R_h_aligned @ T_delta[i], 0.5 mm above seated
+              NextGridPose              goal = T_R_h_aligned @ T_delta[i]
               GridMoveGuard -> MoveToGridPose
               WaitWrenchSettled         (at the timeout the window mean is taken, marked unsettled)
               RecordObjective           |f| + |tau| of the settled wrench
           PickArgmin                    T~_R_h = the grid pose of least |f| + |tau|
-        FineGrid (Sequence)             project, on by default (RefineParams.fine_pass): the same
-                                        LayOutGrid / ForEachGridPose / PickArgmin over 3 x 3 x 3 poses
+        [FineGrid (Sequence)]           project, off by default (RefineParams.fine_pass): the same
+                                        LayOutGrid / ForEachGridPose / PickArgmin over 5 x 5 poses
                                         around the paper grid's argmin at half its spacing; the
-                                        argmin is taken over both grids
-        FinalMoveGuard -> MoveToRefinedPose   down to the seated height at T~_R_h
+                                        argmin (or least-contact centre) over both grids
+        FinalMoveGuard -> MoveToRefinedPose
         WaitWrenchSettled
       OnFailure: NoteFailure, SafeRetreat, ProcedureFailed
 
@@ -94,10 +94,11 @@ class RefineParams:
     gamma_half_range_rad: float = GRID_GAMMA_HALF_RANGE_RAD
     #: paper (assumption 1, top-down pose): align the z axis of T_R_h with -z of F_R before the grid.
     z_align: bool = True
-    #: project (not in the paper): after the paper's grid, a finer grid around its argmin (5 x 5 in
-    #: +-0.5 mm: half the paper's spacing, over the whole neighbourhood of the argmin; gamma kept at the
-    #: argmin's). False: the paper's grid alone.
-    fine_pass: bool = True
+    #: project (not in the paper), off by default: after the paper's grid, a finer grid around its
+    #: argmin (5 x 5 in +-0.5 mm: half the paper's spacing; gamma kept at the argmin's, since a yaw
+    #: within +-1 deg does not bring this part's corners to the walls). Not validated: on the sim the
+    #: extra grid poses met more of the contact spikes (see the report of issue 4).
+    fine_pass: bool = False
     fine_n_x: int = 5
     fine_n_y: int = 5
     fine_n_gamma: int = 1
@@ -107,20 +108,19 @@ class RefineParams:
     #: |f| + |tau| is within this much (N + N·m) of the least (see PickArgmin); None: the argmin (Eq. 1).
     centre_tolerance: Optional[float] = None
     #: project: guard (and reflex) of every grid move; the part is seated, up to ~2 mm and 2 deg off.
-    move_limit: WrenchLimit = WrenchLimit(force_n=25.0, torque_nm=2.5)
+    #: At the static check's ceiling: the sim's contact wrench has one-cycle spikes of 25-30 N.
+    move_limit: WrenchLimit = WrenchLimit(force_n=30.0, torque_nm=3.0)
     #: project: speed scale of the grid moves (sub-mm moves; the jerk limits dominate).
     speed_scale: float = 0.5
-    #: project (not in the paper): each grid pose is measured this far above the seated height (along -z
-    #: of F_h). The shell stays ~11 mm inside the opening, so the walls constrain x, y and gamma as when
-    #: seated, but the housing does not rest on the face: its friction made the reading depend on the
-    #: path (0.1 vs 0.3 N at one pose) and, in the sim, dragging it over the face wedged it (28-190 N
-    #: spikes of f_z). T~_R_h keeps the seated height of T_R_h; the arm ends there. 0: the paper's
-    #: seated measurement.
-    measure_lift_m: float = 0.0005
-    #: project: Cartesian impedance of the grid moves. Compliant, so that a pose up to ~2 mm past the
-    #: clearance presses the walls with a few N (the default stiff controller pressed 10-25 N, slipped the
-    #: part in the grasp and wedged it); |f| + |tau| still grows with the distance past the clearance.
-    stiffness: Optional[Stiffness] = Stiffness(translational_n_per_m=2000.0, rotational_nm_per_rad=100.0)
+    #: project (not in the paper): measure each grid pose this far above the seated height (along -z of
+    #: F_h), the housing off the face. Default 0, the paper's seated measurement: lifted, nothing but the
+    #: pads' torsional friction holds the part's rotation about the finger axis against the wall
+    #: forces, and in the sim it turned in the grasp (1.2 mm slip over a grid, seed 0).
+    measure_lift_m: float = 0.0
+    #: project: Cartesian impedance of the grid moves; None: the driver's stiff default (what the
+    #: paper's measurements used). A compliant one (e.g. Stiffness(2000, 100)) presses the walls less
+    #: but did not avoid the sim's wedging events (seed 0: 49 N) and is not the default.
+    stiffness: Optional[Stiffness] = None
     #: project: when a grid pose's wrench counts as settled (window, tolerances, timeout).
     settle: bp.SettleParams = REFINE_SETTLE
     safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
@@ -459,8 +459,8 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--gamma-half-range-rad", type=float, default=d.gamma_half_range_rad,
                    help=f"gamma spans [-r, r] rad (paper pi/180 = {d.gamma_half_range_rad:.6f})")
     g.add_argument("--no-z-align", action="store_true", help="skip the z-axis alignment (not the paper's)")
-    g.add_argument("--no-fine-pass", action="store_true",
-                   help="the paper's grid only, without the project's finer grid around its argmin")
+    g.add_argument("--fine-pass", action="store_true",
+                   help="after the paper's grid, the project's finer grid around its argmin (experimental)")
     g.add_argument("--centre-tolerance", type=float, default=d.centre_tolerance, metavar="N",
                    help="after the fine grid, take the centre of its poses within N (N + N·m) of the least "
                         f"|f|+|tau| (project; default {d.centre_tolerance}; omit for the argmin of Eq. 1)")
@@ -471,7 +471,7 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
 def params_from_args(args: argparse.Namespace) -> RefineParams:
     return replace(RefineParams(), n_x=args.n_x, n_y=args.n_y, n_gamma=args.n_gamma,
                    xy_half_range_m=args.xy_half_range_m, gamma_half_range_rad=args.gamma_half_range_rad,
-                   z_align=not args.no_z_align, fine_pass=not args.no_fine_pass, speed_scale=args.speed_scale,
+                   z_align=not args.no_z_align, fine_pass=args.fine_pass, speed_scale=args.speed_scale,
                    centre_tolerance=None if args.argmin else args.centre_tolerance)
 
 
