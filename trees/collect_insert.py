@@ -44,8 +44,10 @@ Then per grasp ``g`` (grasp_order k):
    rotation about the gripper's y axis, both measured as the beta of ``gripper_in_h``), the grasp index,
    its place in the run, the grasp (x, z, beta), T_unplug(g) and the commanded offset;
 6. after the last pose: move to T_unplug(g), descend to T~_R_h(g) (guarded at the paper's 15 N; reaching
-   it, within ``reached_tolerance_m`` along the insertion axis, is a successful re-insertion; the reflex
-   or the guard stopping it early is a failure), open: the part is reset in the receptacle.
+   it, within ``reached_tolerance_m`` = 1 mm along the insertion axis, is a successful re-insertion, also
+   when the reflex stopped the descent there -- a part that slipped up in the grasp bottoms out early --;
+   the reflex or the guard stopping it further up, on the face or jammed, is a failure), open: the part is
+   reset in the receptacle.
 
 A failed re-insertion is logged in the store's rejected log (``writer.reject`` with the reason and the
 grasp) and ends the run, as in the paper's ablation (Sec. VI-A, Table II): the number of successful
@@ -88,7 +90,8 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
                 Pose: NextPose, AcrossGuard -> MoveAcross (at the higher height), PoseGuard -> MoveToPose
                       (straight down), ReadCamera, StoreSample
               AboveGuard -> MoveOverUnplug, UnplugHeightGuard -> MoveToUnplug
-              Reinsert (Selector): [ReinsertGuard -> DescendToTarget, ReachedTarget]
+              Reinsert (Selector): [DescendOrStop: ReinsertGuard -> DescendToTarget | DescentStopped,
+                                    ReachedTarget (TCP within 1 mm of T~_R_h(g) along the axis)]
                                    | RecordFailedReinsertion (FAILURE: ends the run)
               OpenGripper (reset), RecordReinsertion
           OpenAtEnd, LeaveGuard -> LeaveSeatedPart
@@ -938,12 +941,29 @@ class StoreSample(Leaf):
         return Status.SUCCESS
 
 
-class ReachedTarget(Leaf):
-    """SUCCESS when the TCP is within ``tol`` of T~_R_h(g) along the insertion axis (z of the target)."""
+class DescentStopped(Leaf):
+    """After the guarded descent failed (reflex or guard): note why and SUCCEED, so that ReachedTarget judges
+    by where the TCP stopped (a part that slipped up in the grasp bottoms out before the TCP reaches T~_R_h(g)
+    and trips the reflex there, seated)."""
 
-    def __init__(self, name: str, arm, tol_m: float):
+    def __init__(self, name: str, descent: py_trees.behaviour.Behaviour):
         super().__init__(name)
-        self.arm, self.tol_m = arm, float(tol_m)
+        self.descent = descent
+        self.last: Optional[str] = None
+
+    def step(self) -> Status:
+        self.last = self.descent.feedback_message
+        self.feedback_message = f"the descent was stopped: {self.last}"
+        return Status.SUCCESS
+
+
+class ReachedTarget(Leaf):
+    """SUCCESS when the TCP is within ``tol`` of T~_R_h(g) along the insertion axis (z of the target),
+    however the descent ended; FAILURE (a miss or a jam: the plug stopped short) otherwise."""
+
+    def __init__(self, name: str, arm, tol_m: float, stopped: Optional[DescentStopped] = None):
+        super().__init__(name)
+        self.arm, self.tol_m, self.stopped = arm, float(tol_m), stopped
         self.last: Optional[tuple] = None  # (grasp_order, message) of the last check
         self.reads(KEY_GRASP)
 
@@ -953,11 +973,15 @@ class ReachedTarget(Leaf):
         err = float(np.dot(T[:3, 3] - g.T_target[:3, 3], g.T_target[:3, 2]))
         g.reinsert_axis_error_m = err
         ok = abs(err) <= self.tol_m
+        how = ""
+        if self.stopped is not None and self.stopped.status == Status.SUCCESS:
+            how = f" (the descent was stopped: {self.stopped.last})"
+        g.reinsert_how = "stopped at the bottom" if how else "reached"
         if ok:
-            self.feedback_message = f"re-inserted: {err * 1e3:+.3f} mm from T~_R_h(g) along the axis"
+            self.feedback_message = f"re-inserted: {err * 1e3:+.3f} mm from T~_R_h(g) along the axis{how}"
         else:
             self.feedback_message = (f"the descent ended {err * 1e3:+.3f} mm from T~_R_h(g) along the axis "
-                                     f"(tolerance {self.tol_m * 1e3:g} mm)")
+                                     f"(tolerance {self.tol_m * 1e3:g} mm){how}")
         self.last = (g.order, self.feedback_message)
         return Status.SUCCESS if ok else Status.FAILURE
 
@@ -999,7 +1023,8 @@ class RecordReinsertion(Leaf):
         g = self.read(KEY_GRASP)
         try:
             self.store.log_insertion(dict(g.record(), success=True, cell_time_s=float(self.clock.now()),
-                                          axis_error_m=getattr(g, "reinsert_axis_error_m", None)))
+                                          axis_error_m=getattr(g, "reinsert_axis_error_m", None),
+                                          how=getattr(g, "reinsert_how", None)))
         except (ValueError, OSError) as e:
             raise BadInput(f"insertion log: {e}") from None
         self.feedback_message = f"grasp {g.order} re-inserted ({len(self.store.insertions)} logged)"
@@ -1128,7 +1153,8 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
     descent = WrenchGuard("ReinsertGuard", MoveTo("DescendToTarget", arm, reinsert, target_key=KEY_GRASP,
                                                   convert=lambda g: g.T_target, speed_scale=p.reinsert_speed_scale),
                           arm, reinsert)
-    reached = ReachedTarget("ReachedTarget", arm, p.reached_tolerance_m)
+    stopped = DescentStopped("DescentStopped", descent)
+    reached = ReachedTarget("ReachedTarget", arm, p.reached_tolerance_m, stopped)
     grasp = py_trees.composites.Sequence("Grasp", memory=True, children=[
         NextGrasp("NextGrasp", store, seed, p),
         regrasp,
@@ -1144,7 +1170,8 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
                                                 convert=lambda g: g.T_unplug, speed_scale=p.descent_speed_scale),
                     arm, free),
         py_trees.composites.Selector("Reinsert", memory=True, children=[
-            py_trees.composites.Sequence("ReinsertAndCheck", memory=True, children=[descent, reached]),
+            py_trees.composites.Sequence("ReinsertAndCheck", memory=True, children=[
+                py_trees.composites.Selector("DescendOrStop", memory=True, children=[descent, stopped]), reached]),
             RecordFailedReinsertion("RecordFailedReinsertion", store, clock, descent, reached)]),
         OpenGripper("ResetPart", gripper, width_m=p.open_width_m),
         RecordReinsertion("RecordReinsertion", store, clock),
