@@ -6,10 +6,16 @@ pose ``T~_R_h @ grasp_offset(x, z, beta)`` (all guarded; the open fingers stradd
 close at 70 N, and if the gripper holds the part record the median of 5 tactile frames with the labels
 (x, z, beta) (the commanded offset, as in the paper), the wrench, the TCP pose and the grasp width; a
 grasp that holds nothing is rejected (logged in the store's rejected log, not stored as data). Then
-open. A motion in that meets the environment (the tilted fingertips on the receptacle's rim at the
-corner z = -2 mm, |beta| = pi/15 of the range) or that the driver refuses is rejected too ("approach
-blocked"): the arm backs out, guarded and compliant, and the next sample follows. The offsets of sample ``i`` come from ``numpy.random.default_rng([seed, i])`` (``trees._sampling``),
+open. The last 2 mm of the motion in are slow: at the corner of the range (z = -2 mm, |beta| = pi/15)
+the tilted fingertips pass just above the receptacle's rim, and the fast approach's overshoot touched
+it. A motion in that still meets the environment, or that the driver refuses, is rejected too
+("approach blocked"): the arm backs out, guarded and compliant, and the next sample follows.
+The offsets of sample ``i`` come from ``numpy.random.default_rng([seed, i])`` (``trees._sampling``),
 ``i`` counting stored plus rejected samples, so ``--resume`` continues the same sequence.
+
+Labels are the commanded offsets (as in the paper). On the sim the part drifts inside the receptacle's
+clearance (0.25 mm per side) over the first ~20 grasps and then rests against one wall, so the true
+grasp differs from the label by up to about 0.3 mm in x (z within 0.05 mm, beta within 0.008 rad).
 
 Tree (checked when built; every motion under a WrenchGuard; the procedure under guarded()):
 
@@ -39,8 +45,8 @@ sim the simulated operator seats the held part and reports its pose with about 1
 ``state`` reads the refined target T~_R_h from the cell state file that ``trees/refine_target.py``
 writes (``recordings.cell_state``, ``--state DIR``). On the sim the part must then be held at the grasp
 the state was taught with (``--sim-initial-grasp``), and the paper's ranges assume that grasp is the low
-reference grasp (see ``SIM_TEACH_GRASP``). On ``--resume`` the target is the one stored in the dataset's metadata, so
-every label of the store keeps one meaning; the part is (re)seated by ``--seat`` (``auto``: the sim's
+reference grasp (see ``SIM_TEACH_GRASP``). On ``--resume`` the target is the one stored in the dataset's
+metadata, so every label of the store keeps one meaning; the part is (re)seated by ``--seat`` (``auto``: the sim's
 operator re-seats it, hardware assumes it is still seated).
 
 Run: ``python trees/collect_align.py [--samples N] [--seed S] [--out DIR] [--resume]``; exit 0 when the
