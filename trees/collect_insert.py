@@ -7,7 +7,9 @@ the grasp's index in the grid (x slowest, beta fastest), ``grasp_order`` its pla
 
 Start: the part is seated in the receptacle and held (the calibration left it so; on the simulated cell a
 fresh process has the part in hand above the receptacle, and the simulated operator re-seats it with
-``arm.teach()``; on hardware, ``--seat none``: the operator makes sure the part sits in the receptacle).
+``arm.teach()``; on hardware, ``--seat none``: the operator makes sure the part sits in the receptacle,
+held by the gripper at about T~_R_h -- also before a ``--resume`` --, since the first motion is a guarded
+move to T~_R_h).
 Then per grasp ``g`` (grasp_order k):
 
 1. re-grasp the seated part at ``T~_R_h @ grasp_offset(g)``: open, move out along -z of F_G, over to the
@@ -19,7 +21,8 @@ Then per grasp ``g`` (grasp_order k):
    gripper following at ``candidate @ grasp_offset(g)`` (the subtree's moves get that converter), and
    T~_R_h(g) = argmin @ grasp_offset(g). (``refine_grid_frame = "gripper"`` lays the grid in the gripper
    frame at T~_R_h @ grasp_offset(g) instead; there, for beta != 0, an x step pushes the seated part
-   along the insertion axis by sin(beta) of it, which tripped the reflex on the sim);
+   along the insertion axis by sin(beta) of it. On the sim, with the paper's 5 x 5 x 4 grid over +-1 mm,
+   both frames tripped the refinement's 25 N guard at the grasp (0, -6.5 mm, pi/15));
    ``once`` (ZAWF): ``T~_R_h @ grasp_offset(g)`` with T~_R_h from the single refinement;
    ``none`` (ZA): ``z_axis_aligned(T_R_h) @ grasp_offset(g)``, the taught pose only z-axis aligned;
 3. ``T_unplug(g)`` = ``T~_R_h(g)`` raised by ``z_min`` straight up (+z of F_R); the part is unplugged by
@@ -198,7 +201,8 @@ class InsertParams:
     #: by (x, y, gamma) in F_h of T~_R_h, the gripper following at ``candidate @ grasp_offset(g)`` (the
     #: paper: "x, y, gamma are in F_h"); ``gripper``: the grid in the gripper frame at T~_R_h @ grasp_offset(g)
     #: (what refinement_subtree does on its own), where for beta != 0 an x step of 1 mm pushes the seated
-    #: part 0.21 mm along the insertion axis (sim: the reflex tripped at 28 N on the paper grid, beta = pi/15).
+    #: part 0.21 mm along the insertion axis (sim, paper grid, beta = pi/15: the reflex tripped at 28 N; the
+    #: F_h grid tripped too, at 26 N: the +-1 mm grid pushes the part 0.75 mm past the clearance either way).
     refine_grid_frame: str = "F_h"
     #: paper (Sec. IV-B): the gripper closes at 70 N.
     grasp_force_n: float = bp.GRASP_FORCE_N
