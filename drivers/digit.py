@@ -65,5 +65,5 @@ def open_digit(settings: DigitSettings) -> DigitTactile:
     except Exception as e:  # digit-interface raises bare Exception for a missing or busy device
         raise ConnectionError(
             f"DIGIT digit.serial = {settings.serial!r}: cannot open ({e}). Is it plugged in, is the udev "
-            f"rule installed (drivers/HARDWARE.md), and does DigitHandler.list_digits() list it?") from e
+            f"rule installed (README.md, 'Running on a real cell'), and does DigitHandler.list_digits() list it?") from e
     return DigitTactile(digit, settings.flip_rows, settings.flip_cols)

@@ -321,7 +321,7 @@ def connect_robot(settings: RobotSettings):
         raise ConnectionError(
             f"Franka at robot.host = {settings.host!r}: cannot connect ({e}). Check the network, that FCI is "
             f"active in Desk, the real-time limits, and that the franky-control wheel matches the robot's "
-            f"server version (drivers/HARDWARE.md).") from e
+            f"server version (README.md, 'Running on a real cell').") from e
     return robot
 
 

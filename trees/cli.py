@@ -10,10 +10,10 @@ from behaviours.runner import RunResult, run
 
 
 def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """--driver, --cell-file, --seed, --gui, --show-tree [N], --render-tree FILE.svg, --period, --max-ticks."""
+    """--driver, --cell (alias --cell-file), --seed, --gui, --show-tree [N], --render-tree FILE.svg, --period, --max-ticks."""
     parser.add_argument("--driver", choices=("sim", "hardware", "fake"), default="sim",
                         help="which cell: pybullet sim (default), the real cell, or the fake cell (dry run)")
-    parser.add_argument("--cell-file", default=None, metavar="CELL.toml",
+    parser.add_argument("--cell", "--cell-file", dest="cell_file", default=None, metavar="CELL.toml",
                         help="the real cell's description (required with --driver hardware; see drivers/cells/)")
     parser.add_argument("--seed", type=int, default=0, help="scenario seed of the simulated cell")
     parser.add_argument("--gui", action="store_true", help="open the pybullet GUI (sim only)")
@@ -42,7 +42,7 @@ def make_cell(args: argparse.Namespace, fake_factory: Optional[Callable[[], obje
     if args.driver == "hardware":
         cell_file = getattr(args, "cell_file", None)
         if not cell_file:
-            _usage_error("--driver hardware needs --cell-file CELL.toml (example: drivers/cells/example.toml)")
+            _usage_error("--driver hardware needs --cell CELL.toml (example: drivers/cells/example.toml)")
         from drivers.cell_file import CellFileError
         from drivers.hardware import HardwareUnavailable, make_hardware_cell
 
