@@ -288,13 +288,13 @@ def test_cli_resume_after_sigkill_loses_at_most_one_and_duplicates_none(tmp_path
 
 
 # --- simulated cell ------------------------------------------------------------------------------------
-#: The per-grasp refinement of the sim tests: 3 x 3 x 1 over +-1 mm (the paper's 5 x 5 x 4 costs ~70 s of robot
-#: time per grasp and tripped its 25 N guard at the beta = pi/15 grasp), grid in the gripper frame. On this sim
-#: the outcome of the second grasp (z = -8 mm: the pads hold only the top 4.5 mm of the housing, and the part
-#: slips 0.6 to 1.2 mm in the grasp during the refinement) depends on the grid: measured at seed 7, 2 grasps
-#: x 9 poses: this grid 2/2 (twice, and 2/2 at seed 0); grid in F_h 3 x 3 x 1 over +-1 mm 0/2, over +-0.5 mm
-#: 1/2; ZAWF (once) 1/2; ZA 0/2. The test pins the grid that re-inserted both grasps in every run.
-SIM_REFINE = dict(refine_grid_frame="gripper")
+#: The per-grasp refinement of the sim tests: 3 x 3 x 1 over +-1 mm (the paper's 5 x 5 x 4 costs ~90 s of robot
+#: time per grasp and tripped the refinement's 25 N guard at the beta = pi/15 grasp), in the default grid
+#: frame (F_h). Measured at seed 7, 2 grasps x 9 poses, on the sim as of 13:45 UTC: ZA 0/2, ZAWF 2/2, ZAWFG
+#: 2/2 in F_h (peak contact 22 N, slip 0.2 mm) and 2/2 in the gripper frame (peak 89 N, slip 0.7 mm). Earlier
+#: the same runs gave ZAWF 1/2 and ZAWFG-F_h 0/2 (the second grasp, z = -8 mm, where the pads hold only the
+#: housing's top 4.5 mm, slipped 0.6 to 1.2 mm during the refinement) while drivers/sim was being changed.
+SIM_REFINE: dict = {}
 
 
 def _sim_run(tmp_path, mode, grasps, poses, name):
