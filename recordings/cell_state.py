@@ -125,6 +125,7 @@ class ZminStep:
     height_m: float  # total upward distance from the refined pose at this step
     f_x_n: float  # settled f_x in F_G after moving by dx
     settled: bool = True  # False: not settled at the timeout (window mean recorded)
+    side: str = "+x"  # which push this f_x followed
 
 
 @dataclass
@@ -161,7 +162,8 @@ class CellState:
         if not (math.isfinite(z_min_m) and z_min_m > 0):
             raise ValueError(f"z_min must be a positive number of m, got {z_min_m!r}")
         st = [s if isinstance(s, ZminStep) else ZminStep(float(s["height_m"]), float(s["f_x_n"]),
-                                                         bool(s.get("settled", True))) for s in steps]
+                                                         bool(s.get("settled", True)), str(s.get("side", "+x")))
+              for s in steps]
         self.z_min = Zmin(float(z_min_m), st, obtained)
 
     # --- JSON ---------------------------------------------------------------------------------------
@@ -181,8 +183,8 @@ class CellState:
         if self.z_min is not None:
             z = self.z_min
             out["z_min"] = {"z_min_m": z.z_min_m, "frame": "-z of F_G from T_R_h_refined",
-                            "steps": [{"height_m": s.height_m, "f_x_n": s.f_x_n, "settled": s.settled}
-                                      for s in z.steps],
+                            "steps": [{"height_m": s.height_m, "side": s.side, "f_x_n": s.f_x_n,
+                                       "settled": s.settled} for s in z.steps],
                             "obtained": z.obtained.to_json()}
         return out
 
@@ -237,8 +239,11 @@ class CellState:
                 settled = s.get("settled", True)
                 if not isinstance(settled, bool):
                     raise CellStateError(f"{where}: field '{q}.settled': expected true or false, got {settled!r}")
+                side = s.get("side", "+x")
+                if not isinstance(side, str):
+                    raise CellStateError(f"{where}: field '{q}.side': expected a string, got {side!r}")
                 out.append(ZminStep(_number(_field(s, "height_m", where, q), where, f"{q}.height_m"),
-                                    _number(_field(s, "f_x_n", where, q), where, f"{q}.f_x_n"), settled))
+                                    _number(_field(s, "f_x_n", where, q), where, f"{q}.f_x_n"), settled, side))
             st.z_min = Zmin(z, out, _obtained(e, where, f"{p}.obtained"))
         return st
 

@@ -125,9 +125,11 @@ def test_alignment_keeps_yaw_and_points_z_down(calibrated):
 def test_zmin_is_near_the_unplug_height_and_part_reseated(calibrated):
     o = calibrated
     assert abs(o["z_min"] - o["shell_m"]) <= ZMIN_TOL_M, describe(o)
-    heights = [s["height_m"] for s in o["zmin_steps"]]
+    heights = sorted({round(s["height_m"], 9) for s in o["zmin_steps"]})
     assert heights == pytest.approx([0.001 * (i + 1) for i in range(len(heights))])
-    assert all(abs(s["f_x_n"]) > find_zmin.ETA_N for s in o["zmin_steps"][:-1])
+    assert [s["side"] for s in o["zmin_steps"]] == ["+x", "-x"] * len(heights)
+    held = [max(abs(s["f_x_n"]) for s in o["zmin_steps"] if round(s["height_m"], 9) == h) for h in heights]
+    assert all(f > find_zmin.ETA_N for f in held[:-1]) and held[-1] <= find_zmin.ETA_N
     assert o["seated_after"]
 
 

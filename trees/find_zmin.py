@@ -2,7 +2,9 @@
 
 From the refined seated pose T~_R_h, repeat: move by -dz along z of F_G (up, dz = 1 mm), move by dx
 = 1 mm along x of F_G, wait for the wrench to settle and measure f_x (x of F_G), move back by -dx.
-The first height with |f_x| <= eta = 3.5 N is z_min: the total upward distance travelled. The
+The first height with |f_x| <= eta = 3.5 N is z_min: the total upward distance travelled. By default
+(project, ``probe_both_sides``) the probe also pushes to -dx and the part must read |f_x| <= eta on
+both sides: one push misreads an off-centre refined pose as free. The
 search gives up above ``max_height_m``. With ``reseat`` (default) the arm then descends back to
 T~_R_h, so the part is left seated as it was found (collect_align starts from there).
 
@@ -22,9 +24,12 @@ Tree (every motion under a WrenchGuard; checked when built):
             Step (Sequence)
               StepUpGuard -> StepUp          -dz along z of F_G; height += dz
               PushGuard -> PushSideways      +dx along x of F_G
-              WaitWrenchSettled         (at the timeout the window mean is taken, marked unsettled)
-              RecordFx                       |f_x| <= eta: z_min = height
-              BackGuard -> MoveBack          -dx along x of F_G
+              WaitWrenchSettled              (at the timeout the window mean is taken, marked unsettled)
+              RecordFx                       f_x after the push to +x
+              [PushOtherSideGuard -> PushOtherSide, WaitWrenchSettled, RecordFxOtherSide]
+                                             project (probe_both_sides): -2 dx, f_x after the push to -x
+              BackGuard -> MoveBack          back to the centre
+              JudgeFree                      |f_x| <= eta on every probe: z_min = height
         ZminFound                            FAILURE when no height up to max_height_m freed the part
         [ReseatGuard -> ReseatAtRefinedPose] back down to T~_R_h (with reseat)
       OnFailure: NoteFailure, SafeRetreat, ProcedureFailed
@@ -41,7 +46,7 @@ import py_trees
 from py_trees.common import Status
 
 from behaviours import params as bp
-from behaviours.base import Leaf, check_wrench
+from behaviours.base import BadInput, Leaf, check_wrench
 from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard
 from behaviours.motion import MoveBy, MoveTo
@@ -77,6 +82,11 @@ class ZminParams:
     delta_x_m: float = DELTA_X_M
     #: paper: threshold eta on |f_x| (N).
     eta_n: float = ETA_N
+    #: project (not in the paper): probe both sides (+dx, then -dx) and call the part free when |f_x| <= eta
+    #: on both. With one push, a refined pose off-centre by e toward -x presses the wall by only
+    #: dx - clearance - e: at e = 0.26 mm (the refinement's error, seed 0) the seated part read 2.9 N
+    #: < eta at 1 mm height. False: the paper's single push along +x.
+    probe_both_sides: bool = True
     #: project: give up above this height (m); the NIST-board parts unplug within ~12 mm.
     max_height_m: float = 0.025
     #: project: descend back to T~_R_h after the search so the part is left seated.
@@ -109,7 +119,7 @@ class ZminKeys:
     height: str  # height climbed so far (m)
     found: str  # bool
     z_min: str  # m (written when found)
-    steps: str  # list of {height_m, f_x_n, settled}
+    steps: str  # list of {height_m, side, f_x_n, settled}
     wrench: str
     settled: str
 
@@ -164,26 +174,44 @@ class AddHeight(Leaf):
 
 
 class RecordFx(Leaf):
-    """Record (height, f_x); when |f_x| <= eta the part is free: z_min = height."""
+    """Record (height, side, f_x) of the settled wrench after the push to ``side``."""
 
-    def __init__(self, name: str, k: ZminKeys, eta_n: float):
+    def __init__(self, name: str, k: ZminKeys, side: str):
         super().__init__(name)
-        self.k, self.eta_n = k, eta_n
+        self.k, self.side = k, side
         self.reads(k.wrench, k.height, k.settled)
-        self.writes(k.steps, k.found, k.z_min)
+        self.writes(k.steps)
 
     def step(self) -> Status:
         w = check_wrench(self.read(self.k.wrench), f"blackboard key {self.k.wrench}")
         h, fx = float(self.read(self.k.height)), float(w.force_n[0])
         steps = list(self.read(self.k.steps))
-        steps.append({"height_m": h, "f_x_n": fx, "settled": bool(self.read(self.k.settled))})
+        steps.append({"height_m": h, "side": self.side, "f_x_n": fx, "settled": bool(self.read(self.k.settled))})
         self.write(self.k.steps, steps)
-        if abs(fx) <= self.eta_n:
+        self.feedback_message = f"f_x = {fx:+.2f} N after the push to {self.side} at {h * 1e3:.1f} mm"
+        return Status.SUCCESS
+
+
+class JudgeFree(Leaf):
+    """|f_x| <= eta on every probe of this height: the part is free, z_min = height."""
+
+    def __init__(self, name: str, k: ZminKeys, eta_n: float):
+        super().__init__(name)
+        self.k, self.eta_n = k, eta_n
+        self.reads(k.height, k.steps)
+        self.writes(k.found, k.z_min)
+
+    def step(self) -> Status:
+        h = float(self.read(self.k.height))
+        here = [abs(s["f_x_n"]) for s in self.read(self.k.steps) if abs(s["height_m"] - h) < 1e-9]
+        if not here:
+            raise BadInput(f"no f_x recorded at {h * 1e3:.1f} mm")
+        if max(here) <= self.eta_n:
             self.write(self.k.found, True)
             self.write(self.k.z_min, h)
-            self.feedback_message = f"|f_x| = {abs(fx):.2f} N <= {self.eta_n:g} N at {h * 1e3:.1f} mm: z_min"
+            self.feedback_message = f"max |f_x| = {max(here):.2f} N <= {self.eta_n:g} N at {h * 1e3:.1f} mm: z_min"
         else:
-            self.feedback_message = f"|f_x| = {abs(fx):.2f} N > {self.eta_n:g} N at {h * 1e3:.1f} mm: still held"
+            self.feedback_message = f"max |f_x| = {max(here):.2f} N > {self.eta_n:g} N at {h * 1e3:.1f} mm: still held"
         return Status.SUCCESS
 
 
@@ -214,16 +242,25 @@ def zmin_subtree(cell, params: Optional[ZminParams] = None, *, zkeys: Optional[Z
     def guard(gname, leaf):
         return WrenchGuard(gname, leaf, arm, lim)
 
+    def push(gname, lname, dx):
+        return guard(gname, MoveBy(lname, arm, lim, offset=frames.translation(x_m=dx), frame=Frame.GRIPPER,
+                                   speed_scale=s))
+
+    def settle():
+        return SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled)
+
+    probes = [push("PushGuard", "PushSideways", p.delta_x_m), settle(), RecordFx("RecordFx", k, "+x")]
+    if p.probe_both_sides:
+        probes += [push("PushOtherSideGuard", "PushOtherSide", -2 * p.delta_x_m), settle(),
+                   RecordFx("RecordFxOtherSide", k, "-x"), push("BackGuard", "MoveBack", p.delta_x_m)]
+    else:
+        probes += [push("BackGuard", "MoveBack", -p.delta_x_m)]
     step = py_trees.composites.Sequence("Step", memory=True, children=[
         guard("StepUpGuard", MoveBy("StepUp", arm, lim, offset=frames.translation(z_m=-p.delta_z_m),
                                     frame=Frame.GRIPPER, speed_scale=s)),
         AddHeight("AddHeight", k, p.delta_z_m),
-        guard("PushGuard", MoveBy("PushSideways", arm, lim, offset=frames.translation(x_m=p.delta_x_m),
-                                  frame=Frame.GRIPPER, speed_scale=s)),
-        SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
-        RecordFx("RecordFx", k, p.eta_n),
-        guard("BackGuard", MoveBy("MoveBack", arm, lim, offset=frames.translation(x_m=-p.delta_x_m),
-                                  frame=Frame.GRIPPER, speed_scale=s)),
+        *probes,
+        JudgeFree("JudgeFree", k, p.eta_n),
     ])
     children = [
         guard("StartGuard", MoveTo("MoveToRefinedPose", arm, lim, target_key=k.start, speed_scale=s)),
@@ -256,11 +293,13 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--max-height-m", type=float, default=d.max_height_m,
                    help=f"give up above this height, m (default {d.max_height_m})")
     g.add_argument("--no-reseat", action="store_true", help="leave the part lifted at z_min (default: reseat)")
+    g.add_argument("--one-side", action="store_true", help="the paper's single push to +x (default: both sides)")
 
 
 def params_from_args(args: argparse.Namespace) -> ZminParams:
     return replace(ZminParams(), delta_z_m=args.delta_z_m, delta_x_m=args.delta_x_m, eta_n=args.eta_n,
-                   max_height_m=args.max_height_m, reseat=not args.no_reseat)
+                   max_height_m=args.max_height_m, reseat=not args.no_reseat,
+                   probe_both_sides=not args.one_side)
 
 
 def main(argv=None) -> int:
@@ -302,7 +341,7 @@ def main(argv=None) -> int:
         bb = py_trees.blackboard.Blackboard
         steps = bb.get(k.steps) if bb.exists(k.steps) else []
         for s in steps:
-            print(f"[zmin]   height {s['height_m'] * 1e3:5.1f} mm: f_x {s['f_x_n']:+.2f} N")
+            print(f"[zmin]   height {s['height_m'] * 1e3:5.1f} mm, push to {s['side']}: f_x {s['f_x_n']:+.2f} N")
         if not result.succeeded:
             print(f"[zmin] FAILED: {result.failed_node}: {result.message}")
             return 1
