@@ -183,18 +183,31 @@ def test_grid_is_the_papers():
 
 @pytest.mark.slow
 def test_refinement_error_over_five_seeds():
-    """The figure the issue asks for: refinement (and z_min) error against ground truth over 5 seeds."""
-    rows = [calibrate(seed) for seed in range(5)]
+    """The figure the issue asks for: refinement (and z_min) error against ground truth over 5 seeds.
+
+    Prints one line per seed; a seed whose run failed (e.g. a guard trip) is printed with its cause and
+    fails the test at the end. The issue's 0.25 mm / 0.3 deg criterion is reported, not asserted (see
+    test_refined_pose_meets_the_issue_criterion)."""
+    rows, failed = [], []
     print()
-    for o in rows:
+    for seed in range(5):
+        try:
+            o = calibrate(seed)
+        except AssertionError as e:
+            failed.append(f"seed {seed}: run failed: {e}")
+            print(failed[-1])
+            continue
+        rows.append(o)
         print(describe(o))
-    errs = np.array([frames.distance(o["refined"], o["truth"]) for o in rows])
-    zerr = np.array([abs(o["z_min"] - o["shell_m"]) for o in rows])
-    print(f"refined translation error mm: mean {errs[:, 0].mean() * 1e3:.3f}, max {errs[:, 0].max() * 1e3:.3f}; "
-          f"rotation deg: mean {np.degrees(errs[:, 1]).mean():.3f}, max {np.degrees(errs[:, 1]).max():.3f}; "
-          f"z_min error mm: max {zerr.max() * 1e3:.2f}")
-    assert np.all(zerr <= ZMIN_TOL_M)
-    assert np.all(errs[:, 0] <= TOL_M) and np.all(errs[:, 1] <= TOL_RAD)
+    if rows:
+        errs = np.array([frames.distance(o["refined"], o["truth"]) for o in rows])
+        zerr = np.array([abs(o["z_min"] - o["shell_m"]) for o in rows])
+        ok = int(np.sum((errs[:, 0] <= TOL_M) & (errs[:, 1] <= TOL_RAD)))
+        print(f"refined translation error mm: mean {errs[:, 0].mean() * 1e3:.3f}, max {errs[:, 0].max() * 1e3:.3f}; "
+              f"rotation deg: mean {np.degrees(errs[:, 1]).mean():.3f}, max {np.degrees(errs[:, 1]).max():.3f}; "
+              f"within 0.25 mm and 0.3 deg: {ok}/{len(rows)}; z_min error mm: max {zerr.max() * 1e3:.2f}")
+        assert np.all(zerr <= ZMIN_TOL_M)
+    assert not failed, "; ".join(failed)
 
 
 def test_z_axis_alignment_of_a_tilted_pose():
