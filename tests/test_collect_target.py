@@ -107,7 +107,7 @@ def test_refinement_measures_the_grid_and_lands_within_one_grid_step(calibrated)
     "issue 4's criterion (0.25 mm, 0.3 deg) is below what Eq. (1)'s grid resolves on this part: the grid "
     "spacing is 0.5 mm and 2/3 deg (gamma = 0 is not on it), |f|+|tau| is flat within the clearance "
     "(0.25/0.31 mm per side) to within the sensor noise, and a yaw within +-1 deg brings no corner of the "
-    "12 x 4.5 mm shell to the walls (measured: seed 0, 0.25-0.30 mm and 0.13-0.63 deg)"))
+    "12 x 4.5 mm shell to the walls (measured, seeds 0/1/2/4: 0.26/0.40/0.48/0.15 mm, 0.17/0.27/0.65/1.02 deg)"))
 def test_refined_pose_meets_the_issue_criterion(calibrated):
     o = calibrated
     d, a = frames.distance(o["refined"], o["truth"])
