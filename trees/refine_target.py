@@ -477,11 +477,18 @@ def params_from_args(args: argparse.Namespace) -> RefineParams:
 
 def reseat_on_fresh_sim(cell, args) -> None:
     """Sim only: a new process starts with the part in hand above the receptacle (no state survives a
-    process); the simulated operator re-seats it as at teach time, after a tare in free air. On hardware
-    the part is still seated where the previous procedure left it, and nothing is done."""
-    if args.driver == "sim":
-        cell.arm.tare()
-        cell.arm.teach()
+    process); the teach tree runs again (tare in free air, the simulated operator seats the part, hold),
+    exactly as trees/teach.py did, so the cell continues from where teach left it. On hardware the part
+    is still seated where the previous procedure left it, and nothing is done."""
+    if args.driver != "sim":
+        return
+    from behaviours.runner import run
+    from trees import teach
+
+    result = run(teach.build_tree(cell), cell.clock, period_s=args.period, arm=cell.arm)
+    if not result.succeeded:
+        raise RuntimeError(f"re-seating the part on the fresh sim cell failed: {result}")
+    py_trees.blackboard.Blackboard.clear()
 
 
 def report_grid(measurements: list, best: int) -> None:
