@@ -23,7 +23,7 @@ def _utc_now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
-def _json_clean(value, what: str):
+def json_clean(value, what: str):
     """``value`` as plain JSON types (numpy scalars and arrays converted), or ValueError naming it."""
     def default(o):
         if isinstance(o, (np.generic, np.ndarray)):
@@ -35,6 +35,24 @@ def _json_clean(value, what: str):
         return json.loads(json.dumps(value, default=default, allow_nan=False))
     except (TypeError, ValueError) as e:
         raise ValueError(f"{what}: cannot be stored as JSON ({e})") from None
+
+
+def metadata_differences(stored: dict, given: dict) -> list:
+    """Where ``given`` metadata differs from ``stored`` (as JSON): dotted names with both values; [] if equal.
+
+    A resumed collection must run with the settings it was started with; this names what changed."""
+    given = json_clean(given, "metadata")
+    out = []
+
+    def walk(a, b, name):
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in sorted(set(a) | set(b)):
+                walk(a.get(k), b.get(k), f"{name}.{k}" if name else k)
+        elif a != b:
+            out.append(f"{name} (stored {a!r}, now {b!r})")
+
+    walk(stored, given, "")
+    return out
 
 
 class DatasetWriter:
@@ -52,7 +70,7 @@ class DatasetWriter:
         if not self.spec:
             raise ValueError("spec: at least one array is needed")
         self._growth = int(growth_samples)
-        metadata = _json_clean(metadata, "metadata")
+        metadata = json_clean(metadata, "metadata")
         self._lock = self._acquire_lock()
         try:
             for partial in self.path.rglob("*.partial"):  # temporary files of writes cut by a kill
@@ -187,7 +205,7 @@ class DatasetWriter:
         """Log a rejected sample (e.g. a failed grasp) with its reason and a JSON record; return its index."""
         if not reason:
             raise ValueError("reject: a non-empty reason is needed")
-        record = _json_clean(record or {}, "reject record")
+        record = json_clean(record or {}, "reject record")
         index = self.n_rejected
         self._write_entry(self._rejected, {"reason": reason, "record": json.dumps(record)}, index)
         self._commit(layout.REJECTED_COMMITTED, index + 1)

@@ -558,19 +558,9 @@ class ZarrStore:
         """Where ``metadata`` differs from the stored one (calibration aside): dotted names; [] when resumable."""
         if self.stored_metadata is None:
             return []
-        from recordings.writer import _json_clean
+        from recordings import metadata_differences
 
-        given = _json_clean(dict(metadata, calibration=self.stored_metadata["calibration"]), "metadata")
-        out = []
-
-        def walk(a, b, name):
-            if isinstance(a, dict) and isinstance(b, dict):
-                for k in sorted(set(a) | set(b)):
-                    walk(a.get(k), b.get(k), f"{name}.{k}" if name else k)
-            elif a != b:
-                out.append(f"{name} (stored {a!r}, now {b!r})")
-        walk(self.stored_metadata, given, "")
-        return out
+        return metadata_differences(self.stored_metadata, dict(metadata, calibration=self.stored_metadata["calibration"]))
 
     def open(self, metadata: dict) -> None:
         from recordings import DatasetWriter
