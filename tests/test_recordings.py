@@ -159,3 +159,15 @@ def test_sigkill_at_any_moment_then_resume_loses_at_most_one_and_duplicates_none
     check_samples(ds, n + 1)
     assert zarr.open_group(path, mode="r")["data/x_m"].shape == (n + 1,)
     assert not list(path.rglob("*.partial"))
+
+
+def test_metadata_differences_name_each_changed_field():
+    import numpy as np
+
+    from recordings import metadata_differences
+
+    stored = {"params": {"samples": 10, "force_n": 70.0}, "seed": 1}
+    assert metadata_differences(stored, {"params": {"samples": 10, "force_n": np.float64(70.0)}, "seed": 1}) == []
+    diff = metadata_differences(stored, {"params": {"samples": 10, "force_n": 60.0}, "seed": 2, "new": True})
+    assert diff == ["new (stored None, now True)", "params.force_n (stored 70.0, now 60.0)",
+                    "seed (stored 1, now 2)"]
