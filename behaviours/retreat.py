@@ -96,14 +96,37 @@ class ProcedureFailed(py_trees.behaviour.Behaviour):
         return Status.FAILURE
 
 
+class RetreatFailed(py_trees.behaviour.Behaviour):
+    """Always FAILURE, when the safe retreat itself failed: the report names the procedure's cause and the
+    retreat's, so the first fault is not hidden behind the second (the arm is stopped and holding)."""
+
+    def __init__(self, name: str, procedure_name: str, retreat: py_trees.behaviour.Behaviour, cause: _Cause):
+        super().__init__(name=name)
+        self.procedure_name, self.retreat, self.cause = procedure_name, retreat, cause
+
+    @property
+    def cause_path(self) -> Optional[str]:
+        return self.cause.path
+
+    def update(self) -> Status:
+        found = deepest_failure(self.retreat)
+        why = f"{path_of(found[0])}: {found[1]}" if found else "did not succeed"
+        self.feedback_message = (f"procedure {self.procedure_name} failed at {self.cause.path}: "
+                                 f"{self.cause.message}; the safe retreat failed too ({why}); arm stopped")
+        return Status.FAILURE
+
+
 def guarded(procedure: py_trees.behaviour.Behaviour, arm, clock,
             retreat: params.RetreatParams = params.RetreatParams(), name: Optional[str] = None
             ) -> py_trees.composites.Selector:
-    """Selector running ``procedure``, and on its failure the safe retreat followed by FAILURE."""
+    """Selector running ``procedure``, and on its failure the safe retreat followed by FAILURE (or, if the
+    retreat fails too, a FAILURE that names both causes)."""
     cause = _Cause()
+    retreat_tree = safe_retreat(arm, clock, retreat)
     on_failure = py_trees.composites.Sequence("OnFailure", memory=True, children=[
         NoteFailure("NoteFailure", procedure, cause),
-        safe_retreat(arm, clock, retreat),
+        py_trees.composites.Selector("RetreatOrReport", memory=True, children=[
+            retreat_tree, RetreatFailed("RetreatFailed", procedure.name, retreat_tree, cause)]),
         ProcedureFailed("ProcedureFailed", procedure.name, cause),
     ])
     return py_trees.composites.Selector(name or f"Guarded{procedure.name}", memory=True,

@@ -4,6 +4,8 @@ import time
 import numpy as np
 import py_trees
 import pytest
+
+from behaviours.introspect import deepest_failure
 from py_trees.common import Status
 
 from behaviours import params
@@ -180,8 +182,14 @@ def test_guarded_retreat_failure_is_failure_too(tick):
     root = guarded(procedure_with_guard(cell), cell.arm, cell.clock)
     statuses = tick(root, cell.clock, 2)
     assert statuses == [R, F]
-    assert "RetreatGuard" in root.children[1].children[1].children[1].children[0].name
+    retreat = root.children[1].children[1].children[0]
+    assert retreat.name == "SafeRetreat" and retreat.status == F
+    assert "RetreatGuard" in retreat.children[1].children[0].name
     assert cell.arm.count("stop") >= 1
+    # the report names the first fault (the procedure's guard) and the second (the retreat's guard)
+    node, message = deepest_failure(root)
+    assert node.name == "RetreatFailed" and "Proc/Guard" in node.cause_path
+    assert "guard tripped" in message and "safe retreat failed too" in message and "RetreatGuard" in message
 
 
 def test_guard_over_non_motion_leaf(tick):

@@ -701,9 +701,8 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
              and note.cause.path else None)
     if not success:
         if not tree_ok:
+            # guarded() reports the procedure's cause, and the retreat's too when the retreat failed
             failure = f"{result.failed_node}: {result.message}" if result.failed_node else (result.message or str(result))
-            if cause and result.failed_node and "SafeRetreat" in result.failed_node:
-                failure = f"{cause}; then the safe retreat failed too: {failure}"
         else:
             failure = (f"tree terminated on the seating force but the part is not seated (depth "
                        f"{end.get('depth_mm', float('nan')):.2f} mm, lateral {end.get('lateral_error_mm', float('nan')):.3f} mm)")
