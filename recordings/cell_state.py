@@ -249,11 +249,12 @@ class CellState:
 
 
 # --- files ---------------------------------------------------------------------------------------------
-def save_state(state: CellState, path: os.PathLike | str) -> Path:
-    """Write ``state`` to ``path`` atomically (temp file in the same folder, fsync, os.replace)."""
+def write_json_atomic(path: os.PathLike | str, obj) -> Path:
+    """Write ``obj`` as JSON to ``path`` atomically (temp file in the same folder, fsync, os.replace), so a
+    kill at any moment leaves the old file or the new one, never a torn one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(state.to_json(), indent=1, allow_nan=False)
+    text = json.dumps(obj, indent=1, allow_nan=False)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -276,6 +277,11 @@ def save_state(state: CellState, path: os.PathLike | str) -> Path:
     except OSError:
         pass
     return path
+
+
+def save_state(state: CellState, path: os.PathLike | str) -> Path:
+    """Write ``state`` to ``path`` atomically (see :func:`write_json_atomic`)."""
+    return write_json_atomic(path, state.to_json())
 
 
 def load_state(path: os.PathLike | str) -> CellState:

@@ -110,9 +110,7 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -137,6 +135,7 @@ from behaviours.sensing import ReadCamera, TareWrench, WaitWrenchSettled
 from behaviours.teach import Teach
 from drivers import frames
 from drivers.protocol import Frame, WrenchLimit
+from recordings.cell_state import write_json_atomic
 from trees.find_zmin import ZminKeys, ZminParams, zmin_subtree
 from trees.refine_target import RefineKeys, RefineParams, refinement_subtree, z_axis_aligned
 
@@ -504,23 +503,6 @@ class MemoryStore:
             self.metadata = dict(self.metadata, insertions=summary)
 
 
-def _atomic_json(path: Path, obj) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(obj, f, indent=1, allow_nan=False)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
 class ZarrStore:
     """A ``recordings.DatasetWriter`` (kind ``insert``) plus the insertion log next to it.
 
@@ -578,7 +560,7 @@ class ZarrStore:
     def log_insertion(self, entry: dict) -> None:
         """Append one finished re-insertion to the log (atomic replace of the whole file)."""
         self.insertions.append(_jsonable(entry))
-        _atomic_json(self.path / INSERTION_LOG, {"format": "vtinsert.insertion_log", "entries": self.insertions})
+        write_json_atomic(self.path / INSERTION_LOG, {"format": "vtinsert.insertion_log", "entries": self.insertions})
 
     def __len__(self) -> int:
         return len(self.writer) if self.writer is not None else self._counts[0]
