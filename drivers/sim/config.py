@@ -90,6 +90,10 @@ class WrenchSensorConfig:
     force_drift_std_n: float = 0.2
     torque_drift_std_nm: float = 0.01
     drift_time_constant_s: float = 60.0
+    #: Bandwidth of the reading (first-order low-pass, Hz); None: unfiltered. A Franka's external-wrench
+    #: estimate and a wrist F/T sensor's output are band-limited; pybullet's rigid contacts resolve a
+    #: penetration in one 1 ms step with an impulse of up to ~100 N that no real sensor passes on.
+    bandwidth_hz: float | None = 20.0
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,9 @@ and the gripper or the part it holds, moved to the TCP and expressed in F_G, wit
 protocol (the tool acting on the environment). That is what a Franka's model-based external-wrench
 estimate (or a wrist F/T sensor after gravity compensation) measures in quasi-static contact; on this
 project's machines the joint F/T of ``panda_hand_joint`` matched summed contact forces to 1-2 %.
-On top: a slow Ornstein-Uhlenbeck bias drift and white noise, both seeded, and a tare offset.
+On top: a slow Ornstein-Uhlenbeck bias drift and white noise, both seeded, a tare offset, and the
+sensor's bandwidth (a first-order low-pass of the reading; the reflex and every guard see the filtered
+value; the scoring's peak contact force stays the unfiltered contact force).
 """
 from __future__ import annotations
 
@@ -36,6 +38,11 @@ class ContactWrenchSensor:
         dt = world.config.physics.time_step_s
         self._a = math.exp(-dt / config.drift_time_constant_s)
         self._b = math.sqrt(1 - self._a ** 2)
+        bw = config.bandwidth_hz
+        if bw is not None and not (math.isfinite(bw) and bw > 0):
+            raise ValueError(f"WrenchSensorConfig.bandwidth_hz: expected a positive number or None, got {bw!r}")
+        #: Weight of the new sample in the low-pass (1: unfiltered).
+        self._lowpass = 1.0 if bw is None else 1.0 - math.exp(-2.0 * math.pi * bw * dt)
 
     def _contact_wrench_on_tool_R(self, p_tcp: np.ndarray):
         """Total force and torque (about the TCP) that the environment applies to gripper + part, in F_R."""
@@ -62,7 +69,8 @@ class ContactWrenchSensor:
         self.true_wrench = np.concatenate([-R_GR @ f_R, -R_GR @ t_R])
         self.peak_contact_force_n = max(self.peak_contact_force_n, float(np.linalg.norm(f_R)), peak)
         self.bias = self._a * self.bias + self._b * self.rng.normal(0.0, self._drift_std)
-        self.raw = self.true_wrench + self.bias + self.rng.normal(0.0, self._noise_std)
+        sample = self.true_wrench + self.bias + self.rng.normal(0.0, self._noise_std)
+        self.raw = self.raw + self._lowpass * (sample - self.raw)
 
     def reading(self) -> Wrench:
         w = self.raw - self.offset
