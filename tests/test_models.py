@@ -206,3 +206,57 @@ def test_pi_tac_learns_a_position_code(tmp_path):
         "default", steps=300, batch_size=16, input_hw=(32, 32), lr_decay_every_steps=10), "default", 0)
     assert report["overall"]["x_mm"]["mean"] < 0.5 * 1.5  # mean |x - mean(x)| of U[-3, 3] mm is 1.5 mm
     assert report["overall"]["z_mm"]["mean"] < 0.5 * 1.5
+
+
+def _cell_state(tmp_path, dx_m=0.0):
+    import math
+
+    from drivers import frames
+    from recordings import cell_state as cs
+
+    o = cs.Obtained(procedure="test", parameters={}, driver="sim", seed=0, cell_time_s=1.0, software={})
+    T = frames.translation(0.5, 0.0, 0.1) @ frames.rot_x(math.pi)
+    st = cs.CellState(cell="sim")
+    st.set_taught(T, o)
+    grid = [{"dx_m": dx_m, "dy_m": 0.0, "dgamma_rad": 0.0, "value": 0.1, "force_n": [0.0] * 3,
+             "torque_nm": [0.0] * 3, "settled": True}]
+    st.set_refined(frames.translation(dx_m, 0, 0) @ T, T, grid, 0, o)
+    st.set_z_min(0.012, [{"height_m": 0.012, "f_x_n": 0.2}], o)
+    return st, cs.save_state(st, cs.state_path(tmp_path / f"state{dx_m}"))
+
+
+def test_ship_copies_checkpoints_with_manifest_and_cell_state(tac_ckpt, vis_ckpt, tmp_path):
+    from models import ship
+
+    st, state_file = _cell_state(tmp_path)
+    commands = tmp_path / "commands.txt"
+    commands.write_text("python trees/collect_align.py --samples 12\n\npython models/train.py tac ...\n")
+    to = tmp_path / "shipped"
+    assert ship.main(["--tac", str(tac_ckpt), "--vis", str(vis_ckpt), "--state", str(state_file),
+                      "--commands", str(commands), "--to", str(to)]) == 0
+    m = json.loads((to / ship.MANIFEST).read_text())
+    assert m["commands"] == ["python trees/collect_align.py --samples 12", "python models/train.py tac ..."]
+    tac = m["checkpoints"]["pi_tac.pt"]
+    assert tac["kind"] == "tac" and tac["sha256"] == ship.sha256(to / "pi_tac.pt")
+    assert tac["dataset"]["n_samples"] == 12 and tac["seed"] == 3 and tac["steps"] == 2
+    assert set(tac["evaluation_held_out_grasps"]) == {"x_mm", "z_mm", "beta_rad"}
+    assert (to / "pi_tac.eval.md").is_file() and (to / "pi_vis.curve.png").is_file()
+    load_checkpoint(to / "pi_vis.pt", "vis")
+    assert m["cell_state"]["z_min_m"] == 0.012
+    # the execution trees' check: the same target passes, one 0.5 mm off is named
+    assert ship.state_mismatch(to, st) is None
+    off, _ = _cell_state(tmp_path, dx_m=5e-4)
+    why = ship.state_mismatch(to, off)
+    assert why is not None and "0.500 mm" in why
+    assert ship.state_mismatch(tmp_path / "no-state-here", off) is None
+
+
+def test_ship_refuses_a_checkpoint_of_the_wrong_kind(tac_ckpt, tmp_path):
+    from models import ship
+
+    _, state_file = _cell_state(tmp_path)
+    (tmp_path / "c.txt").write_text("x\n")
+    with pytest.raises(SystemExit) as e:
+        ship.main(["--tac", str(tac_ckpt), "--vis", str(tac_ckpt), "--state", str(state_file),
+                   "--commands", str(tmp_path / "c.txt"), "--to", str(tmp_path / "out")])
+    assert e.value.code == 2

@@ -86,7 +86,7 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
             Grasp (Sequence)
               NextGrasp                              k, g, first pose j (from the store and the log)
               Regrasp: OpenGripper, OutGuard -> MoveOut, OverGuard -> MoveOver, TareWrench,
-                       InGuard -> MoveIn, CloseGripper (70 N, must hold)
+                       NearGuard -> MoveNear, InGuard -> MoveIn (slow), CloseGripper (70 N, must hold)
               GraspTarget: [SetRefineStart, RefineTargetProcedure (per grasp)], SetGraspTarget
               UnplugGuard -> Unplug                  straight up (+z of F_R) to the highest layer
               PoseLoop (until this grasp's poses are stored)
@@ -214,8 +214,15 @@ class InsertParams:
     #: project: speed scale of the straight-down leg onto a sample pose (each move goes across at the
     #: higher of the two heights, then down), in (0, 1].
     descent_speed_scale: float = 0.1
-    #: project: speed scale of the motion in onto the grasp and of the unplug, in (0, 1].
+    #: project: speed scale of the motion in onto the grasp (to ``contact_zone_m`` above it) and of the
+    #: unplug, in (0, 1] ...
     approach_speed_scale: float = 0.5
+    #: ... and of the re-grasp's last ``contact_zone_m`` (m), slow: at the corner of the grasp range
+    #: (z = -2 mm, |beta| = pi/15) the tilted fingertips pass just above the receptacle's rim, and the
+    #: fast approach's overshoot met it (20 N on the 10 N guard, seed 10, third grasp); as in
+    #: trees/collect_align.py.
+    contact_zone_m: float = 0.002
+    contact_speed_scale: float = 0.1
     #: project: guard (and reflex) of the free motions: nothing should touch (N, N·m).
     free_motion_force_n: float = 10.0
     free_motion_torque_nm: float = 1.0
@@ -267,7 +274,10 @@ class InsertParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be a positive number, got {v!r}")
-        for name in ("move_speed_scale", "descent_speed_scale", "approach_speed_scale", "reinsert_speed_scale"):
+        if not (0 <= self.contact_zone_m < self.retract_m):
+            raise ValueError(f"contact_zone_m: must be in [0, retract_m), got {self.contact_zone_m!r}")
+        for name in ("move_speed_scale", "descent_speed_scale", "approach_speed_scale", "contact_speed_scale",
+                     "reinsert_speed_scale"):
             v = getattr(self, name)
             if not (0 < v <= 1):
                 raise ValueError(f"{name}: must be in (0, 1], got {v!r}")
@@ -1091,6 +1101,7 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
     def grasp_pose(convert):
         return lambda g: convert(g.T_R_G_grasp)
 
+    near = frames.translation(z_m=-p.contact_zone_m)
     regrasp = py_trees.composites.Sequence("Regrasp", memory=True, children=[
         OpenGripper("OpenGripper", gripper, width_m=p.open_width_m),
         WrenchGuard("OutGuard", MoveBy("MoveOut", arm, free, offset=back, frame=Frame.GRIPPER,
@@ -1099,8 +1110,11 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
                                         convert=grasp_pose(lambda T: T @ back), speed_scale=p.move_speed_scale),
                     arm, free),
         TareWrench("TareWrench", arm),
+        WrenchGuard("NearGuard", MoveTo("MoveNear", arm, free, target_key=KEY_GRASP,
+                                        convert=grasp_pose(lambda T: T @ near), speed_scale=p.approach_speed_scale),
+                    arm, free),
         WrenchGuard("InGuard", MoveTo("MoveIn", arm, free, target_key=KEY_GRASP, convert=grasp_pose(lambda T: T),
-                                      speed_scale=p.approach_speed_scale), arm, free),
+                                      speed_scale=p.contact_speed_scale), arm, free),
         CloseGripper("CloseGripper", gripper, force_n=p.grasp_force_n, require_object=True),
     ])
     if p.refine == "per-grasp":

@@ -274,6 +274,7 @@ def main(argv=None) -> int:
             print(f"evaluate: {e}", file=sys.stderr)
             return 2
         T_R_h, z_min, teach_g = st.refined.T_R_h, st.z_min.z_min_m, ei.teach_grasp_of(st)
+        ei.warn_if_state_differs(args, st, print_fn=lambda m: print(m.replace("[insert]", "evaluate:")))
     else:
         _, T_R_h, z_min = ei.fake_setup()
     grasps, note = (paper45(), "") if kind == "paper45" else random_grasps(n, args.seed, teach_g)

@@ -908,6 +908,18 @@ def get_policies(args):
     return _policies.load_policies(args.checkpoints)
 
 
+def warn_if_state_differs(args, state, print_fn=print) -> None:
+    """Warn when the checkpoints were trained against another refined target than the cell state's."""
+    if args.policy != "checkpoints":
+        return
+    from models.ship import state_mismatch
+    from trees._policies import DEFAULT_CHECKPOINT_DIR
+
+    why = state_mismatch(Path(args.checkpoints) if args.checkpoints else DEFAULT_CHECKPOINT_DIR, state)
+    if why:
+        print_fn(f"[insert] WARNING: {why}")
+
+
 def fake_setup():
     """A dry-run cell of fakes with a consistent target: (cell, T~_R_h, z_min). No ground truth."""
     from drivers.fake import DEFAULT_START_POSE, make_fake_cell
@@ -981,6 +993,8 @@ def main(argv=None) -> int:
     except (cs.CellStateError, CalibrationFailed) as e:
         print(f"execute_insert: {e}", file=sys.stderr)
         return 2
+    if args.driver != "fake":
+        warn_if_state_differs(args, st)
     try:
         print(f"[insert] target T~_R_h at {np.round(T_R_h[:3, 3] * 1e3, 3).tolist()} mm, z_min {z_min * 1e3:.2f} mm; "
               f"start {p.start_height_factor:g} z_min above; eps {p.epsilon_m * 1e3:g} mm, d_z {p.d_z_m * 1e3:g} mm, "

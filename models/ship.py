@@ -1,0 +1,140 @@
+"""Ship trained checkpoints: copy them, their reports and the cell state they were trained against into
+``models/checkpoints/`` and write ``manifest.json`` (commands, seeds, dataset sizes, evaluation figures).
+
+python models/ship.py --tac CK --vis CK --state CELL_STATE.json --commands FILE [--execution RESULTS.json ...]
+                      [--to models/checkpoints]
+
+The labels of both datasets are relative to the refined target T~_R_h of the calibration the collections
+used, so the checkpoints are only meaningful with that target: the cell state travels with them
+(``sim_cell_state.json``) and the execution tree compares the cell's state against it
+(:func:`state_mismatch`). ``--commands`` is the text file of the exact commands that made the artefacts
+(kept verbatim in the manifest); ``--execution`` adds the summaries of ``trees/evaluate.py`` result files.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+import sys
+from pathlib import Path
+
+if __package__ in (None, ""):  # run as a script: python models/ship.py
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+
+from drivers import frames
+
+#: The manifest's and the shipped cell state's file names inside the checkpoint folder.
+MANIFEST = "manifest.json"
+CELL_STATE = "sim_cell_state.json"
+#: Files shipped next to each checkpoint ``NAME.pt`` (written by models/train.py).
+COMPANIONS = (".eval.json", ".eval.md", ".curve.png")
+#: A cell state whose T~_R_h is farther than this from the shipped one is reported (m, rad): the
+#: policies' labels would be off by the difference.
+STATE_TOLERANCE_M = 1e-4
+STATE_TOLERANCE_RAD = 2e-3
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def checkpoint_entry(path: Path, kind: str) -> dict:
+    """What the manifest says of one pi_``kind`` checkpoint: file, size, hash, its metadata's key facts."""
+    from models.checkpoint import load_checkpoint
+    from recordings import open_dataset
+
+    _, meta = load_checkpoint(path, kind)  # refuses a checkpoint of the other kind
+
+    ds_path = Path(meta["dataset"]["path"])
+    dataset = dict(meta["dataset"])
+    if ds_path.exists():
+        ds = open_dataset(ds_path)
+        dataset.update({"rejected": len(ds.rejected), "seeds": ds.metadata.get("seeds"),
+                        "collection_software": ds.software})
+    return {"file": path.name, "kind": kind, "bytes": path.stat().st_size, "sha256": sha256(path),
+            "backbone": meta["config"]["backbone"], "config_name": meta["config_name"],
+            "input_hw": meta["config"]["input_hw"], "steps": meta["steps"], "seed": meta["seed"],
+            "train_wall_s": meta["train_wall_s"], "dataset": dataset,
+            "evaluation_held_out_grasps": meta["evaluation"], "software": meta["software"]}
+
+
+def state_summary(state) -> dict:
+    """T~_R_h and z_min of a recordings.cell_state.CellState (the manifest's record of the target)."""
+    if state.refined is None or state.z_min is None:
+        raise ValueError("--state: the cell state needs the refined target and z_min (refine_target.py, find_zmin.py)")
+    return {"T_R_h_refined": np.asarray(state.refined.T_R_h).tolist(), "z_min_m": float(state.z_min.z_min_m)}
+
+
+def state_mismatch(checkpoint_dir: Path, state) -> str | None:
+    """None when ``state`` (a recordings.cell_state.CellState) has the target the checkpoints in
+    ``checkpoint_dir`` were trained against (or the folder ships no cell state), else what differs."""
+    from recordings import cell_state as cs
+
+    shipped = Path(checkpoint_dir) / CELL_STATE
+    if not shipped.is_file() or state.refined is None:
+        return None
+    ref = cs.load_state(shipped).refined.T_R_h
+    d_m, a_rad = frames.distance(np.asarray(ref), np.asarray(state.refined.T_R_h))
+    if d_m <= STATE_TOLERANCE_M and a_rad <= STATE_TOLERANCE_RAD:
+        return None
+    return (f"the cell state's refined target T~_R_h is {d_m * 1e3:.3f} mm and {np.degrees(a_rad):.3f} deg from "
+            f"the one the checkpoints were trained against ({shipped}); their labels are relative to that "
+            f"target, so predictions carry the difference")
+
+
+def ship(tac: Path, vis: Path, state: Path, commands: Path, to: Path, execution: list) -> dict:
+    to.mkdir(parents=True, exist_ok=True)
+    entries = {}
+    for src, kind in ((tac, "tac"), (vis, "vis")):
+        name = f"pi_{kind}"
+        if not src.is_file():
+            raise FileNotFoundError(f"--{kind}: no checkpoint {src}")
+        dst = to / f"{name}.pt"
+        if src.resolve() != dst.resolve():
+            shutil.copyfile(src, dst)
+        for suffix in COMPANIONS:
+            comp = src.with_name(src.stem + suffix)
+            if comp.is_file() and comp.resolve() != (to / f"{name}{suffix}").resolve():
+                shutil.copyfile(comp, to / f"{name}{suffix}")
+        entries[dst.name] = checkpoint_entry(dst, kind)
+    from recordings import cell_state as cs
+
+    st = cs.load_state(state)  # CellStateError (a ValueError) names the file and the field
+    cs.save_state(st, to / CELL_STATE)
+    manifest = {
+        "what": "pi_tac and pi_vis trained on the simulated cell by the project's own collection and training "
+                "commands (below); trees/execute_insert.py uses this folder by default",
+        "checkpoints": entries,
+        "cell_state": {"file": CELL_STATE, **state_summary(st)},
+        "commands": [ln for ln in Path(commands).read_text().splitlines() if ln.strip()],
+        "execution_evaluations": [{"file": str(p), **json.loads(Path(p).read_text())["summary"]} for p in execution],
+    }
+    (to / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--tac", required=True, type=Path, help="pi_tac checkpoint (models/train.py tac --out)")
+    p.add_argument("--vis", required=True, type=Path, help="pi_vis checkpoint (models/train.py vis --out)")
+    p.add_argument("--state", required=True, type=Path, help="the cell state file both collections used")
+    p.add_argument("--commands", required=True, type=Path, help="text file of the exact commands run")
+    p.add_argument("--execution", type=Path, nargs="*", default=[], help="trees/evaluate.py results files")
+    p.add_argument("--to", type=Path, default=Path(__file__).resolve().parent / "checkpoints")
+    args = p.parse_args(argv)
+    try:
+        m = ship(args.tac, args.vis, args.state, args.commands, args.to, args.execution)
+    except (FileNotFoundError, KeyError, ValueError) as e:
+        p.error(str(e))
+    for name, e in m["checkpoints"].items():
+        print(f"ship: {args.to / name}: {e['bytes'] / 1e6:.1f} MB, {e['dataset']['n_samples']} samples, "
+              f"{e['steps']} steps, held-out {e['evaluation_held_out_grasps']}")
+    print(f"ship: manifest {args.to / MANIFEST}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
