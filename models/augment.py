@@ -1,6 +1,8 @@
-"""Brightness and contrast jitter with per-image factors drawn from U[low, high] (paper Sec. IV-C)."""
+"""Training augmentation: brightness and contrast jitter with per-image factors drawn from U[low, high]
+(paper Sec. IV-C), and uniform noise on pi_vis's target-relative pose inputs (project, see ModelConfig)."""
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 #: ITU-R 601 luma weights, as torchvision's contrast adjustment uses.
@@ -30,3 +32,15 @@ def jitter(images01: torch.Tensor, brightness_range: tuple, contrast_range: tupl
     b = sample_factors(n, brightness_range, generator)
     c = sample_factors(n, contrast_range, generator)
     return apply_jitter(images01, b, c), b, c
+
+
+def pose_noise(poses: np.ndarray, columns: tuple, half_range: float, generator: torch.Generator) -> np.ndarray:
+    """A copy of ``poses`` (N, K) with U[-half_range, half_range] added to each of ``columns``."""
+    if half_range < 0:
+        raise ValueError(f"pose noise half range {half_range!r}: expected >= 0")
+    out = np.array(poses, dtype=float, copy=True)
+    if half_range == 0 or not columns or len(out) == 0:
+        return out
+    u = (2 * torch.rand((len(out), len(columns)), generator=generator, dtype=torch.float64) - 1) * half_range
+    out[:, list(columns)] += u.numpy()
+    return out

@@ -27,6 +27,11 @@ class ModelConfig:
     #: Brightness and contrast jitter factors, each drawn from U[low, high] per image. Paper: [0.7, 1.3].
     jitter_brightness: tuple = (0.7, 1.3)
     jitter_contrast: tuple = (0.7, 1.3)
+    #: pi_vis only (project, not in the paper; the paper configuration keeps 0): uniform noise of +-this
+    #: (m) on the (x, y) pose inputs during training, labels unchanged. The target given at execution may
+    #: be off by about this much (Sec. VI-B); trained without it, pi_vis can read the whole action off the
+    #: pose input and servo to the wrong target; with it, the offset has to come from the image.
+    pose_xy_noise_m: float = 1e-3
     #: Paper: batch 64, Adam, learning rate 1e-3 decayed by 0.99 every 100 gradient steps, MSE loss.
     batch_size: int = 64
     lr: float = 1e-3
@@ -59,6 +64,8 @@ class ModelConfig:
         for name in ("input_hw", "image_std"):
             if min(getattr(self, name)) <= 0:
                 raise ValueError(f"config {name}: expected positive values, got {getattr(self, name)}")
+        if not self.pose_xy_noise_m >= 0:
+            raise ValueError(f"config pose_xy_noise_m: expected a value >= 0, got {self.pose_xy_noise_m}")
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"config val_fraction: expected a value in (0, 1), got {self.val_fraction}")
         if list(self.distance_bins_mm) != sorted(self.distance_bins_mm):
@@ -68,7 +75,7 @@ class ModelConfig:
 #: Named configurations: ``default`` trains and runs on a 2-core CPU; ``paper`` is Sec. IV-C's backbone.
 CONFIGS = {
     "default": ModelConfig(),
-    "paper": ModelConfig(backbone="regnet_y_3_2gf", input_hw=(192, 256)),
+    "paper": ModelConfig(backbone="regnet_y_3_2gf", input_hw=(192, 256), pose_xy_noise_m=0.0),
 }
 
 

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from models.augment import jitter
+from models.augment import jitter, pose_noise
 from models.checkpoint import FORMAT_VERSION, round_to_float16, save_checkpoint
 from models.config import ModelConfig, add_config_args, config_from_args
 from models.curve import plot_learning_curve
@@ -32,14 +32,22 @@ from recordings import open_dataset
 from recordings.versions import software_versions
 
 
+#: The pose inputs that ``ModelConfig.pose_xy_noise_m`` perturbs (the target-relative x and y of pi_vis).
+NOISY_POSE_KEYS = ("x_h_m", "y_h_m")
+
+
 def batch_loss(model, norm: Normalisation, data: LoadedSet, index: np.ndarray, cfg: ModelConfig,
-               generator: torch.Generator | None) -> torch.Tensor:
-    """MSE on standardised targets of the samples at ``index``; images jittered when ``generator`` is given."""
+               generator: torch.Generator | None, pose_keys: tuple = ()) -> torch.Tensor:
+    """MSE on standardised targets of the samples at ``index``; when ``generator`` is given (training), images
+    jittered and the (x, y) pose inputs among ``pose_keys`` perturbed by ``cfg.pose_xy_noise_m``."""
     images01 = to_unit(data.images[torch.from_numpy(index)])
+    poses = data.poses[index]
     if generator is not None:
         images01, _, _ = jitter(images01, cfg.jitter_brightness, cfg.jitter_contrast, generator)
+        columns = tuple(i for i, k in enumerate(pose_keys) if k in NOISY_POSE_KEYS)
+        poses = pose_noise(poses, columns, cfg.pose_xy_noise_m, generator)
     x = norm.normalise(images01)
-    y = model(x, norm.poses(data.poses[index]))
+    y = model(x, norm.poses(poses))
     return torch.nn.functional.mse_loss(y, norm.targets(data.targets[index]))
 
 
@@ -75,7 +83,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
     bar = tqdm(range(1, cfg.steps + 1), desc=f"pi_{kind.name}", unit="step")
     for step in bar:
         index = torch.randint(len(train_set), (cfg.batch_size,), generator=generator).numpy()
-        loss = batch_loss(model, norm, train_set, index, cfg, generator)
+        loss = batch_loss(model, norm, train_set, index, cfg, generator, kind.pose_keys)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()

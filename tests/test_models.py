@@ -126,6 +126,35 @@ def test_training_batches_are_jittered_with_factors_in_range(align_store, tmp_pa
     assert b.min() >= 0.9 and b.max() <= 1.1 and c.min() >= 0.7 and c.max() <= 1.3
 
 
+def test_pose_noise_perturbs_only_the_named_columns_within_range():
+    from models.augment import pose_noise
+
+    g = torch.Generator().manual_seed(0)
+    poses = np.tile([0.1, 0.002, -0.001], (5000, 1))
+    out = pose_noise(poses, (1, 2), 1e-3, g)
+    assert np.array_equal(out[:, 0], poses[:, 0]) and np.array_equal(poses[0], [0.1, 0.002, -0.001])
+    d = out[:, 1:] - poses[:, 1:]
+    assert np.abs(d).max() <= 1e-3 and d.min() < -0.99e-3 and d.max() > 0.99e-3
+    assert abs(np.corrcoef(d[:, 0], d[:, 1])[0, 1]) < 0.05  # independent per column
+    assert np.array_equal(pose_noise(poses, (1, 2), 0.0, g), poses)
+    with pytest.raises(ValueError, match="pose noise"):
+        pose_noise(poses, (1,), -1.0, g)
+
+
+def test_vis_training_perturbs_x_y_pose_inputs_and_validation_does_not(insert_store, tmp_path, monkeypatch):
+    calls = []
+
+    def spy(poses, columns, half_range, generator):
+        calls.append((columns, half_range))
+        return np.array(poses, dtype=float)
+
+    monkeypatch.setattr(train_module, "pose_noise", spy)
+    train_module.main(["vis", "--data", str(insert_store), "--out", str(tmp_path / "v.pt"), *TINY,
+                       "--pose-xy-noise-m", "0.002"])
+    assert calls == [((1, 2), 0.002)] * 2  # (beta_h, x_h, y_h): x and y; two training steps, no validation call
+    assert get_config("paper").pose_xy_noise_m == 0.0 and get_config("default").pose_xy_noise_m == 1e-3
+
+
 def test_split_never_shares_a_grasp():
     rng = np.random.default_rng(0)
     ids = rng.integers(0, 40, size=1000)
