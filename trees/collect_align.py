@@ -59,7 +59,6 @@ import argparse
 import dataclasses
 import math
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
@@ -82,6 +81,8 @@ from behaviours.sensing import ReadTactile, ReadWrench, TareWrench
 from behaviours.teach import Teach
 from drivers import frames
 from drivers.protocol import Frame, Wrench, WrenchLimit
+from trees._collection import (Monitor, add_param_args, add_run_args, add_store_args, make_cell, param_values,
+                               parse, print_summary, refuse_other_settings, run_monitored)
 from trees._sampling import check_range, draw_uniform
 
 #: Default store location (relative to the working directory).
@@ -720,72 +721,18 @@ class _SeatByOperator(Leaf):
 
 
 # --- the command line --------------------------------------------------------------------------------
+_CLI_SKIP = ("safety", "samples")
+
+
 def _add_param_args(parser: argparse.ArgumentParser) -> None:
     """One option per field of AlignParams (tuples take their values in a row)."""
-    g = parser.add_argument_group("parameters (AlignParams; defaults are the paper's where it gives them)")
-    for f in dataclasses.fields(AlignParams):
-        if f.name in ("safety", "samples"):
-            continue
-        default = f.default
-        opt = "--" + f.name.replace("_", "-")
-        if f.name == "levels":
-            g.add_argument(opt, type=int, nargs=3, default=None, metavar=("NX", "NZ", "NBETA"),
-                           help="draw from evenly spaced levels instead of continuously (e.g. 5 10 20)")
-        elif isinstance(default, tuple):
-            g.add_argument(opt, type=float, nargs=len(default), default=None, metavar=("LO", "HI"),
-                           help=f"default {default}")
-        else:
-            g.add_argument(opt, type=type(default), default=None, help=f"default {default}")
+    levels = dict(type=int, nargs=3, metavar=("NX", "NZ", "NBETA"),
+                  help="draw from evenly spaced levels instead of continuously (e.g. 5 10 20)")
+    add_param_args(parser, AlignParams, _CLI_SKIP, special={"levels": levels}, tuple_metavar=("LO", "HI"))
 
 
 def params_from_args(args: argparse.Namespace) -> AlignParams:
-    kw = {"samples": args.samples}
-    for f in dataclasses.fields(AlignParams):
-        if f.name in ("safety", "samples"):
-            continue
-        v = getattr(args, f.name, None)
-        if v is not None:
-            kw[f.name] = tuple(v) if isinstance(v, list) else v
-    return AlignParams(**kw).validated()
-
-
-class _Monitor:
-    """Progress bar (samples/s, ETA, robot time) and the sim-only scoring figures, updated every tick."""
-
-    def __init__(self, cell, store, total: int, *, quiet: bool = False):
-        from tqdm import tqdm
-
-        self.cell, self.store, self.total = cell, store, total
-        self.t0_cell, self.t0_wall = cell.clock.now(), time.monotonic()
-        self.start_count = len(store)
-        self.max_slip_m = 0.0
-        self.max_slip_rad = 0.0
-        self.bar = tqdm(total=total, initial=min(len(store), total), unit="sample", desc="collect_align",
-                        disable=quiet, dynamic_ncols=True)
-        self._shown = len(store)
-
-    def robot_time_s(self) -> float:
-        return self.cell.clock.now() - self.t0_cell
-
-    def wall_time_s(self) -> float:
-        return time.monotonic() - self.t0_wall
-
-    def __call__(self, ticks: int, root) -> None:
-        sc = self.cell.scoring
-        g = self.cell.gripper
-        if sc is not None and g.is_holding() and not g.is_busy():
-            self.max_slip_m = max(self.max_slip_m, sc.slip_since_grasp_m())
-            rot = getattr(sc, "rotation_slip_since_grasp_rad", None)
-            if callable(rot):
-                self.max_slip_rad = max(self.max_slip_rad, rot())
-        n = len(self.store)
-        if n != self._shown:
-            self.bar.set_postfix(robot=f"{self.robot_time_s():.0f}s", rejected=self.store.n_rejected, refresh=False)
-            self.bar.update(n - self._shown)
-            self._shown = n
-
-    def close(self) -> None:
-        self.bar.close()
+    return AlignParams(samples=args.samples, **param_values(args, AlignParams, _CLI_SKIP)).validated()
 
 
 def main(argv=None) -> int:
@@ -794,8 +741,7 @@ def main(argv=None) -> int:
     parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
     parser.add_argument("--samples", type=int, default=AlignParams.samples,
                         help=f"samples to store (paper: {AlignParams.samples})")
-    parser.add_argument("--out", default=DEFAULT_OUT, help=f"dataset store folder (default {DEFAULT_OUT})")
-    parser.add_argument("--resume", action="store_true", help="continue the interrupted collection in --out")
+    add_store_args(parser, DEFAULT_OUT)
     parser.add_argument("--target-from", choices=("teach", "state"), default="teach",
                         help="target pose: ask the operator (teach) or the refined T~_R_h of the cell state file")
     parser.add_argument("--state", metavar="DIR", default=None,
@@ -803,19 +749,11 @@ def main(argv=None) -> int:
     parser.add_argument("--seat", choices=("auto", "none", "teach", "insert"), default="auto",
                         help="how the part gets seated before the first sample (auto: teach seats it; "
                              "with a stored or state target, the sim's operator re-seats it, hardware: none)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.add_argument("--sim-initial-grasp", type=float, nargs=3, default=list(SIM_TEACH_GRASP),
-                        metavar=("X_M", "Z_M", "BETA_RAD"),
-                        help="sim only: the grasp the part is held at when taught, relative to the reference "
-                             f"grasp (default {SIM_TEACH_GRASP}: the low grasp where the paper's z range starts)")
+    add_run_args(parser, SIM_TEACH_GRASP, ": the low grasp where the paper's z range starts")
     _add_param_args(parser)
-    args = parser.parse_args(argv)
-    try:
-        p = params_from_args(args)
-    except (ValueError, TypeError) as e:
-        parser.error(str(e))
+    args, p = parse(parser, argv, params_from_args)
 
-    cell = cli.make_cell(args, **({"initial_grasp": tuple(args.sim_initial_grasp)} if args.driver == "sim" else {}))
+    cell = make_cell(args)
     try:
         store = ZarrStore(args.out, align_arrays(cell), resume=args.resume)
     except (FileExistsError, ValueError, KeyError) as e:
@@ -836,40 +774,18 @@ def main(argv=None) -> int:
     if store.stored_target is not None:
         differ = store.differences(collection_metadata(cell, p, seed=args.seed, T_R_h=store.stored_target,
                                                        target_source="stored"))
-        if differ:
-            cell.close()
-            parser.error(f"--resume: {args.out} was collected with other settings; differences: "
-                         + "; ".join(differ[:8]) + (" ..." if len(differ) > 8 else ""))
+        refuse_other_settings(parser, cell, args.out, differ)
     root = build_tree(cell, p, store=store, seed=args.seed, target=target, target_source=source, seat=seat)
 
-    if cell.scoring is not None and hasattr(cell.scoring, "reset_peak"):
-        cell.scoring.reset_peak()
-    monitor = _Monitor(cell, store, p.samples, quiet=args.quiet)
-    start_kept, start_rejected = len(store), store.n_rejected
-    peak = None
+    monitor = Monitor(cell, store, p.samples, desc="collect_align", postfix=lambda: {"rejected": store.n_rejected},
+                      quiet=args.quiet)
     try:
-        from behaviours.runner import run
-
-        result = run(root, cell.clock, period_s=args.period, max_ticks=max(args.max_ticks, 3000 * p.samples),
-                     arm=cell.arm, show_tree_every=args.show_tree, render_svg=args.render_tree, on_tick=monitor)
-        if cell.scoring is not None:
-            peak = cell.scoring.peak_contact_force_n()
+        result = run_monitored(root, cell, args, monitor, 3000 * p.samples)
     finally:
         monitor.close()
         store.close()
         cell.close()
-    kept, rejected = len(store) - start_kept, store.n_rejected - start_rejected
-    robot, wall = result.cell_time_s, monitor.wall_time_s()
-    print(f"collect_align: {result}")
-    print(f"  store {args.out}: {len(store)} samples ({kept} this run), {store.n_rejected} rejected "
-          f"({rejected} this run" + "".join(f"; {n} {r!r}" for r, n in sorted(store.reasons.items())) + ")")
-    if not result.succeeded:
-        print(f"  failure: {result.failed_node}: {result.message}")
-    if peak is not None:
-        print(f"  peak part contact force {peak:.2f} N; max part slip in the grasp {monitor.max_slip_m * 1e3:.3f} mm, "
-              f"{math.degrees(monitor.max_slip_rad):.3f} deg (sim scoring)")
-    per = f" ({wall / kept:.2f} s wall, {robot / kept:.2f} s robot per sample)" if kept else ""
-    print(f"  wall time {wall:.1f} s, robot time {robot:.1f} s{per}")
+    print_summary("collect_align", result, args.out, store, monitor, reasons=store.reasons)
     return 0 if result.succeeded and len(store) >= p.samples else 1
 
 

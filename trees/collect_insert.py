@@ -111,7 +111,6 @@ import dataclasses
 import json
 import math
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
@@ -136,6 +135,8 @@ from behaviours.teach import Teach
 from drivers import frames
 from drivers.protocol import Frame, WrenchLimit
 from recordings.cell_state import write_json_atomic
+from trees._collection import (Monitor, add_param_args, add_run_args, add_store_args, make_cell, param_values,
+                               parse, print_summary, refuse_other_settings, run_monitored)
 from trees.find_zmin import ZminKeys, ZminParams, zmin_subtree
 from trees.refine_target import RefineKeys, RefineParams, refinement_subtree, z_axis_aligned
 
@@ -1204,16 +1205,7 @@ _CLI_SKIP = ("safety", "grasps", "poses_per_grasp", "refine", "refine_params", "
 
 def _add_param_args(parser: argparse.ArgumentParser) -> None:
     """One option per scalar/tuple field of InsertParams; the refinement grid through --refine-n-*."""
-    g = parser.add_argument_group("parameters (InsertParams; defaults are the paper's where it gives them)")
-    for f in dataclasses.fields(InsertParams):
-        if f.name in _CLI_SKIP:
-            continue
-        default = f.default
-        opt = "--" + f.name.replace("_", "-")
-        if isinstance(default, tuple):
-            g.add_argument(opt, type=type(default[0]), nargs=len(default), default=None, help=f"default {default}")
-        else:
-            g.add_argument(opt, type=type(default), default=None, help=f"default {default}")
+    g = add_param_args(parser, InsertParams, _CLI_SKIP)
     d = RefineParams()
     g.add_argument("--refine-grid", type=int, nargs=3, default=None, metavar=("NX", "NY", "NGAMMA"),
                    help=f"grid of the per-grasp refinement (paper {d.n_x} {d.n_y} {d.n_gamma})")
@@ -1222,13 +1214,8 @@ def _add_param_args(parser: argparse.ArgumentParser) -> None:
 
 
 def params_from_args(args: argparse.Namespace) -> InsertParams:
-    kw = {"grasps": args.grasps, "poses_per_grasp": args.poses_per_grasp, "refine": args.refine}
-    for f in dataclasses.fields(InsertParams):
-        if f.name in _CLI_SKIP:
-            continue
-        v = getattr(args, f.name, None)
-        if v is not None:
-            kw[f.name] = tuple(v) if isinstance(v, list) else v
+    kw = {"grasps": args.grasps, "poses_per_grasp": args.poses_per_grasp, "refine": args.refine,
+          **param_values(args, InsertParams, _CLI_SKIP)}
     if args.refine_grid is not None:
         nx, ny, ng = args.refine_grid
         kw["refine_params"] = dataclasses.replace(RefineParams(z_align=False), n_x=nx, n_y=ny, n_gamma=ng)
@@ -1236,44 +1223,6 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
         nx, ny, ng = args.calibration_grid
         kw["calibration_refine"] = dataclasses.replace(RefineParams(), n_x=nx, n_y=ny, n_gamma=ng)
     return InsertParams(**kw).validated()
-
-
-class Monitor:
-    """Progress bar (samples/s, ETA, robot time) and the sim-only scoring figures, updated every tick."""
-
-    def __init__(self, cell, store, total: int, *, quiet: bool = False):
-        from tqdm import tqdm
-
-        self.cell, self.store, self.total = cell, store, total
-        self.t0_cell, self.t0_wall = cell.clock.now(), time.monotonic()
-        self.max_slip_m = 0.0
-        self.max_slip_rad = 0.0
-        self.bar = tqdm(total=total, initial=min(len(store), total), unit="sample", desc="collect_insert",
-                        disable=quiet, dynamic_ncols=True)
-        self._shown = len(store)
-
-    def robot_time_s(self) -> float:
-        return self.cell.clock.now() - self.t0_cell
-
-    def wall_time_s(self) -> float:
-        return time.monotonic() - self.t0_wall
-
-    def __call__(self, ticks: int, root) -> None:
-        sc, g = self.cell.scoring, self.cell.gripper
-        if sc is not None and g.is_holding() and not g.is_busy():
-            self.max_slip_m = max(self.max_slip_m, sc.slip_since_grasp_m())
-            rot = getattr(sc, "rotation_slip_since_grasp_rad", None)
-            if callable(rot):
-                self.max_slip_rad = max(self.max_slip_rad, rot())
-        n = len(self.store)
-        if n != self._shown or ticks % 500 == 0:
-            ins = sum(1 for e in self.store.insertions if e.get("success"))
-            self.bar.set_postfix(robot=f"{self.robot_time_s():.0f}s", inserted=ins, refresh=False)
-            self.bar.update(n - self._shown)
-            self._shown = n
-
-    def close(self) -> None:
-        self.bar.close()
 
 
 def insertions_summary(store, p: InsertParams) -> dict:
@@ -1300,27 +1249,18 @@ def main(argv=None) -> int:
                         help=f"grasps: the first N of the seeded shuffle of the grid (paper {InsertParams.grasps})")
     parser.add_argument("--poses-per-grasp", type=int, default=InsertParams.poses_per_grasp,
                         help=f"poses per grasp (paper {InsertParams.poses_per_grasp})")
-    parser.add_argument("--out", default=DEFAULT_OUT, help=f"dataset store folder (default {DEFAULT_OUT})")
-    parser.add_argument("--resume", action="store_true", help="continue the interrupted collection in --out")
+    add_store_args(parser, DEFAULT_OUT)
     parser.add_argument("--calibration", choices=("auto", "state", "run"), default="auto",
                         help="T_R_h, T~_R_h, z_min: from the cell state file (state), by running teach, refine "
                              "and find_zmin first (run), or the state file when complete, else run (auto)")
     parser.add_argument("--seat", choices=("auto", "none", "teach"), default="auto",
                         help="with a calibration from the state file or the store: how the part gets seated "
                              "first (auto: the sim's operator re-seats it; hardware: it is seated already)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.add_argument("--sim-initial-grasp", type=float, nargs=3, default=list(SIM_TEACH_GRASP),
-                        metavar=("X_M", "Z_M", "BETA_RAD"),
-                        help="sim only: the grasp the part is held at when taught, relative to the reference "
-                             f"grasp (default {SIM_TEACH_GRASP})")
+    add_run_args(parser, SIM_TEACH_GRASP)
     _add_param_args(parser)
-    args = parser.parse_args(argv)
-    try:
-        p = params_from_args(args)
-    except (ValueError, TypeError) as e:
-        parser.error(str(e))
+    args, p = parse(parser, argv, params_from_args)
 
-    cell = cli.make_cell(args, **({"initial_grasp": tuple(args.sim_initial_grasp)} if args.driver == "sim" else {}))
+    cell = make_cell(args)
     try:
         store = ZarrStore(args.out, insert_arrays(cell), resume=args.resume)
     except (FileExistsError, FileNotFoundError, ValueError, KeyError) as e:
@@ -1339,10 +1279,7 @@ def main(argv=None) -> int:
                   f"{summary['successful_before_first_failure']} successful before it; nothing to resume")
             return 1
         differ = store.differences(collection_metadata(cell, p, seed=args.seed, calibration=store.stored_calibration))
-        if differ:
-            cell.close()
-            parser.error(f"--resume: {args.out} was collected with other settings; differences: "
-                         + "; ".join(differ[:8]) + (" ..." if len(differ) > 8 else ""))
+        refuse_other_settings(parser, cell, args.out, differ)
         print(f"[insert] resuming {args.out}: {len(store)} samples, {k} grasps done; grasp {k} from pose {j} "
               "(its setup -- re-grasp and refinement -- is done again)")
 
@@ -1375,20 +1312,11 @@ def main(argv=None) -> int:
     print(f"[insert] {PAPER_NAMES[p.refine]} ({p.refine}); {p.grasps} grasps x {p.poses_per_grasp} poses; "
           f"calibration from {source}; store {args.out}")
 
-    if cell.scoring is not None:
-        cell.scoring.reset_peak()
-    monitor = Monitor(cell, store, p.total_samples, quiet=args.quiet)
-    start_kept, start_rejected = len(store), store.n_rejected
-    peak = None
+    monitor = Monitor(cell, store, p.total_samples, desc="collect_insert", refresh_ticks=500, quiet=args.quiet,
+                      postfix=lambda: {"inserted": sum(1 for e in store.insertions if e.get("success"))})
     summary = None
     try:
-        from behaviours.runner import run
-
-        result = run(root, cell.clock, period_s=args.period,
-                     max_ticks=max(args.max_ticks, 2000 * p.total_samples + 20000 * p.grasps),
-                     arm=cell.arm, show_tree_every=args.show_tree, render_svg=args.render_tree, on_tick=monitor)
-        if cell.scoring is not None:
-            peak = cell.scoring.peak_contact_force_n()
+        result = run_monitored(root, cell, args, monitor, 2000 * p.total_samples + 20000 * p.grasps)
         summary = insertions_summary(store, p)
         bb = py_trees.blackboard.Blackboard
         if calibration is None and store.stored_calibration is None and bb.exists(KEY_CALIBRATION):
@@ -1413,23 +1341,12 @@ def main(argv=None) -> int:
         monitor.close()
         store.close(summary)
         cell.close()
-    kept, rejected = len(store) - start_kept, store.n_rejected - start_rejected
-    robot, wall = result.cell_time_s, monitor.wall_time_s()
-    print(f"collect_insert: {result}")
-    print(f"  store {args.out}: {len(store)} samples ({kept} this run), {store.n_rejected} rejected "
-          f"({rejected} this run)")
-    print(f"  {PAPER_NAMES[p.refine]}: {summary['successful_before_first_failure']} successful re-insertions "
-          f"before the first failure (of {p.grasps} grasps planned)"
-          + (f"; first failure: grasp {summary['first_failure']['grasp_order']} (id "
-             f"{summary['first_failure']['grasp_id']}): {summary['first_failure']['why']}"
-             if summary["first_failure"] else ""))
-    if not result.succeeded:
-        print(f"  failure: {result.failed_node}: {result.message}")
-    if peak is not None:
-        print(f"  peak part contact force {peak:.2f} N; max part slip in the grasp {monitor.max_slip_m * 1e3:.3f} mm, "
-              f"{math.degrees(monitor.max_slip_rad):.3f} deg (sim scoring)")
-    per = (f" ({wall / kept * 100:.1f} s wall, {robot / kept * 100:.1f} s robot per 100 samples)" if kept else "")
-    print(f"  wall time {wall:.1f} s, robot time {robot:.1f} s{per}")
+    ablation = (f"  {PAPER_NAMES[p.refine]}: {summary['successful_before_first_failure']} successful re-insertions "
+                f"before the first failure (of {p.grasps} grasps planned)"
+                + (f"; first failure: grasp {summary['first_failure']['grasp_order']} (id "
+                   f"{summary['first_failure']['grasp_id']}): {summary['first_failure']['why']}"
+                   if summary["first_failure"] else ""))
+    print_summary("collect_insert", result, args.out, store, monitor, extra=[ablation], per=100)
     return 0 if result.succeeded and summary["complete"] else 1
 
 

@@ -303,56 +303,39 @@ def params_from_args(args: argparse.Namespace) -> ZminParams:
 
 
 def main(argv=None) -> int:
-    from recordings import cell_state as cs
-    from trees import cli
-    from trees.refine_target import reseat_on_fresh_sim
-    from trees.teach import add_state_args, fmt_pose, obtained, run_procedure, state_file
+    from trees._calibration_cli import main as calibration_main
 
-    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
-    add_state_args(parser)
-    add_params_args(parser)
-    args = parser.parse_args(argv)
-    try:
-        p = params_from_args(args)
-    except ValueError as e:
-        parser.error(str(e))
-    cell = cli.make_cell(args)
-    try:
-        path = state_file(args, cell)
-        try:
-            state = cs.load_state(path)
-        except cs.CellStateError as e:
-            print(f"find_zmin: {e}", file=sys.stderr)
-            return 2
-        if state.refined is None:
-            print(f"find_zmin: {path}: no refined T~_R_h (run trees/refine_target.py first)", file=sys.stderr)
-            return 2
-        print(f"[zmin] cell {cell.name!r} ({args.driver}); state file {path}")
-        print(f"[zmin] refined T~_R_h {fmt_pose(state.refined.T_R_h)} ({state.refined.obtained.utc})")
-        reseat_on_fresh_sim(cell, args)
-        k = ZminKeys.with_prefix()
-        py_trees.blackboard.Blackboard.set(k.start, state.refined.T_R_h)
-        root = build_tree(cell, p, k)
-        print(f"[zmin] phase 1: move to T~_R_h; phase 2: up by {p.delta_z_m * 1e3:g} mm, probe "
-              f"{p.delta_x_m * 1e3:g} mm sideways until |f_x| <= {p.eta_n:g} N (at most "
-              f"{p.max_height_m * 1e3:g} mm); phase 3: " + ("reseat at T~_R_h" if p.reseat else "stay lifted"))
-        t0 = cell.clock.now()
-        result, wall = run_procedure(root, cell, args)
-        bb = py_trees.blackboard.Blackboard
-        steps = bb.get(k.steps) if bb.exists(k.steps) else []
-        for s in steps:
-            print(f"[zmin]   height {s['height_m'] * 1e3:5.1f} mm, push to {s['side']}: f_x {s['f_x_n']:+.2f} N")
-        if not result.succeeded:
-            print(f"[zmin] FAILED: {result.failed_node}: {result.message}")
-            return 1
-        z = float(bb.get(k.z_min))
-        state.set_z_min(z, steps, obtained(PROCEDURE, p, args, cell.clock.now()))
-        cs.save_state(state, path)
-        print(f"[zmin] result: z_min = {z * 1e3:.1f} mm; cell time {cell.clock.now() - t0:.1f} s, "
-              f"wall {wall:.1f} s; written to {path}")
-        return 0
-    finally:
-        cell.close()
+    return calibration_main(argv, description=__doc__.splitlines()[0], name="find_zmin", tag="zmin",
+                            add_params_args=add_params_args, params_from_args=params_from_args,
+                            needs="refined", pose="T~_R_h", made_by="trees/refine_target.py", step=_find_zmin)
+
+
+def _find_zmin(cell, args, p: ZminParams, state, path) -> int:
+    """The z_min search on the ready cell: run it, report the steps, write z_min to the state file."""
+    from recordings import cell_state as cs
+    from trees.teach import obtained, run_procedure
+
+    k = ZminKeys.with_prefix()
+    py_trees.blackboard.Blackboard.set(k.start, state.refined.T_R_h)
+    root = build_tree(cell, p, k)
+    print(f"[zmin] phase 1: move to T~_R_h; phase 2: up by {p.delta_z_m * 1e3:g} mm, probe "
+          f"{p.delta_x_m * 1e3:g} mm sideways until |f_x| <= {p.eta_n:g} N (at most "
+          f"{p.max_height_m * 1e3:g} mm); phase 3: " + ("reseat at T~_R_h" if p.reseat else "stay lifted"))
+    t0 = cell.clock.now()
+    result, wall = run_procedure(root, cell, args)
+    bb = py_trees.blackboard.Blackboard
+    steps = bb.get(k.steps) if bb.exists(k.steps) else []
+    for s in steps:
+        print(f"[zmin]   height {s['height_m'] * 1e3:5.1f} mm, push to {s['side']}: f_x {s['f_x_n']:+.2f} N")
+    if not result.succeeded:
+        print(f"[zmin] FAILED: {result.failed_node}: {result.message}")
+        return 1
+    z = float(bb.get(k.z_min))
+    state.set_z_min(z, steps, obtained(PROCEDURE, p, args, cell.clock.now()))
+    cs.save_state(state, path)
+    print(f"[zmin] result: z_min = {z * 1e3:.1f} mm; cell time {cell.clock.now() - t0:.1f} s, "
+          f"wall {wall:.1f} s; written to {path}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -475,22 +475,6 @@ def params_from_args(args: argparse.Namespace) -> RefineParams:
                    centre_tolerance=None if args.argmin else args.centre_tolerance)
 
 
-def reseat_on_fresh_sim(cell, args) -> None:
-    """Sim only: a new process starts with the part in hand above the receptacle (no state survives a
-    process); the teach tree runs again (tare in free air, the simulated operator seats the part, hold),
-    exactly as trees/teach.py did, so the cell continues from where teach left it. On hardware the part
-    is still seated where the previous procedure left it, and nothing is done."""
-    if args.driver != "sim":
-        return
-    from behaviours.runner import run
-    from trees import teach
-
-    result = run(teach.build_tree(cell), cell.clock, period_s=args.period, arm=cell.arm)
-    if not result.succeeded:
-        raise RuntimeError(f"re-seating the part on the fresh sim cell failed: {result}")
-    py_trees.blackboard.Blackboard.clear()
-
-
 def report_grid(measurements: list, best: int) -> None:
     """The paper grid as one |f|+|tau| table per gamma (rows x, columns y), then the fine grid's extremes."""
     paper = [m for m in measurements if m.get("stage", "paper grid") == "paper grid"]
@@ -512,57 +496,41 @@ def report_grid(measurements: list, best: int) -> None:
 
 
 def main(argv=None) -> int:
-    from recordings import cell_state as cs
-    from trees import cli
-    from trees.teach import add_state_args, fmt_pose, obtained, run_procedure, state_file
+    from trees._calibration_cli import main as calibration_main
 
-    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
-    add_state_args(parser)
-    add_params_args(parser)
-    args = parser.parse_args(argv)
-    try:
-        p = params_from_args(args)
-    except ValueError as e:
-        parser.error(str(e))
-    cell = cli.make_cell(args)
-    try:
-        path = state_file(args, cell)
-        try:
-            state = cs.load_state(path)
-        except cs.CellStateError as e:
-            print(f"refine_target: {e}", file=sys.stderr)
-            return 2
-        if state.taught is None:
-            print(f"refine_target: {path}: no taught T_R_h (run trees/teach.py first)", file=sys.stderr)
-            return 2
-        print(f"[refine] cell {cell.name!r} ({args.driver}); state file {path}")
-        print(f"[refine] taught T_R_h {fmt_pose(state.taught.T_R_h)} ({state.taught.obtained.utc})")
-        reseat_on_fresh_sim(cell, args)
-        py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, state.taught.T_R_h)
-        root = build_tree(cell, p)
-        print(f"[refine] phase 1: z-axis alignment; phase 2: grid of {p.n_x} x {p.n_y} x {p.n_gamma} = "
-              f"{p.n_grid} poses in F_h (x, y in +-{p.xy_half_range_m * 1e3:g} mm, gamma in "
-              f"+-{math.degrees(p.gamma_half_range_rad):g} deg)"
-              + (f"; phase 3: fine grid of {p.fine_n_x} x {p.fine_n_y} x {p.fine_n_gamma} around its argmin"
-                 if p.fine_pass else "") + "; then move to the argmin of all")
-        t0 = cell.clock.now()
-        result, wall = run_procedure(root, cell, args)
-        if not result.succeeded:
-            print(f"[refine] FAILED: {result.failed_node}: {result.message}")
-            return 1
-        k = RefineKeys.with_prefix()
-        bb = py_trees.blackboard.Blackboard
-        T_ref, T_al, m, best = bb.get(k.result), bb.get(k.aligned), bb.get(k.measurements), bb.get(k.best)
-        report_grid(m, best)
-        state.set_refined(T_ref, T_al, m, best, obtained(PROCEDURE, p, args, cell.clock.now()))
-        cs.save_state(state, path)
-        d, a = frames.distance(state.taught.T_R_h, T_ref)
-        print(f"[refine] wrench at T~_R_h: {bb.get(k.wrench)}")
-        print(f"[refine] result: T~_R_h {fmt_pose(T_ref)} ({d * 1e3:.3f} mm, {math.degrees(a):.3f} deg from "
-              f"T_R_h); cell time {cell.clock.now() - t0:.1f} s, wall {wall:.1f} s; written to {path}")
-        return 0
-    finally:
-        cell.close()
+    return calibration_main(argv, description=__doc__.splitlines()[0], name="refine_target", tag="refine",
+                            add_params_args=add_params_args, params_from_args=params_from_args,
+                            needs="taught", pose="T_R_h", made_by="trees/teach.py", step=_refine)
+
+
+def _refine(cell, args, p: RefineParams, state, path) -> int:
+    """The refinement on the ready cell: run it, report the grid, write T~_R_h to the state file."""
+    from recordings import cell_state as cs
+    from trees.teach import fmt_pose, obtained, run_procedure
+
+    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, state.taught.T_R_h)
+    root = build_tree(cell, p)
+    print(f"[refine] phase 1: z-axis alignment; phase 2: grid of {p.n_x} x {p.n_y} x {p.n_gamma} = "
+          f"{p.n_grid} poses in F_h (x, y in +-{p.xy_half_range_m * 1e3:g} mm, gamma in "
+          f"+-{math.degrees(p.gamma_half_range_rad):g} deg)"
+          + (f"; phase 3: fine grid of {p.fine_n_x} x {p.fine_n_y} x {p.fine_n_gamma} around its argmin"
+             if p.fine_pass else "") + "; then move to the argmin of all")
+    t0 = cell.clock.now()
+    result, wall = run_procedure(root, cell, args)
+    if not result.succeeded:
+        print(f"[refine] FAILED: {result.failed_node}: {result.message}")
+        return 1
+    k = RefineKeys.with_prefix()
+    bb = py_trees.blackboard.Blackboard
+    T_ref, T_al, m, best = bb.get(k.result), bb.get(k.aligned), bb.get(k.measurements), bb.get(k.best)
+    report_grid(m, best)
+    state.set_refined(T_ref, T_al, m, best, obtained(PROCEDURE, p, args, cell.clock.now()))
+    cs.save_state(state, path)
+    d, a = frames.distance(state.taught.T_R_h, T_ref)
+    print(f"[refine] wrench at T~_R_h: {bb.get(k.wrench)}")
+    print(f"[refine] result: T~_R_h {fmt_pose(T_ref)} ({d * 1e3:.3f} mm, {math.degrees(a):.3f} deg from "
+          f"T_R_h); cell time {cell.clock.now() - t0:.1f} s, wall {wall:.1f} s; written to {path}")
+    return 0
 
 
 if __name__ == "__main__":
