@@ -45,8 +45,11 @@ def calibrate(seed: int, zmin: bool = True) -> dict:
     pybullet = pytest.importorskip("pybullet")  # noqa: F841
     from drivers.sim import make_sim_cell
 
+    from trees.collect_align import SIM_TEACH_GRASP
+
     py_trees.blackboard.Blackboard.clear()
-    cell = make_sim_cell(seed=seed)
+    # Taught at the grasp the collections and the execution's calibration use (the low reference grasp).
+    cell = make_sim_cell(seed=seed, initial_grasp=SIM_TEACH_GRASP)
     out = {"seed": seed}
     try:
         r = run(teach.build_tree(cell), cell.clock, arm=cell.arm)
