@@ -25,10 +25,11 @@ class TactilePolicy(Protocol):
 
 @runtime_checkable
 class VisualPolicy(Protocol):
-    """pi_vis: camera image + gripper (beta_rad, x_m, y_m) in F_h -> action (dx_m, dy_m, dbeta_rad) in F_R."""
+    """pi_vis: camera image + the gripper's (beta_rad, x_m, y_m) relative to its goal (see
+    :func:`gripper_from_goal`) -> action (dx_m, dy_m, dbeta_rad) in F_R."""
 
     def __call__(self, camera_image: np.ndarray,
-                 gripper_in_h: Tuple[float, float, float]) -> Tuple[float, float, float]: ...
+                 gripper_pose: Tuple[float, float, float]) -> Tuple[float, float, float]: ...
 
 
 class ConstantTactilePolicy:
@@ -44,18 +45,15 @@ class ConstantTactilePolicy:
 
 
 class ProportionalVisualPolicy:
-    """Stand-in pi_vis that ignores the image and servoes (x, y) in F_h toward 0 with a gain.
-
-    Assumes F_h's x/y axes are parallel to F_R's (true for a top-down target); enough for tests.
-    """
+    """Stand-in pi_vis that ignores the image and servoes its pose input (x, y, beta) toward 0 with a gain."""
 
     def __init__(self, gain: float = 0.5):
         self.gain = float(gain)
         self.calls = 0
 
-    def __call__(self, camera_image, gripper_in_h):
+    def __call__(self, camera_image, gripper_pose):
         self.calls += 1
-        beta, x, y = gripper_in_h
+        beta, x, y = gripper_pose
         return (-self.gain * x, -self.gain * y, -self.gain * beta)
 
 
@@ -84,30 +82,45 @@ class QueryPiTac(Leaf):
 
 
 def gripper_in_h(T_R_h: np.ndarray, T_R_G: np.ndarray) -> Tuple[float, float, float]:
-    """The gripper's (beta_rad, x_m, y_m) in F_h: pi_vis's proprioceptive input (Sec. IV-C2)."""
+    """The gripper's (beta_rad, x_m, y_m) in F_h: beta about y of F_G, x and y of its position in F_h."""
     T_h_G = frames.inv(T_R_h) @ T_R_G
     _, _, beta = frames.grasp_params(T_h_G)
     return float(beta), float(T_h_G[0, 3]), float(T_h_G[1, 3])
 
 
+def gripper_from_goal(T_R_h: np.ndarray, T_R_goal: np.ndarray, T_R_G: np.ndarray) -> Tuple[float, float, float]:
+    """pi_vis's pose input (Sec. IV-C2): the gripper relative to the pose it is steered to, the grasp-corrected
+    target ``T_R_goal`` (Algorithm 1 line 3: T~_R_h . T_p_G, raised): (beta_G - beta_goal, both as the beta
+    of :func:`gripper_in_h` in F_h, and x_G - x_goal, y_G - y_goal in F_R). It is minus the insertion set's
+    label (the action back to T_unplug(g), trees/collect_insert.py), so the action needs no knowledge of the
+    grasp; a wrong goal (a target off by some mm, Sec. VI-B) has to be seen in the image. x, y in F_R, not in
+    F_h: a tilted goal frame would mix its height into them."""
+    beta_g, beta_goal = gripper_in_h(T_R_h, T_R_G)[0], gripper_in_h(T_R_h, T_R_goal)[0]
+    d = np.asarray(T_R_G, dtype=float)[:2, 3] - np.asarray(T_R_goal, dtype=float)[:2, 3]
+    return float(beta_g - beta_goal), float(d[0]), float(d[1])
+
+
 class QueryPiVis(Leaf):
-    """Run pi_vis on the camera image and the gripper pose in F_h; write (dx_m, dy_m, dbeta_rad) in F_R."""
+    """Run pi_vis on the camera image and the gripper's pose relative to its goal
+    (:func:`gripper_from_goal`); write (dx_m, dy_m, dbeta_rad) in F_R (Algorithm 1 lines 5 and 10)."""
 
     def __init__(self, name: str, policy: VisualPolicy, arm, *, image_key: str = keys.CAMERA_IMAGE,
-                 target_key: str = keys.TARGET_T_R_H, out_key: str = keys.PI_VIS_ACTION):
+                 target_key: str = keys.TARGET_T_R_H, goal_key: str = keys.GOAL_T_R_G,
+                 out_key: str = keys.PI_VIS_ACTION):
         super().__init__(name)
         if not callable(policy):
             raise TypeError(f"{name}: policy must be callable (VisualPolicy)")
         self.policy, self.arm = policy, arm
-        self.image_key, self.target_key, self.out_key = image_key, target_key, out_key
-        self.reads(image_key, target_key)
+        self.image_key, self.target_key, self.goal_key, self.out_key = image_key, target_key, goal_key, out_key
+        self.reads(image_key, target_key, goal_key)
         self.writes(out_key)
 
     def step(self) -> Status:
         img = check_image(self.read(self.image_key), f"blackboard key {self.image_key}")
         T_R_h = self.read_pose(self.target_key)
+        T_R_goal = self.read_pose(self.goal_key)
         T_R_G = check_pose(self.arm.pose(), "arm pose")
-        g = gripper_in_h(T_R_h, T_R_G)
+        g = gripper_from_goal(T_R_h, T_R_goal, T_R_G)
         try:
             out = self.policy(img, g)
         except Exception as e:  # noqa: BLE001
@@ -119,4 +132,4 @@ class QueryPiVis(Leaf):
 
 
 __all__ = ["TactilePolicy", "VisualPolicy", "ConstantTactilePolicy", "ProportionalVisualPolicy",
-           "QueryPiTac", "QueryPiVis", "gripper_in_h"]
+           "QueryPiTac", "QueryPiVis", "gripper_in_h", "gripper_from_goal"]

@@ -101,7 +101,7 @@ def load_set(ds, kind: PolicyKind, input_hw: tuple) -> LoadedSet:
                         for i in range(0, n, LOAD_CHUNK_SAMPLES)])
     distance = (np.linalg.norm(_columns(ds, kind.distance_keys), axis=1) if kind.distance_keys
                 else np.full(n, np.nan))
-    return LoadedSet(images, _columns(ds, kind.pose_keys), _columns(ds, kind.target_keys),
+    return LoadedSet(images, kind.pose_sign * _columns(ds, kind.pose_keys), _columns(ds, kind.target_keys),
                      ds.read("grasp_id").astype(np.int64), distance)
 
 

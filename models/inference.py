@@ -54,11 +54,12 @@ class TacPolicy(_Policy):
 
 
 class VisPolicy(_Policy):
-    """pi_vis: wrist image and the gripper's (beta, x, y) in F_h -> action (dx_m, dy_m, dbeta_rad) in F_R."""
+    """pi_vis: wrist image and the gripper's (beta, x, y) relative to its goal (behaviours.policies.
+    gripper_from_goal) -> action (dx_m, dy_m, dbeta_rad) in F_R."""
 
     kind = "vis"
 
     def predict(self, camera_rgb_uint8: np.ndarray, beta_rad: float, x_m: float, y_m: float) -> tuple:
-        """(dx_m, dy_m, dbeta_rad) in F_R from one camera frame uint8 (H, W, 3) and the pose in F_h."""
+        """(dx_m, dy_m, dbeta_rad) in F_R from one camera frame uint8 (H, W, 3) and the goal-relative pose."""
         image = self._check_image(camera_rgb_uint8, "camera_rgb_uint8")
         return self._query(image, (float(beta_rad), float(x_m), float(y_m)))

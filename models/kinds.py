@@ -12,16 +12,20 @@ class PolicyKind:
     dataset_kind: str
     image_key: str
     target_keys: tuple
-    #: Low-dimensional inputs concatenated to the image latent, in this order.
+    #: Low-dimensional inputs concatenated to the image latent, in this order, times ``pose_sign``.
     pose_keys: tuple = ()
-    #: Arrays whose Euclidean norm is the gripper-to-target distance (for binned errors).
+    pose_sign: float = 1.0
+    #: Arrays whose Euclidean norm is the gripper-to-target distance (for binned errors; pi_vis: the lateral
+    #: distance to its goal, what the servo closes).
     distance_keys: tuple = ()
 
 
 KINDS = {
     "tac": PolicyKind("tac", "align", "tactile_rgb", ("x_m", "z_m", "beta_rad")),
     "vis": PolicyKind("vis", "insert", "camera_rgb", ("dx_m", "dy_m", "dbeta_rad"),
-                      pose_keys=("beta_h_rad", "x_h_m", "y_h_m"), distance_keys=("x_h_m", "y_h_m", "z_h_m")),
+                      # the gripper relative to its goal = minus the label (behaviours.policies.gripper_from_goal)
+                      pose_keys=("dbeta_rad", "dx_m", "dy_m"), pose_sign=-1.0,
+                      distance_keys=("dx_m", "dy_m")),
 }
 
 

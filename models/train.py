@@ -32,8 +32,8 @@ from recordings import open_dataset
 from recordings.versions import software_versions
 
 
-#: The pose inputs that ``ModelConfig.pose_xy_noise_m`` perturbs (the target-relative x and y of pi_vis).
-NOISY_POSE_KEYS = ("x_h_m", "y_h_m")
+#: The pose inputs that ``ModelConfig.pose_xy_noise_m`` perturbs (pi_vis's goal-relative x and y).
+NOISY_POSE_KEYS = ("dx_m", "dy_m")
 
 
 def batch_loss(model, norm: Normalisation, data: LoadedSet, index: np.ndarray, cfg: ModelConfig,
@@ -104,7 +104,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
     meta = {
         "network": {"class": type(model).__name__, "backbone": cfg.backbone, "weights": "none (from scratch)"},
         "config_name": config_name, "config": dataclasses.asdict(cfg), "normalisation": norm.to_json(),
-        "image_shape": list(ds.specs[kind.image_key].shape), "pose_keys": list(kind.pose_keys),
+        "image_shape": list(ds.specs[kind.image_key].shape), "pose_keys": list(kind.pose_keys), "pose_sign": kind.pose_sign,
         "target_keys": list(kind.target_keys),
         "dataset": {"path": str(data_path), "id": ds.dataset_id, "kind": ds.kind, "n_samples": len(data),
                     "n_train": len(train_set), "n_val": len(val_set),

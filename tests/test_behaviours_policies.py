@@ -6,7 +6,7 @@ from py_trees.common import Access, Status
 
 from behaviours import keys
 from behaviours.policies import (ConstantTactilePolicy, ProportionalVisualPolicy, QueryPiTac, QueryPiVis,
-                                 TactilePolicy, VisualPolicy, gripper_in_h)
+                                 TactilePolicy, VisualPolicy, gripper_from_goal, gripper_in_h)
 from drivers import frames
 from drivers.fake import make_fake_cell
 
@@ -69,10 +69,18 @@ def test_gripper_in_h():
     assert (beta, x, y) == pytest.approx((0.1, 0.002, -0.003))
 
 
-def test_query_pi_vis_feeds_gripper_in_h_and_writes_action(put):
+def test_gripper_from_goal_is_the_offset_in_f_r_and_the_beta_difference():
+    T_R_h = frames.translation(0.5, 0.0, 0.1) @ frames.rot_x(np.pi) @ frames.rot_z(0.3)
+    goal = T_R_h @ frames.rot_y(0.05) @ frames.translation(z_m=-0.02)  # tilted and raised, as Algorithm 1's
+    T_R_G = frames.translation(0.002, -0.001, 0.0) @ goal @ frames.rot_y(0.02)
+    beta, x, y = gripper_from_goal(T_R_h, goal, T_R_G)
+    assert (beta, x, y) == pytest.approx((0.02, 0.002, -0.001))
+
+
+def test_query_pi_vis_feeds_the_pose_relative_to_the_goal_and_writes_action(put):
     cell = make_fake_cell()
     T_R_G = cell.arm.pose()
-    T_R_h = T_R_G @ frames.inv(frames.translation(0.002, 0.001, 0.0))  # gripper at (2, 1) mm in F_h
+    goal = frames.translation(-0.002, -0.001, 0.0) @ T_R_G  # gripper at (2, 1) mm from its goal in F_R
     seen = []
 
     def policy(img, g):
@@ -82,7 +90,9 @@ def test_query_pi_vis_feeds_gripper_in_h_and_writes_action(put):
     put(keys.CAMERA_IMAGE, IMG)
     leaf = QueryPiVis("PiVis", policy, cell.arm)
     assert once(leaf) == F and keys.TARGET_T_R_H in leaf.feedback_message
-    put(keys.TARGET_T_R_H, T_R_h)
+    put(keys.TARGET_T_R_H, T_R_G)
+    assert once(leaf) == F and keys.GOAL_T_R_G in leaf.feedback_message
+    put(keys.GOAL_T_R_G, goal)
     assert once(leaf) == S
     assert seen[0] == pytest.approx((0.0, 0.002, 0.001))
     assert py_trees.blackboard.Blackboard.get(keys.PI_VIS_ACTION) == (-0.001, 0.0005, 0.0)

@@ -11,7 +11,7 @@ from py_trees.common import Status
 
 from behaviours import keys, params as bp
 from behaviours.guard_check import CHECKED_ATTR, check_guards
-from behaviours.policies import ConstantTactilePolicy, gripper_in_h
+from behaviours.policies import ConstantTactilePolicy, gripper_from_goal
 from behaviours.runner import run
 from drivers import frames
 from drivers.fake import DEFAULT_START_POSE, make_fake_cell
@@ -105,8 +105,9 @@ def test_tree_matches_algorithm_1_step_for_step():
     # line 9: one attempt per servo move; pi_vis queried at the top of each outer iteration and after each move
     assert bb.get(keys.ATTEMPTS) == 3
     assert len(vis.inputs) == 3 + 5  # 3 after the moves, 5 outer iterations
-    # pi_vis's input is the gripper's (beta, x, y) in F_h at the aligned pose
-    assert vis.inputs[0] == pytest.approx(gripper_in_h(T_R_H, expected))
+    # pi_vis's input is the gripper's (beta, x, y) relative to its goal: zero at the aligned pose
+    assert vis.inputs[0] == pytest.approx(gripper_from_goal(T_R_H, expected, expected))
+    assert vis.inputs[0] == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
     # line 13: terminated on F_z > 15 N after the 5th descent (the 4th read 10 N and went on)
     assert bb.get(ei.KEY_OUTCOME) == "seating_force"
     assert bb.get(keys.WRENCH).force_n[2] > 15.0

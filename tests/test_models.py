@@ -89,7 +89,7 @@ def test_training_writes_a_loadable_checkpoint_with_metadata(tac_ckpt, align_sto
 
 def test_vis_training_and_binned_report(vis_ckpt):
     _, meta = load_checkpoint(vis_ckpt, "vis")
-    assert meta["pose_keys"] == ["beta_h_rad", "x_h_m", "y_h_m"]
+    assert meta["pose_keys"] == ["dbeta_rad", "dx_m", "dy_m"] and meta["pose_sign"] == -1.0
     report = json.loads(vis_ckpt.with_name("pi_vis.eval.json").read_text())
     assert set(report["overall"]) == {"dxy_mm", "dx_mm", "dy_mm", "dbeta_rad"}
     assert sum(b["n_samples"] for b in report["by_distance"]) == report["n_samples"] == 4
@@ -203,7 +203,7 @@ def test_inference_wrappers_return_si_tuples_and_name_bad_inputs(tac_ckpt, vis_c
     vis = VisPolicy(vis_ckpt, threads=1)
     out = vis.predict(np.zeros((*HW, 3), np.uint8), 0.1, 1e-3, -1e-3)
     assert len(out) == 3 and all(isinstance(v, float) and abs(v) < 2.0 for v in out)
-    with pytest.raises(ValueError, match="x_h_m: expected a finite number"):
+    with pytest.raises(ValueError, match="dx_m: expected a finite number"):
         vis.predict(np.zeros((*HW, 3), np.uint8), 0.1, float("nan"), 0.0)
     with pytest.raises(CheckpointError, match="expected pi_vis"):
         VisPolicy(tac_ckpt)

@@ -4,7 +4,7 @@ the shipped-checkpoint lookup, and the stand-ins (dry runs and tests only).
 ``models.inference`` offers ``TacPolicy.predict(tactile_rgb_uint8) -> (x_m, z_m, beta_rad)`` and
 ``VisPolicy.predict(camera_rgb_uint8, beta_rad, x_m, y_m) -> (dx_m, dy_m, dbeta_rad)``; the behaviours
 (``QueryPiTac``, ``QueryPiVis``) call a ``TactilePolicy`` ``f(tactile_image)`` and a ``VisualPolicy``
-``f(camera_image, (beta_rad, x_m, y_m))``. :class:`TacAdapter` and :class:`VisAdapter` bridge the two.
+``f(camera_image, (beta_rad, x_m, y_m))`` (the gripper relative to its goal, ``behaviours.policies.gripper_from_goal``). :class:`TacAdapter` and :class:`VisAdapter` bridge the two.
 
 Checkpoints are looked up in a folder (default ``models/checkpoints/``): ``pi_tac.pt`` and ``pi_vis.pt``
 (the names models/README.md uses). A missing folder or file is :class:`NoCheckpoints`, whose message
@@ -56,9 +56,9 @@ class VisAdapter:
         self.policy = policy
         self.calls = 0
 
-    def __call__(self, camera_image: np.ndarray, gripper_in_h) -> Tuple[float, float, float]:
+    def __call__(self, camera_image: np.ndarray, gripper_pose) -> Tuple[float, float, float]:
         self.calls += 1
-        beta, x, y = gripper_in_h
+        beta, x, y = gripper_pose
         dx, dy, db = self.policy.predict(camera_image, float(beta), float(x), float(y))
         return float(dx), float(dy), float(db)
 

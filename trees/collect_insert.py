@@ -40,9 +40,10 @@ Then per grasp ``g`` (grasp_order k):
    reached from a pose at least as high, and the rotation allowed shrinks as the arm comes down (it is 0
    on the lowest layer): the arm never sweeps low across the receptacle while rotated. Every move is
    guarded.
-5. each sample: the wrist image, the measured T_R_G, the pose input ``gripper_in_h(T~_R_h, T_R_G)``
-   (beta, x, y; F_h = the reference refined target T~_R_h of the calibration, exactly what the execution
-   tree's QueryPiVis feeds pi_vis) and the height z_h, the label action back to T_unplug(g) in F_R
+5. each sample: the wrist image, the measured T_R_G, the gripper's ``gripper_in_h(T~_R_h, T_R_G)``
+   (beta, x, y; F_h = the reference refined target T~_R_h of the calibration) and the height z_h, the
+   label action back to T_unplug(g) in F_R (pi_vis's pose input is minus the label: the gripper relative
+   to its goal, what the execution tree's QueryPiVis feeds it, ``behaviours.policies.gripper_from_goal``)
    (``dx_m``, ``dy_m``: target minus measured translation in F_R; ``dbeta_rad``: target minus measured
    rotation about the gripper's y axis, both measured as the beta of ``gripper_in_h``), the grasp index,
    its place in the run, the grasp (x, z, beta), T_unplug(g) and the commanded offset;

@@ -9,7 +9,7 @@ Algorithm 1, line by line, and the node that does it (names carry the line numbe
                                               (T_p_G = grasp_offset(x, z, beta); raised along +z of F_R)
     4  attempts = 0                           L4 ResetAttempts
     6  while True:                            L6 WhileTrue (DoUntil: body, then the exit test)
-    5/10   (dx, dy, dbeta) = pi_vis(...)      L5 ReadCamera, L5 QueryPiVis (pi_vis sees gripper_in_h(T~_R_h, T_R_G))
+    5/10   (dx, dy, dbeta) = pi_vis(...)      L5 ReadCamera, L5 QueryPiVis (pi_vis sees the gripper relative to its goal: gripper_from_goal)
     7      while ||(dx, dy)|| > eps and attempts < H:   L7 ServoWhile (While: condition, body)
     8          move gripper by (dx, dy)       L8 ServoGuard -> L8 MoveBy(dx,dy) in F_R (dbeta unused)
     9          attempts += 1                  L9 IncrementAttempts
