@@ -28,8 +28,8 @@ def predict_si(model, norm: Normalisation, data: LoadedSet, batch_size: int) -> 
     out = []
     with torch.inference_mode():
         for i in range(0, len(data), batch_size):
-            images = norm.images(data.images[i:i + batch_size])
-            out.append(norm.outputs_si(model(images, norm.poses(data.poses[i:i + batch_size]))))
+            images, poses = norm.images(data.images[i:i + batch_size]), data.poses[i:i + batch_size]
+            out.append(norm.outputs_si(model(images, norm.poses(poses)), poses))
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 

@@ -37,10 +37,11 @@ class _Policy:
         for name, value in zip(self.meta["pose_keys"], pose_si):
             if not math.isfinite(value):
                 raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        poses = np.asarray([pose_si], dtype=float).reshape(1, -1)
         with torch.inference_mode():
             x = self.norm.images(resize_uint8(image[None], self.norm.input_hw))
-            y = self.model(x, self.norm.poses(np.asarray([pose_si], dtype=float).reshape(1, -1)))
-        return tuple(float(v) for v in self.norm.outputs_si(y)[0])
+            y = self.model(x, self.norm.poses(poses))
+        return tuple(float(v) for v in self.norm.outputs_si(y, poses)[0])
 
 
 class TacPolicy(_Policy):

@@ -15,6 +15,12 @@ class PolicyKind:
     #: Low-dimensional inputs concatenated to the image latent, in this order, times ``pose_sign``.
     pose_keys: tuple = ()
     pose_sign: float = 1.0
+    #: Per target column, the pose column whose negation is its baseline: the network predicts the
+    #: residual (models.normalisation.Normalisation). pi_vis (project, not in the paper): the action is
+    #: "back to the goal" (-pose) plus what the image says the goal is off by; trained on 12 grasps, a
+    #: plain regression of the action let grasp-specific image features swamp the pose input on held-out
+    #: grasps (validation loss 1.7-2.8 against 0.05 in training).
+    baseline_from_pose: tuple = ()
     #: Arrays whose Euclidean norm is the gripper-to-target distance (for binned errors; pi_vis: the lateral
     #: distance to its goal, what the servo closes).
     distance_keys: tuple = ()
@@ -24,7 +30,7 @@ KINDS = {
     "tac": PolicyKind("tac", "align", "tactile_rgb", ("x_m", "z_m", "beta_rad")),
     "vis": PolicyKind("vis", "insert", "camera_rgb", ("dx_m", "dy_m", "dbeta_rad"),
                       # the gripper relative to its goal = minus the label (behaviours.policies.gripper_from_goal)
-                      pose_keys=("dbeta_rad", "dx_m", "dy_m"), pose_sign=-1.0,
+                      pose_keys=("dbeta_rad", "dx_m", "dy_m"), pose_sign=-1.0, baseline_from_pose=(1, 2, 0),
                       distance_keys=("dx_m", "dy_m")),
 }
 

@@ -8,13 +8,22 @@ from models.data import Standardiser, normalise_images, to_unit
 
 
 class Normalisation:
-    """Image resize size and normalisation, pose-input and target standardisers of one trained policy."""
+    """Image resize size and normalisation, pose-input and target standardisers of one trained policy, and
+    the pose baseline: with ``baseline_from_pose`` (one pose column per target), target column i is
+    ``-pose[:, baseline_from_pose[i]]`` plus what the network predicts (models/kinds.py)."""
 
     def __init__(self, input_hw: tuple, image_mean: tuple, image_std: tuple, pose: Standardiser,
-                 target: Standardiser):
+                 target: Standardiser, baseline_from_pose: tuple | None = None):
         self.input_hw = tuple(input_hw)
         self.image_mean, self.image_std = tuple(image_mean), tuple(image_std)
         self.pose, self.target = pose, target
+        self.baseline_from_pose = tuple(int(i) for i in baseline_from_pose) if baseline_from_pose else None
+
+    def baseline_si(self, poses_si: np.ndarray) -> np.ndarray | float:
+        """The targets the pose inputs alone give (N, 3) in SI units; 0 without a baseline."""
+        if not self.baseline_from_pose:
+            return 0.0
+        return -np.asarray(poses_si, dtype=float)[:, list(self.baseline_from_pose)]
 
     def images(self, images_u8: torch.Tensor) -> torch.Tensor:
         """Resized uint8 (N, 3, h, w) -> normalised float network input."""
@@ -28,19 +37,20 @@ class Normalisation:
         """Pose inputs in SI units (N, P) -> standardised float tensor."""
         return torch.from_numpy(self.pose.forward(poses_si)).float()
 
-    def targets(self, targets_si: np.ndarray) -> torch.Tensor:
-        """Targets in SI units (N, 3) -> standardised float tensor (the regression target)."""
-        return torch.from_numpy(self.target.forward(targets_si)).float()
+    def targets(self, targets_si: np.ndarray, poses_si: np.ndarray) -> torch.Tensor:
+        """Targets in SI units (N, 3) of samples with these pose inputs -> the standardised regression target."""
+        return torch.from_numpy(self.target.forward(targets_si - self.baseline_si(poses_si))).float()
 
-    def outputs_si(self, outputs: torch.Tensor) -> np.ndarray:
-        """Network outputs (N, 3) -> predictions in SI units."""
-        return self.target.inverse(outputs.detach().double().numpy())
+    def outputs_si(self, outputs: torch.Tensor, poses_si: np.ndarray) -> np.ndarray:
+        """Network outputs (N, 3) for these pose inputs -> predictions in SI units."""
+        return self.target.inverse(outputs.detach().double().numpy()) + self.baseline_si(poses_si)
 
     def to_json(self) -> dict:
         return {"input_hw": list(self.input_hw), "image_mean": list(self.image_mean),
-                "image_std": list(self.image_std), "pose": self.pose.to_json(), "target": self.target.to_json()}
+                "image_std": list(self.image_std), "pose": self.pose.to_json(), "target": self.target.to_json(),
+                "baseline_from_pose": list(self.baseline_from_pose) if self.baseline_from_pose else None}
 
     @staticmethod
     def from_json(d: dict) -> "Normalisation":
         return Normalisation(d["input_hw"], d["image_mean"], d["image_std"], Standardiser.from_json(d["pose"]),
-                             Standardiser.from_json(d["target"]))
+                             Standardiser.from_json(d["target"]), d.get("baseline_from_pose"))

@@ -48,7 +48,7 @@ def batch_loss(model, norm: Normalisation, data: LoadedSet, index: np.ndarray, c
         poses = pose_noise(poses, columns, cfg.pose_xy_noise_m, generator)
     x = norm.normalise(images01)
     y = model(x, norm.poses(poses))
-    return torch.nn.functional.mse_loss(y, norm.targets(data.targets[index]))
+    return torch.nn.functional.mse_loss(y, norm.targets(data.targets[index], poses))
 
 
 def validation_loss(model, norm: Normalisation, data: LoadedSet, cfg: ModelConfig) -> float:
@@ -62,6 +62,19 @@ def validation_loss(model, norm: Normalisation, data: LoadedSet, cfg: ModelConfi
     return float(sum(losses) / len(index))
 
 
+def fit_normalisation(train_set: LoadedSet, kind, cfg: ModelConfig, seed: int) -> Normalisation:
+    """Standardisers fitted on the training split; with a pose baseline, the target one is fitted on the
+    residuals the network learns, under one draw of the training pose noise."""
+    pose_std = Standardiser.fit(train_set.poses, cfg.standardise_targets)
+    targets = train_set.targets
+    if kind.baseline_from_pose:
+        columns = tuple(i for i, k in enumerate(kind.pose_keys) if k in NOISY_POSE_KEYS)
+        noisy = pose_noise(train_set.poses, columns, cfg.pose_xy_noise_m, torch.Generator().manual_seed(seed))
+        targets = targets + noisy[:, list(kind.baseline_from_pose)]
+    return Normalisation(cfg.input_hw, cfg.image_mean, cfg.image_std, pose_std,
+                         Standardiser.fit(targets, cfg.standardise_targets), kind.baseline_from_pose or None)
+
+
 def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_name: str, seed: int) -> dict:
     """Train, save the checkpoint, its learning curve and its evaluation; return the evaluation report."""
     kind = get_kind(kind_name)
@@ -70,9 +83,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
     data = load_set(ds, kind, cfg.input_hw)
     train_idx, val_idx = split_by_grasp(data.grasp_ids, cfg.val_fraction, seed)
     train_set, val_set = subset(data, train_idx), subset(data, val_idx)
-    norm = Normalisation(cfg.input_hw, cfg.image_mean, cfg.image_std,
-                         Standardiser.fit(train_set.poses, cfg.standardise_targets),
-                         Standardiser.fit(train_set.targets, cfg.standardise_targets))
+    norm = fit_normalisation(train_set, kind, cfg, seed)
     model = build_network(kind.name, cfg.backbone).train()
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.lr_decay_every_steps,

@@ -151,7 +151,9 @@ def test_vis_training_perturbs_x_y_pose_inputs_and_validation_does_not(insert_st
     monkeypatch.setattr(train_module, "pose_noise", spy)
     train_module.main(["vis", "--data", str(insert_store), "--out", str(tmp_path / "v.pt"), *TINY,
                        "--pose-xy-noise-m", "0.002"])
-    assert calls == [((1, 2), 0.002)] * 2  # (beta_h, x_h, y_h): x and y; two training steps, no validation call
+    # (dbeta, dx, dy): x and y; once to fit the residual's standardiser, then the two training steps; no
+    # call for validation
+    assert calls == [((1, 2), 0.002)] * 3
     assert get_config("paper").pose_xy_noise_m == 0.0 and get_config("default").pose_xy_noise_m == 1e-3
 
 
@@ -289,3 +291,18 @@ def test_ship_refuses_a_checkpoint_of_the_wrong_kind(tac_ckpt, tmp_path):
         ship.main(["--tac", str(tac_ckpt), "--vis", str(tac_ckpt), "--state", str(state_file),
                    "--commands", str(tmp_path / "c.txt"), "--to", str(tmp_path / "out")])
     assert e.value.code == 2
+
+
+def test_a_pose_baseline_makes_the_network_predict_the_residual():
+    from models.data import Standardiser
+    from models.normalisation import Normalisation
+
+    ident = Standardiser(np.zeros(3), np.ones(3))
+    norm = Normalisation((8, 8), (0, 0, 0), (1, 1, 1), ident, ident, baseline_from_pose=(1, 2, 0))
+    poses = np.array([[0.1, 0.002, -0.003]])  # (beta, x, y) relative to the goal
+    # a network output of zero is the pose baseline: back to the goal
+    assert norm.outputs_si(torch.zeros(1, 3), poses) == pytest.approx(np.array([[-0.002, 0.003, -0.1]]))
+    # the regression target is the label minus that baseline
+    label = np.array([[-0.0025, 0.003, -0.1]])
+    assert norm.targets(label, poses).numpy() == pytest.approx(np.array([[-0.0005, 0.0, 0.0]]), abs=1e-9)
+    assert Normalisation.from_json(norm.to_json()).baseline_from_pose == (1, 2, 0)
