@@ -50,6 +50,9 @@ def test_random_3_writes_a_well_formed_results_file_and_report(tmp_path):
         assert k in s, k
     assert set(s["tactile_error_mean"]) == {"x_mm", "z_mm", "beta_rad"}
     assert s["trials"] == 3 and len(d["trials"]) == 3 and s["policy_results"] is False
+    # each trial was also written as it finished (an interrupted run keeps them)
+    lines = out.with_suffix(".trials.jsonl").read_text().splitlines()
+    assert [json.loads(ln)["index"] for ln in lines] == [0, 1, 2]
     for t in d["trials"]:
         for k in ("grasp", "predicted_grasp", "success", "paper_criterion", "depth_mm", "lateral_error_mm", "iterations",
                   "peak_force_n", "wall_s", "robot_s", "failure_reason"):

@@ -291,6 +291,9 @@ def main(argv=None) -> int:
         if tqdm is not None else None
     t_all = time.perf_counter()
     successes = 0
+    # one line per finished trial, flushed as it ends: an interrupted evaluation keeps what it measured
+    partial = out.with_suffix(".trials.jsonl")
+    partial.write_text("")
     for i, g in enumerate(grasps):
         seed_i = args.seed * 1000 + i
         if args.driver == "sim":
@@ -313,6 +316,8 @@ def main(argv=None) -> int:
             cell.close()
         rec["index"] = i
         trials.append(rec)
+        with partial.open("a") as f:
+            f.write(json.dumps(rec, default=float) + "\n")
         traces[i] = trace
         successes += bool(rec["success"])
         if bar is not None:
