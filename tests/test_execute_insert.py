@@ -258,13 +258,20 @@ def test_sim_grasp_conversion_round_trips():
     assert ei.sim_grasp(g, t) == pytest.approx((0.002, -0.010, 0.1))
 
 
-@pytest.mark.slow  # one sim insertion, plus the sim calibration (minutes) when no cell state is cached
-@pytest.mark.skipif(not _policies.has_checkpoints(),
-                    reason="no shipped checkpoints in models/checkpoints/ (pi_tac.pt, pi_vis.pt): they come from "
-                           "the training issue; this test runs one full sim insertion with them once they exist")
 def test_full_insertion_on_the_sim_with_shipped_checkpoints(tmp_path):
+    """One insertion with the shipped checkpoints on a fixed seed, from the cell state they were trained
+    against (what a fresh calibration computes on this cell: identical on this project's machines; the
+    copy saves the minutes of calibration)."""
+    pytest.importorskip("pybullet")
+    import shutil
+
+    from models import ship
+
+    state = tmp_path / "state"
+    state.mkdir()
+    shutil.copyfile(_policies.DEFAULT_CHECKPOINT_DIR / ship.CELL_STATE, state / "cell_state.json")
     out = tmp_path / "r.json"
-    rc = ei.main(["--seed", "0", "--grasp", "1.5,-4,0.1", "--out", str(out)])
+    rc = ei.main(["--seed", "0", "--grasp", "1.5,-4,0.1", "--state", str(state), "--out", str(out)])
     rec = json.loads(out.read_text())
     assert rc == 0 and rec["success"], rec["failure_reason"]
     assert rec["peak_force_before_final_descent_n"] <= 15.0
