@@ -34,6 +34,15 @@ def jitter(images01: torch.Tensor, brightness_range: tuple, contrast_range: tupl
     return apply_jitter(images01, b, c), b, c
 
 
+#: The pose inputs that ``ModelConfig.pose_xy_noise_m`` perturbs (pi_vis's goal-relative x and y).
+NOISY_POSE_KEYS = ("dx_m", "dy_m")
+
+
+def noisy_pose_columns(pose_keys: tuple) -> tuple:
+    """Indices of the pose inputs among ``pose_keys`` that the training's pose noise perturbs."""
+    return tuple(i for i, k in enumerate(pose_keys) if k in NOISY_POSE_KEYS)
+
+
 def pose_noise(poses: np.ndarray, columns: tuple, half_range: float, generator: torch.Generator) -> np.ndarray:
     """A copy of ``poses`` (N, K) with U[-half_range, half_range] added to each of ``columns``."""
     if half_range < 0:

@@ -37,6 +37,14 @@ class ModelConfig:
     lr: float = 1e-3
     lr_decay_gamma: float = 0.99
     lr_decay_every_steps: int = 100
+    #: Project, not in the paper (models/head_refit.py): the policy kinds whose linear head is refit after
+    #: training by ridge regression on the frozen backbone's features of the training split, with the
+    #: strength chosen among ``head_refit_lambdas`` by ``head_refit_folds``-fold cross-validation over
+    #: grasps. It removes the constant offset the last Adam iterate leaves (pi_tac: -0.011 rad in beta).
+    #: pi_vis is not refit by default: its pose-noise residual got worse (0.19 -> 0.41 mm held out).
+    head_refit: tuple = ("tac",)
+    head_refit_lambdas: tuple = (0.1, 1.0, 10.0, 100.0)
+    head_refit_folds: int = 5
     #: Gradient steps (not stated in the paper).
     steps: int = 3000
     #: Share of the grasps held out for validation (the split is by grasp, never by sample).
@@ -64,6 +72,13 @@ class ModelConfig:
         for name in ("input_hw", "image_std"):
             if min(getattr(self, name)) <= 0:
                 raise ValueError(f"config {name}: expected positive values, got {getattr(self, name)}")
+        unknown = sorted(set(self.head_refit) - {"tac", "vis"})
+        if unknown:
+            raise ValueError(f"config head_refit: unknown policy kinds {unknown}, expected 'tac' and/or 'vis'")
+        if not self.head_refit_lambdas or min(self.head_refit_lambdas) <= 0:
+            raise ValueError(f"config head_refit_lambdas: expected positive values, got {self.head_refit_lambdas}")
+        if self.head_refit_folds < 2:
+            raise ValueError(f"config head_refit_folds: expected at least 2, got {self.head_refit_folds}")
         if not self.pose_xy_noise_m >= 0:
             raise ValueError(f"config pose_xy_noise_m: expected a value >= 0, got {self.pose_xy_noise_m}")
         if not 0 < self.val_fraction < 1:
@@ -75,7 +90,7 @@ class ModelConfig:
 #: Named configurations: ``default`` trains and runs on a 2-core CPU; ``paper`` is Sec. IV-C's backbone.
 CONFIGS = {
     "default": ModelConfig(),
-    "paper": ModelConfig(backbone="regnet_y_3_2gf", input_hw=(192, 256), pose_xy_noise_m=0.0),
+    "paper": ModelConfig(backbone="regnet_y_3_2gf", input_hw=(192, 256), pose_xy_noise_m=0.0, head_refit=()),
 }
 
 
@@ -103,7 +118,7 @@ def _parser_for(default):
         return _bool
     if isinstance(default, tuple):
         kind = type(default[0])
-        return lambda s: tuple(kind(v) for v in s.split(","))
+        return lambda s: tuple(kind(v) for v in s.split(",") if v.strip())  # "" gives ()
     return type(default)
 
 

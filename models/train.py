@@ -19,21 +19,18 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from models.augment import jitter, pose_noise
+from models.augment import jitter, noisy_pose_columns, pose_noise
 from models.checkpoint import FORMAT_VERSION, round_to_float16, save_checkpoint
 from models.config import ModelConfig, add_config_args, config_from_args
 from models.curve import plot_learning_curve
 from models.data import LoadedSet, Standardiser, load_set, split_by_grasp, subset, to_unit
 from models.evaluate import error_report, predict_si, write_report
+from models.head_refit import refit_head
 from models.kinds import get_kind
 from models.networks import build_network
 from models.normalisation import Normalisation
 from recordings import open_dataset
 from recordings.versions import software_versions
-
-
-#: The pose inputs that ``ModelConfig.pose_xy_noise_m`` perturbs (pi_vis's goal-relative x and y).
-NOISY_POSE_KEYS = ("dx_m", "dy_m")
 
 
 def batch_loss(model, norm: Normalisation, data: LoadedSet, index: np.ndarray, cfg: ModelConfig,
@@ -44,8 +41,7 @@ def batch_loss(model, norm: Normalisation, data: LoadedSet, index: np.ndarray, c
     poses = data.poses[index]
     if generator is not None:
         images01, _, _ = jitter(images01, cfg.jitter_brightness, cfg.jitter_contrast, generator)
-        columns = tuple(i for i, k in enumerate(pose_keys) if k in NOISY_POSE_KEYS)
-        poses = pose_noise(poses, columns, cfg.pose_xy_noise_m, generator)
+        poses = pose_noise(poses, noisy_pose_columns(pose_keys), cfg.pose_xy_noise_m, generator)
     x = norm.normalise(images01)
     y = model(x, norm.poses(poses))
     return torch.nn.functional.mse_loss(y, norm.targets(data.targets[index], poses))
@@ -68,8 +64,8 @@ def fit_normalisation(train_set: LoadedSet, kind, cfg: ModelConfig, seed: int) -
     pose_std = Standardiser.fit(train_set.poses, cfg.standardise_targets)
     targets = train_set.targets
     if kind.baseline_from_pose:
-        columns = tuple(i for i, k in enumerate(kind.pose_keys) if k in NOISY_POSE_KEYS)
-        noisy = pose_noise(train_set.poses, columns, cfg.pose_xy_noise_m, torch.Generator().manual_seed(seed))
+        noisy = pose_noise(train_set.poses, noisy_pose_columns(kind.pose_keys), cfg.pose_xy_noise_m,
+                           torch.Generator().manual_seed(seed))
         targets = targets + noisy[:, list(kind.baseline_from_pose)]
     return Normalisation(cfg.input_hw, cfg.image_mean, cfg.image_std, pose_std,
                          Standardiser.fit(targets, cfg.standardise_targets), kind.baseline_from_pose or None)
@@ -110,6 +106,13 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
     model.eval()
     if cfg.checkpoint_float16:
         round_to_float16(model)
+    refit = None
+    if kind.name in cfg.head_refit:
+        refit = refit_head(model, norm, train_set, lambdas=cfg.head_refit_lambdas, folds=cfg.head_refit_folds,
+                           pose_columns=noisy_pose_columns(kind.pose_keys), noise_m=cfg.pose_xy_noise_m,
+                           batch_size=cfg.eval_batch_size, seed=seed)
+        if cfg.checkpoint_float16:
+            round_to_float16(model)
     report = error_report(kind.name, predict_si(model, norm, val_set, cfg.eval_batch_size), val_set,
                           cfg.distance_bins_mm)
     meta = {
@@ -121,7 +124,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
                     "n_train": len(train_set), "n_val": len(val_set),
                     "n_grasps_train": int(len(np.unique(train_set.grasp_ids))),
                     "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids))},
-        "steps": cfg.steps, "seed": seed, "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
+        "head_refit": refit, "steps": cfg.steps, "seed": seed, "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
         "evaluation": report["overall"], "software": software_versions(), "checkpoint_format_version": FORMAT_VERSION,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }

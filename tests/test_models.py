@@ -84,12 +84,14 @@ def test_training_writes_a_loadable_checkpoint_with_metadata(tac_ckpt, align_sto
     assert report["n_samples"] == 3 and set(report["overall"]) == {"x_mm", "z_mm", "beta_rad"}
     assert "Mean error" in tac_ckpt.with_name("pi_tac.eval.md").read_text()
     assert tac_ckpt.stat().st_size < 10e6  # float16 parameters
+    assert meta["head_refit"]["lambda"] in meta["head_refit"]["lambdas"]  # default config refits pi_tac's head
     assert evaluate_checkpoint(tac_ckpt, align_store)["overall"] == report["overall"]  # same held-out grasps
 
 
 def test_vis_training_and_binned_report(vis_ckpt):
     _, meta = load_checkpoint(vis_ckpt, "vis")
     assert meta["pose_keys"] == ["dbeta_rad", "dx_m", "dy_m"] and meta["pose_sign"] == -1.0
+    assert meta["head_refit"] is None  # not refit by default (models/config.py head_refit)
     report = json.loads(vis_ckpt.with_name("pi_vis.eval.json").read_text())
     assert set(report["overall"]) == {"dxy_mm", "dx_mm", "dy_mm", "dbeta_rad"}
     assert sum(b["n_samples"] for b in report["by_distance"]) == report["n_samples"] == 4
@@ -215,7 +217,9 @@ def test_configs_carry_the_paper_parameters():
     for cfg in CONFIGS.values():
         assert (cfg.batch_size, cfg.lr, cfg.lr_decay_gamma, cfg.lr_decay_every_steps) == (64, 1e-3, 0.99, 100)
         assert cfg.jitter_brightness == cfg.jitter_contrast == (0.7, 1.3)
-    assert CONFIGS["paper"].backbone == "regnet_y_3_2gf"
+    assert CONFIGS["paper"].backbone == "regnet_y_3_2gf" and CONFIGS["paper"].head_refit == ()
+    with pytest.raises(ValueError, match="head_refit: unknown policy kinds \\['tca'\\]"):
+        get_config("default", head_refit=("tca",))
     assert get_config("paper", steps=5).steps == 5
     with pytest.raises(ValueError, match="unknown fields \\['stepz'\\]"):
         get_config("default", stepz=5)
