@@ -32,6 +32,14 @@ class ModelConfig:
     #: be off by about this much (Sec. VI-B); trained without it, pi_vis can read the whole action off the
     #: pose input and servo to the wrong target; with it, the offset has to come from the image.
     pose_xy_noise_m: float = 1e-3
+    #: pi_tac only (project, not in the paper; the paper configuration keeps 0): each training image is
+    #: translated in the pad plane by a part displacement from U[-this, this]^2 (m) and its grasp label
+    #: changed to match (models.augment.shift_grasp). On 438 training grasps pi_tac's held-out error was
+    #: 3x its training error; the shift makes every sample stand for a patch of nearby grasps.
+    tactile_shift_m: float = 0.5e-3
+    #: The tactile pad's sensing area (height, width) in m that the image spans, for the shift's pixel pitch;
+    #: () reads it from the dataset's sensor metadata (the sim records it; give it for a hardware set).
+    tactile_pad_hw_m: tuple = ()
     #: Paper: batch 64, Adam, learning rate 1e-3 decayed by 0.99 every 100 gradient steps, MSE loss.
     batch_size: int = 64
     lr: float = 1e-3
@@ -79,6 +87,10 @@ class ModelConfig:
             raise ValueError(f"config head_refit_lambdas: expected positive values, got {self.head_refit_lambdas}")
         if self.head_refit_folds < 2:
             raise ValueError(f"config head_refit_folds: expected at least 2, got {self.head_refit_folds}")
+        if not self.tactile_shift_m >= 0:
+            raise ValueError(f"config tactile_shift_m: expected a value >= 0, got {self.tactile_shift_m}")
+        if self.tactile_pad_hw_m and (len(self.tactile_pad_hw_m) != 2 or min(self.tactile_pad_hw_m) <= 0):
+            raise ValueError(f"config tactile_pad_hw_m: expected () or two positive lengths, got {self.tactile_pad_hw_m}")
         if not self.pose_xy_noise_m >= 0:
             raise ValueError(f"config pose_xy_noise_m: expected a value >= 0, got {self.pose_xy_noise_m}")
         if not 0 < self.val_fraction < 1:
@@ -90,7 +102,8 @@ class ModelConfig:
 #: Named configurations: ``default`` trains and runs on a 2-core CPU; ``paper`` is Sec. IV-C's backbone.
 CONFIGS = {
     "default": ModelConfig(),
-    "paper": ModelConfig(backbone="regnet_y_3_2gf", input_hw=(192, 256), pose_xy_noise_m=0.0, head_refit=()),
+    "paper": ModelConfig(backbone="regnet_y_3_2gf", input_hw=(192, 256), pose_xy_noise_m=0.0, head_refit=(),
+                         tactile_shift_m=0.0),
 }
 
 
@@ -117,7 +130,7 @@ def _parser_for(default):
     if isinstance(default, bool):
         return _bool
     if isinstance(default, tuple):
-        kind = type(default[0])
+        kind = type(default[0]) if default else float
         return lambda s: tuple(kind(v) for v in s.split(",") if v.strip())  # "" gives ()
     return type(default)
 

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from models.augment import jitter, noisy_pose_columns, pose_noise
+from models.augment import jitter, noisy_pose_columns, pose_noise, shift_grasp
 from models.checkpoint import FORMAT_VERSION, round_to_float16, save_checkpoint
 from models.config import ModelConfig, add_config_args, config_from_args
 from models.curve import plot_learning_curve
@@ -34,17 +34,31 @@ from recordings.versions import software_versions
 
 
 def batch_loss(model, norm: Normalisation, data: LoadedSet, index: np.ndarray, cfg: ModelConfig,
-               generator: torch.Generator | None, pose_keys: tuple = ()) -> torch.Tensor:
+               generator: torch.Generator | None, pose_keys: tuple = (), pad_hw_m: tuple = ()) -> torch.Tensor:
     """MSE on standardised targets of the samples at ``index``; when ``generator`` is given (training), images
-    jittered and the (x, y) pose inputs among ``pose_keys`` perturbed by ``cfg.pose_xy_noise_m``."""
+    jittered, the (x, y) pose inputs among ``pose_keys`` perturbed by ``cfg.pose_xy_noise_m`` and, given the
+    tactile pad's ``pad_hw_m``, the images shifted by ``cfg.tactile_shift_m`` with their grasp labels."""
     images01 = to_unit(data.images[torch.from_numpy(index)])
-    poses = data.poses[index]
+    poses, targets = data.poses[index], data.targets[index]
     if generator is not None:
+        if pad_hw_m:
+            images01, targets = shift_grasp(images01, targets, cfg.tactile_shift_m, pad_hw_m, generator)
         images01, _, _ = jitter(images01, cfg.jitter_brightness, cfg.jitter_contrast, generator)
         poses = pose_noise(poses, noisy_pose_columns(pose_keys), cfg.pose_xy_noise_m, generator)
     x = norm.normalise(images01)
     y = model(x, norm.poses(poses))
-    return torch.nn.functional.mse_loss(y, norm.targets(data.targets[index], poses))
+    return torch.nn.functional.mse_loss(y, norm.targets(targets, poses))
+
+
+def tactile_pad_hw_m(ds, cfg: ModelConfig) -> tuple:
+    """(height, width) in m of the pad the tactile images span: the config's, else the dataset's sensor record."""
+    if cfg.tactile_pad_hw_m:
+        return tuple(cfg.tactile_pad_hw_m)
+    renderer = (ds.metadata.get("sensor") or {}).get("renderer") or {}
+    if "pad_height_m" in renderer and "pad_width_m" in renderer:
+        return float(renderer["pad_height_m"]), float(renderer["pad_width_m"])
+    raise ValueError(f"{ds.path}: the sensor metadata gives no pad size for tactile_shift_m "
+                     f"{cfg.tactile_shift_m}; pass --tactile-pad-hw-m H_M,W_M or --tactile-shift-m 0")
 
 
 def validation_loss(model, norm: Normalisation, data: LoadedSet, cfg: ModelConfig) -> float:
@@ -84,13 +98,14 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.lr_decay_every_steps,
                                                gamma=cfg.lr_decay_gamma)
+    pad_hw_m = tactile_pad_hw_m(ds, cfg) if kind.name == "tac" and cfg.tactile_shift_m > 0 else ()
     generator = torch.Generator().manual_seed(seed)
     curve = {"step": [], "train_loss": [], "val_step": [], "val_loss": []}
     start = time.monotonic()
     bar = tqdm(range(1, cfg.steps + 1), desc=f"pi_{kind.name}", unit="step")
     for step in bar:
         index = torch.randint(len(train_set), (cfg.batch_size,), generator=generator).numpy()
-        loss = batch_loss(model, norm, train_set, index, cfg, generator, kind.pose_keys)
+        loss = batch_loss(model, norm, train_set, index, cfg, generator, kind.pose_keys, pad_hw_m)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -124,7 +139,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
                     "n_train": len(train_set), "n_val": len(val_set),
                     "n_grasps_train": int(len(np.unique(train_set.grasp_ids))),
                     "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids))},
-        "head_refit": refit, "steps": cfg.steps, "seed": seed, "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
+        "tactile_pad_hw_m": list(pad_hw_m) or None, "head_refit": refit, "steps": cfg.steps, "seed": seed, "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
         "evaluation": report["overall"], "software": software_versions(), "checkpoint_format_version": FORMAT_VERSION,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }

@@ -313,7 +313,8 @@ def test_checkpoint_path_runs_the_tree_through_models_inference(tmp_path):
     cell = make_fake_cell()
     tac_hw, cam_hw = cell.tactile.frame_shape[:2], (cell.camera.intrinsics.height, cell.camera.intrinsics.width)
     rng = np.random.default_rng(0)
-    with DatasetWriter(tmp_path / "align", align_spec(tac_hw), {"cell": "test"}, kind="align") as w:
+    meta = {"cell": "test", "sensor": {"renderer": {"pad_height_m": 0.016, "pad_width_m": 0.0213}}}
+    with DatasetWriter(tmp_path / "align", align_spec(tac_hw), meta, kind="align") as w:
         for g in range(8):
             w.append(dict(tactile_rgb=rng.integers(0, 255, (*tac_hw, 3), dtype=np.uint8), x_m=rng.uniform(-3e-3, 3e-3),
                           z_m=rng.uniform(-8e-3, -2e-3), beta_rad=rng.uniform(-0.2, 0.2), T_R_G=np.eye(4),

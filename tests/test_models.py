@@ -16,6 +16,8 @@ from models.networks import PiVis
 from recordings import DatasetWriter, align_spec, insert_spec, open_dataset
 
 HW = (24, 32)
+#: What a tactile store records of its sensor that training reads: the pad size (for models.augment.shift_grasp).
+TACTILE_META = {"cell": "test", "sensor": {"renderer": {"pad_height_m": 0.016, "pad_width_m": 0.0213}}}
 TINY = ["--steps", "2", "--batch-size", "4", "--input-hw", "32,32", "--eval-every-steps", "1",
         "--val-fraction", "0.25"]
 
@@ -32,7 +34,7 @@ def _image(rng, u, v):
 def align_store(tmp_path_factory):
     path = tmp_path_factory.mktemp("data") / "align"
     rng = np.random.default_rng(0)
-    with DatasetWriter(path, align_spec(HW), {"cell": "test"}, kind="align") as w:
+    with DatasetWriter(path, align_spec(HW), TACTILE_META, kind="align") as w:
         for g in range(12):
             x, z, b = rng.uniform(-3e-3, 3e-3), rng.uniform(-8e-3, -2e-3), rng.uniform(-0.2, 0.2)
             w.append(dict(tactile_rgb=_image(rng, x / 3e-3, (z + 5e-3) / 3e-3), x_m=x, z_m=z, beta_rad=b,
@@ -232,7 +234,7 @@ def test_pi_tac_learns_a_position_code(tmp_path):
     """On images whose bright spot encodes (x, z), a short training beats predicting the mean by 2x."""
     rng = np.random.default_rng(5)
     path = tmp_path / "align"
-    with DatasetWriter(path, align_spec(HW), {"cell": "test"}, kind="align") as w:
+    with DatasetWriter(path, align_spec(HW), TACTILE_META, kind="align") as w:
         for g in range(200):
             x, z = rng.uniform(-3e-3, 3e-3), rng.uniform(-8e-3, -2e-3)
             w.append(dict(tactile_rgb=_image(rng, x / 3e-3, (z + 5e-3) / 3e-3), x_m=x, z_m=z, beta_rad=0.0,
