@@ -1,7 +1,7 @@
 """Closed-form refit of a trained policy's linear head: ridge regression on the frozen backbone's features.
 
 Why (project, not in the paper): Adam's last iterate at a learning rate still near 1e-3 leaves the head
-off by a constant. The shipped pi_tac (548 samples, 1200 steps) was biased by -0.011 rad in beta and
+off by a constant. The first shipped pi_tac (548 samples, 1200 steps) was biased by -0.011 rad in beta and
 +0.097 mm in x on its own training split, the same on held-out grasps, and its eval-mode BatchNorm
 statistics differ from the training batches' as well. Refitting the head by least squares on the
 eval-mode features of the un-jittered training split removes that offset. The ridge strength is chosen
