@@ -74,3 +74,22 @@ def test_refit_checkpoint_writes_a_loadable_checkpoint_and_refuses_another_datas
         head_refit.main(["--checkpoint", str(tac_ckpt), "--data", str(tmp_path / "fresh"), "--out", str(out)])
     with pytest.raises(ValueError, match="was trained on"):
         head_refit.refit_checkpoint(tac_ckpt, tmp_path / "fresh", out)
+
+
+def test_design_repeats_pi_vis_rows_under_pose_noise_and_keeps_the_residual_target():
+    """pi_vis (baseline -pose): with exact poses the standardised residual target is constant; under pose
+    noise each draw adds rows whose target moves with the noise, so the refit sees what the image must say."""
+    n = 6
+    data = LoadedSet(torch.zeros((n, 3, 4, 4), dtype=torch.uint8), np.zeros((n, 3)), np.zeros((n, 3)),
+                     np.arange(n), np.full(n, np.nan))
+    data.poses[:, 1:] = np.linspace(-2e-3, 2e-3, n)[:, None]
+    data.targets[:, :2] = -data.poses[:, 1:]  # the action back to the goal: minus the pose
+    norm = Normalisation((4, 4), (0.5,) * 3, (0.25,) * 3, Standardiser(np.zeros(3), np.full(3, 1e-3)),
+                         Standardiser(np.zeros(3), np.full(3, 1e-3)), (1, 2, 0))
+    features = np.ones((n, 5))
+    X, Y, gid = head_refit.design(features, norm, data, (1, 2), 0.0, 8, seed=0)
+    assert X.shape == (n, 8) and np.allclose(Y, 0.0) and np.array_equal(gid, np.arange(n))
+    X, Y, gid = head_refit.design(features, norm, data, (1, 2), 1e-3, 4, seed=0)
+    assert X.shape == (4 * n, 8) and np.array_equal(gid, np.tile(np.arange(n), 4))
+    noise = X[:, 6:8] * 1e-3 - np.tile(data.poses[:, 1:], (4, 1))  # de-standardised pose minus the clean one
+    assert np.abs(noise).max() <= 1e-3 and np.allclose(Y[:, :2] * 1e-3, noise)
