@@ -348,3 +348,66 @@ def test_target_noise_is_uniform_within_r_on_x_y_of_f_h_and_seeded():
     assert max(abs(d) for o in offs for d in o) > 0.0007  # spreads over the range
     T, off = ei.noisy_target(T_R_H, 0.0, 5)
     assert off == (0.0, 0.0) and np.array_equal(T, T_R_H)
+
+
+class ServoOncePerHeight:
+    """pi_vis that asks for a 0.6 mm move at the top of each outer iteration (L5) and is converged right
+    after a servo move (L10): one servo move per height, when the tree allows it."""
+
+    def __init__(self, cell):
+        self.cell = cell
+
+    def __call__(self, image, g):
+        m = motions(self.cell)
+        after_servo = bool(m) and m[-1][0] == "move_by" and m[-1][1][2, 3] == 0.0
+        return (0.0, 0.0, 0.0) if after_servo else (0.0006, 0.0, 0.0)
+
+
+def _servo_heights(cell):
+    """The height of the TCP above the seated goal (mm) before each servo move and the number of descents."""
+    seated_z = float((T_R_H @ frames.grasp_offset(*GRASP))[2, 3])
+    z, out, descents = 2 * Z_MIN, [], 0
+    for c in motions(cell)[1:]:
+        if c[1][2, 3] == 0.0:
+            out.append(round(z * 1e3, 3))
+        else:
+            z += c[1][2, 3]
+            descents += 1
+    assert seated_z < float((frames.translation(z_m=2 * Z_MIN) @ T_R_H @ frames.grasp_offset(*GRASP))[2, 3])
+    return out, descents
+
+
+@pytest.mark.parametrize("margin_m", [1e-3, None])
+def test_no_servo_once_the_part_is_inside_the_receptacle(margin_m):
+    # the plane (the receptacle's bottom) 1.5 mm below the seated goal: descents go on to F_z > 15 N there
+    cell = contact_cell(2 * Z_MIN + 0.0015, stiffness=5000.0)
+    p = ei.InsertParams(servo_engaged_margin_m=margin_m)
+    root, result = run_tree(cell, ServoOncePerHeight(cell), p)
+    assert result.status == Status.SUCCESS, result
+    heights, descents = _servo_heights(cell)
+    # project rule: servo while the TCP is more than z_min - margin (3 - 1 = 2 mm) above T~_R_h T_p_G;
+    # the paper's loop (None) servoes at every height, once per outer iteration, until the force stops it
+    assert descents >= 6
+    if margin_m is None:
+        assert len(heights) == descents and heights[:5] == [6.0, 4.5, 3.0, 1.5, 0.0]
+    else:
+        assert heights == [6.0, 4.5, 3.0]
+    below = ei.find_node(root, "L7 PartAboveReceptacle?") if margin_m is not None else None
+    if below is not None:
+        assert "inside the receptacle" in below.feedback_message
+
+
+def test_part_above_receptacle_reads_the_measured_height():
+    cell = make_fake_cell()
+    setup_bb()
+    seated = T_R_H @ frames.grasp_offset(*GRASP)
+    bb = py_trees.blackboard.Blackboard
+    bb.set(ei.KEY_SEATED_GOAL, seated)
+    leaf = ei.PartAboveReceptacle("above?", cell.arm, margin_m=0.001)
+    for height_m, status in [(0.0021, Status.SUCCESS), (0.0019, Status.FAILURE)]:
+        cell.arm._pose = frames.translation(z_m=height_m) @ seated
+        leaf.stop(Status.INVALID)
+        leaf.tick_once()
+        assert leaf.status == status, (height_m, leaf.feedback_message)
+    with pytest.raises(ValueError, match="margin_m"):
+        ei.PartAboveReceptacle("bad", cell.arm, margin_m=-1.0)

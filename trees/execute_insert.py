@@ -11,6 +11,8 @@ Algorithm 1, line by line, and the node that does it (names carry the line numbe
     6  while True:                            L6 WhileTrue (DoUntil: body, then the exit test)
     5/10   (dx, dy, dbeta) = pi_vis(...)      L5 ReadCamera, L5 QueryPiVis (pi_vis sees the gripper relative to its goal: gripper_from_goal)
     7      while ||(dx, dy)|| > eps and attempts < H:   L7 ServoWhile (While: condition, body)
+           (project) and the part above the opening   L7 PartAboveReceptacle? (TCP higher than z_min - 1 mm above
+                                              T~_R_h T_p_G; below, the walls guide the part: no lateral moves)
     8          move gripper by (dx, dy)       L8 ServoGuard -> L8 MoveBy(dx,dy) in F_R (dbeta unused)
     9          attempts += 1                  L9 IncrementAttempts
     10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis
@@ -94,6 +96,8 @@ KEY_FINAL_POSE = "/vt/exec/T_R_G_final"
 KEY_DESCENTS = "/vt/exec/descents"
 #: The wrench at which the force stopped the last d_z step (F_G).
 KEY_STOP_WRENCH = "/vt/exec/descent_stop_wrench"
+#: T~_R_h T_p_G: the TCP pose that seats the part as pi_tac sees the grasp (line 3's goal before the raise).
+KEY_SEATED_GOAL = "/vt/exec/T_R_G_seated_goal"
 
 # --- the paper's test set (Sec. V-A) and the sim's teach grasp -----------------------------------------------
 #: paper: beta in [-pi/20, pi/20] rad (5 values on the grid).
@@ -137,6 +141,12 @@ class InsertParams:
     seat_force_n: float = bp.INSERTION_FORCE_LIMIT_N
     #: paper: the alignment pose is raised by this factor times z_min above T~_R_h T_p_G.
     start_height_factor: float = 2.0
+    #: project (not in the paper): servo (lines 7-10) only while the TCP stands more than z_min minus this
+    #: above T~_R_h T_p_G along the insertion axis (L7 PartAboveReceptacle?). Below, the part's tip is inside
+    #: the receptacle (z_min is where it leaves the walls, Sec. IV-B), the walls guide it, and a lateral move
+    #: of a stiff arm only presses them (the sim's servo reflex tripped there, issue 6). One z_min step (1 mm)
+    #: of margin. None: the paper's loop, servo at every height.
+    servo_engaged_margin_m: Optional[float] = 1e-3
     #: paper (15 N): guard and reflex of the alignment move and of every servo move.
     move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
     #: project: guard and reflex of the d_z descent: above seat_force_n (a step stopped there with F_z > 15 N
@@ -168,6 +178,9 @@ class InsertParams:
         if self.descent_limit.force_n >= self.safety.retreat.limit.force_n:
             raise ValueError(f"InsertParams.descent_limit ({self.descent_limit}) must stay below the safe retreat's "
                              f"guard ({self.safety.retreat.limit}), or a retreat from a stopped descent trips at once")
+        m = self.servo_engaged_margin_m
+        if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
+            raise ValueError(f"InsertParams.servo_engaged_margin_m: expected None or a number >= 0 (m), got {m!r}")
         for k in ("align_speed_scale", "servo_speed_scale", "descent_speed_scale"):
             v = getattr(self, k)
             if not (0.0 < v <= 1.0):
@@ -330,12 +343,14 @@ class AlignmentGoal(Leaf):
     """Line 3: goal T_R_G = Trans_R(0, 0, factor * z_min) @ T~_R_h @ grasp_offset(x, z, beta)."""
 
     def __init__(self, name: str, *, factor: float, grasp_key: str = keys.PI_TAC_GRASP,
-                 target_key: str = keys.TARGET_T_R_H, z_min_key: str = KEY_Z_MIN, goal_key: str = keys.GOAL_T_R_G):
+                 target_key: str = keys.TARGET_T_R_H, z_min_key: str = KEY_Z_MIN, goal_key: str = keys.GOAL_T_R_G,
+                 seated_key: str = KEY_SEATED_GOAL):
         super().__init__(name)
         self.factor, self.grasp_key, self.target_key, self.z_min_key, self.goal_key = (
             float(factor), grasp_key, target_key, z_min_key, goal_key)
+        self.seated_key = seated_key
         self.reads(grasp_key, target_key, z_min_key)
-        self.writes(goal_key)
+        self.writes(goal_key, seated_key)
 
     def step(self) -> Status:
         x, z, beta = check_finite_vector(self.read(self.grasp_key), 3, f"blackboard key {self.grasp_key}")
@@ -344,7 +359,9 @@ class AlignmentGoal(Leaf):
         if isinstance(z_min, bool) or not isinstance(z_min, (int, float)) or not (math.isfinite(z_min) and z_min > 0):
             raise BadInput(f"blackboard key {self.z_min_key}: expected a positive z_min in m, got {z_min!r}")
         raise_m = self.factor * float(z_min)
-        goal = frames.translation(z_m=raise_m) @ T_R_h @ frames.grasp_offset(x, z, beta)
+        seated = check_pose(T_R_h @ frames.grasp_offset(x, z, beta), "seated goal T~_R_h T_p_G")
+        goal = frames.translation(z_m=raise_m) @ seated
+        self.write(self.seated_key, seated)
         self.write(self.goal_key, check_pose(goal, "alignment goal"))
         p = goal[:3, 3] * 1e3
         self.feedback_message = (f"goal ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) mm: T~_R_h T_p_G raised by "
@@ -365,6 +382,38 @@ class ActionNormAbove(Leaf):
         n = float(np.hypot(a[0], a[1]))
         above = n > self.epsilon_m
         self.feedback_message = f"||(dx, dy)|| = {n * 1e3:.4f} mm {'>' if above else '<='} eps {self.epsilon_m * 1e3:g} mm"
+        return Status.SUCCESS if above else Status.FAILURE
+
+
+class PartAboveReceptacle(Leaf):
+    """L7 (project): SUCCESS while the TCP stands more than z_min - margin above T~_R_h T_p_G along the
+    insertion axis (z of T~_R_h, pointing into the receptacle): the part's tip is still above the opening,
+    where a lateral move can place it. FAILURE below: the tip is inside, the walls guide it; servo no more.
+
+    The height is measured (the arm's pose), so a part resting on the face (a blocked descent) is still
+    above the opening and keeps its servo.
+    """
+
+    def __init__(self, name: str, arm, *, margin_m: float, seated_key: str = KEY_SEATED_GOAL,
+                 target_key: str = keys.TARGET_T_R_H, z_min_key: str = KEY_Z_MIN):
+        super().__init__(name)
+        if not (math.isfinite(margin_m) and margin_m >= 0):
+            raise ValueError(f"{name}: margin_m must be a number >= 0 (m), got {margin_m!r}")
+        self.arm, self.margin_m = arm, float(margin_m)
+        self.seated_key, self.target_key, self.z_min_key = seated_key, target_key, z_min_key
+        self.reads(seated_key, target_key, z_min_key)
+
+    def step(self) -> Status:
+        seated = self.read_pose(self.seated_key)
+        axis = self.read_pose(self.target_key)[:3, 2]
+        z_min = float(self.read(self.z_min_key))
+        T = check_pose(self.arm.pose(), "arm pose")
+        height = float(-np.dot(T[:3, 3] - seated[:3, 3], axis))
+        floor = z_min - self.margin_m
+        above = height > floor
+        self.feedback_message = (f"TCP {height * 1e3:.2f} mm above the seated goal, "
+                                 f"{'>' if above else '<='} z_min - margin = {floor * 1e3:.2f} mm"
+                                 + ("" if above else ": the part is inside the receptacle"))
         return Status.SUCCESS if above else Status.FAILURE
 
 
@@ -502,6 +551,8 @@ def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Beha
     servo = While(
         "L7 ServoWhile",
         condition=py_trees.composites.Sequence("L7 NotConverged&BelowH", memory=True, children=[
+            *([] if p.servo_engaged_margin_m is None else
+              [PartAboveReceptacle("L7 PartAboveReceptacle?", arm, margin_m=p.servo_engaged_margin_m)]),
             ActionNormAbove("L7 ||(dx,dy)||>eps", epsilon_m=p.epsilon_m),
             AttemptsBelow("L7 attempts<H", horizon=p.horizon),
         ]),
@@ -651,7 +702,8 @@ def snapshot_ground_truth(cell) -> dict:
     T_R_G_seated = sn.T_R_rec() @ sn.T_rec_p_seated() @ frames.inv(sc.T_G_p())
     d_tcp = float(np.linalg.norm(T_R_G_seated[:3, 3] - cell.arm.pose()[:3, 3]))
     return {"seated": bool(sc.is_seated()), "depth_mm": sc.insertion_depth_m() * 1e3,
-            "lateral_error_mm": sc.lateral_error_m() * 1e3, "tcp_to_seated_pose_mm": d_tcp * 1e3,
+            "lateral_error_mm": sc.lateral_error_m() * 1e3,
+            "lateral_offset_mm": [float(v) * 1e3 for v in sc.lateral_offset_m()], "tcp_to_seated_pose_mm": d_tcp * 1e3,
             "slip_mm": sc.slip_since_grasp_m() * 1e3, "peak_contact_force_n": sc.peak_contact_force_n()}
 
 
@@ -720,6 +772,7 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
         "tree_status": result.status.value,
         "depth_mm": end.get("depth_mm"),
         "lateral_error_mm": end.get("lateral_error_mm"),
+        "lateral_offset_mm": end.get("lateral_offset_mm"),
         "at_termination": probe.at_termination,
         "iterations": attempts,
         "descents": descents,
@@ -874,6 +927,11 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--descent-speed-scale", type=float, default=d.descent_speed_scale,
                    help=f"speed scale of the d_z descent, (0, 1] (project {d.descent_speed_scale:g})")
     g.add_argument("--budget-s", type=float, default=d.budget_s, help=f"cell-time budget, s (project {d.budget_s:g})")
+    g.add_argument("--servo-engaged-margin-m", type=float, default=d.servo_engaged_margin_m,
+                   help="servo only while the TCP is more than z_min minus this above the seated goal, m "
+                        f"(project {d.servo_engaged_margin_m})")
+    g.add_argument("--servo-at-every-height", action="store_true",
+                   help="the paper's loop: servo at every height, also with the part inside the receptacle")
 
 
 def params_from_args(args: argparse.Namespace) -> InsertParams:
@@ -882,7 +940,8 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
                    start_height_factor=args.start_height_factor,
                    move_limit=WrenchLimit(args.move_limit_n, d.move_limit.torque_nm),
                    descent_limit=WrenchLimit(args.descent_limit_n, d.descent_limit.torque_nm), budget_s=args.budget_s,
-                   descent_speed_scale=args.descent_speed_scale)
+                   descent_speed_scale=args.descent_speed_scale,
+                   servo_engaged_margin_m=None if args.servo_at_every_height else args.servo_engaged_margin_m)
 
 
 def add_policy_args(parser: argparse.ArgumentParser) -> None:

@@ -9,8 +9,11 @@ from drivers.sim.wrench_sensor import ContactWrenchSensor
 
 #: The plug counts as seated when its tip is within this of the full insertion depth ...
 SEATED_DEPTH_TOLERANCE_M = 0.0005
-#: ... and its axis is tilted less than this from the receptacle's.
+#: ... and its axis is tilted less than this from the receptacle's ...
 SEATED_TILT_TOLERANCE_RAD = np.radians(3.0)
+#: ... and its axis meets the receptacle's face within the clearance plus this, on each of x and y of the
+#: receptacle (the contact model lets a pressed shell sink a few 0.01 mm into a wall).
+SEATED_LATERAL_TOLERANCE_M = 1e-4
 
 
 class SimScoring:
@@ -26,23 +29,29 @@ class SimScoring:
     def insertion_depth_m(self) -> float:
         return float(self.T_rec_p()[2, 3])
 
-    def lateral_error_m(self) -> float:
+    def lateral_offset_m(self) -> np.ndarray:
+        """(x, y) in F_rec where the part's axis meets the receptacle's face plane (its tip when level)."""
         T = self.T_rec_p()
         tip, axis = T[:3, 3], T[:3, 2]
         if abs(axis[2]) < 1e-6:
-            return float(np.linalg.norm(tip[:2]))
-        at_face = tip - axis * (tip[2] / axis[2])
-        return float(np.linalg.norm(at_face[:2]))
+            return tip[:2].copy()
+        return (tip - axis * (tip[2] / axis[2]))[:2]
+
+    def lateral_error_m(self) -> float:
+        """|lateral_offset_m|: up to the diagonal of the clearances for a part pressed into a corner."""
+        return float(np.linalg.norm(self.lateral_offset_m()))
 
     def tilt_rad(self) -> float:
         axis = self.T_rec_p()[:3, 2]
         return float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
 
     def is_seated(self) -> bool:
+        """Full depth, not tilted, and the axis within the clearance on each of x and y of the receptacle
+        (a rectangular opening: a shell pressed into a corner is seated, off by the clearances' diagonal)."""
         full = self.world.part.shell_size_m[2]
-        clearance = max(self.world.scenario.clearance_per_side_m)
-        return bool(self.insertion_depth_m() >= full - SEATED_DEPTH_TOLERANCE_M
-                    and self.lateral_error_m() <= clearance + 1e-4
+        clearance = np.asarray(self.world.scenario.clearance_per_side_m, dtype=float)
+        within = np.abs(self.lateral_offset_m()) <= clearance + SEATED_LATERAL_TOLERANCE_M
+        return bool(self.insertion_depth_m() >= full - SEATED_DEPTH_TOLERANCE_M and within.all()
                     and self.tilt_rad() <= SEATED_TILT_TOLERANCE_RAD)
 
     def T_G_p(self) -> np.ndarray:
