@@ -76,3 +76,17 @@ def test_pipeline_plan_names_every_step_and_artefact(tmp_path, capsys):
         assert f"[{step}] $ " in text
     assert "collect_align.py --samples 16" in text and "evaluate.py --grasps random:2" in text
     assert not (tmp_path / "p" / "pipeline.json").exists()
+
+
+def test_pi_vis_error_is_grouped_by_where_the_tree_used_it():
+    def q(h, e):
+        return {"height_mm": h, "error_mm": e}
+
+    trials = [{"z_min_mm": 12.0, "pi_vis_queries": [q(24.0, 0.6), q(22.5, 0.4), q(11.0, 0.2)]},
+              {"z_min_mm": 12.0, "pi_vis_queries": [q(24.0, 0.8), q(12.0, 0.3)]},
+              {"z_min_mm": 12.0, "pi_vis_queries": []}]
+    e = ev.pi_vis_error(trials)
+    assert e["first_query"]["n"] == 2 and e["first_query"]["mean"] == pytest.approx(0.7)
+    assert e["above_z_min"]["n"] == 2 and e["above_z_min"]["mean"] == pytest.approx(0.35)
+    assert e["below_z_min"] == {"n": 1, "mean": pytest.approx(0.2), "median": pytest.approx(0.2)}
+    assert ev.pi_vis_error([])["first_query"] == {"n": 0, "mean": None, "median": None}

@@ -126,8 +126,25 @@ def summarise(trials: list, policy_results: bool) -> dict:
         "slip_mm_max": mx("slip_mm"),
         "median_wall_s": med("wall_s"),
         "median_robot_s": med("robot_s"),
+        "pi_vis_error_mm": pi_vis_error(trials),
         "policy_results": policy_results,
     }
+
+
+def pi_vis_error(trials: list) -> dict:
+    """pi_vis's error ||(dx, dy) - true|| (mm, sim truth) where the tree used it: at the first query of each
+    trial (the start height, 2 z_min), and at later queries above and below z_min over the seated pose."""
+    groups = {"first_query": [], "above_z_min": [], "below_z_min": []}
+    for t in trials:
+        q = t.get("pi_vis_queries") or []
+        z_min_mm = t.get("z_min_mm")
+        for i, e in enumerate(q):
+            key = ("first_query" if i == 0 else None if z_min_mm is None else
+                   "above_z_min" if e["height_mm"] >= z_min_mm else "below_z_min")
+            if key:
+                groups[key].append(e["error_mm"])
+    return {k: {"n": len(v), "mean": float(np.mean(v)) if v else None, "median": float(np.median(v)) if v else None}
+            for k, v in groups.items()}
 
 
 def _fmt(v, f="{:.2f}"):
@@ -163,7 +180,13 @@ def write_report(md_path: Path, results: dict, traces: dict) -> List[Path]:
               f"| peak measured force before the final descent | {_fmt(s['peak_force_before_final_descent_n_max'])} N |",
               f"| max slip of the part in the grasp | {_fmt(s['slip_mm_max'], '{:.3f}')} mm |",
               f"| median wall time per insertion | {_fmt(s['median_wall_s'])} s |",
-              f"| median robot (cell) time per insertion | {_fmt(s['median_robot_s'])} s |", ""]
+              f"| median robot (cell) time per insertion | {_fmt(s['median_robot_s'])} s |"]
+    for k, label in (("first_query", "at the start height (first query)"), ("above_z_min", "later, above z_min"),
+                     ("below_z_min", "below z_min")):
+        e = (s.get("pi_vis_error_mm") or {}).get(k) or {}
+        lines.append(f"| pi_vis error ||(dx, dy)|| {label} | {_fmt(e.get('mean'), '{:.3f}')} mm mean, "
+                     f"{_fmt(e.get('median'), '{:.3f}')} median ({e.get('n', 0)} queries) |")
+    lines.append("")
     # success grid over beta x (x, z)
     if meta["grasps"] == "paper45":
         lines += ["## Success grid (rows beta, columns x / z in mm; S success, F failure)", ""]

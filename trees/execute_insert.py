@@ -693,6 +693,34 @@ class TrialProbe:
             self.at_termination["robot_s"] = t
 
 
+class PiVisTruthLog:
+    """Wraps pi_vis so that each query's (dx, dy) is logged against the true one (sim scoring only): the move
+    in F_R that puts the TCP over the pose that seats the part, with the TCP's height above that pose. The
+    policy's error where the tree used it; the tree sees only the policy's output."""
+
+    def __init__(self, cell):
+        self.cell, self.t0 = cell, cell.clock.now()
+        self.queries: List[dict] = []
+
+    def wrap(self, pi_vis):
+        def observed(image, g):
+            out = pi_vis(image, g)
+            sc = self.cell.scoring
+            if sc is not None:
+                sn = self.cell.info["scenario"]
+                T_seated = sn.T_R_rec() @ sn.T_rec_p_seated() @ frames.inv(sc.T_G_p())
+                T = self.cell.arm.pose()
+                pred = np.asarray(out, dtype=float).reshape(-1)[:2]
+                true = (T_seated[:3, 3] - T[:3, 3])[:2]
+                self.queries.append({
+                    "t_s": self.cell.clock.now() - self.t0, "height_mm": float(T[2, 3] - T_seated[2, 3]) * 1e3,
+                    "pred_mm": [float(v) * 1e3 for v in pred], "true_mm": [float(v) * 1e3 for v in true],
+                    "error_mm": float(np.linalg.norm(pred - true)) * 1e3})
+            return out
+
+        return observed
+
+
 def snapshot_ground_truth(cell) -> dict:
     """Scoring at this instant (sim only; an empty dict elsewhere): seated, depth, lateral error, TCP distance."""
     sc = cell.scoring
@@ -718,7 +746,8 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
     bb = py_trees.blackboard.Blackboard
     bb.set(keys.TARGET_T_R_H, T_given)
     bb.set(KEY_Z_MIN, float(setup.z_min_m))
-    root = build_tree(cell, params, pi_tac, pi_vis)
+    vis_log = PiVisTruthLog(cell)
+    root = build_tree(cell, params, pi_tac, vis_log.wrap(pi_vis) if pi_vis is not None else None)
     if print_tree:
         print_fn(py_trees.display.unicode_tree(root))
     probe = TrialProbe(cell, root, print_fn if print_phases else None)
@@ -783,12 +812,14 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
         "peak_contact_force_before_final_descent_n": (probe.peak_contact_before_last_descent_n
                                                       if cell.scoring is not None else None),
         "slip_mm": end.get("slip_mm"),
+        "pi_vis_queries": vis_log.queries,
         "wall_s": wall,
         "robot_s": result.cell_time_s,
         "ticks": result.ticks,
         "failure_reason": failure,
         "procedure_failure": cause,
         "seed": setup.seed,
+        "z_min_mm": float(setup.z_min_m) * 1e3,
         "target_noise_mm": setup.target_noise_m * 1e3,
         "target_offset_mm": [ndx * 1e3, ndy * 1e3],
         "policy": setup.policy,
