@@ -102,11 +102,12 @@ class GridPoint:
     torque_nm: list  # settled torque in F_G, 3 values
     settled: bool = True  # False: the wrench had not settled at the timeout (window mean recorded)
     stage: str = "paper grid"  # which grid of the procedure measured it ("paper grid" | "fine grid")
+    blocked: bool = False  # True: the move there was stopped on a force; the wrench is the stop wrench
 
     def to_json(self) -> dict:
         return {"dx_m": self.dx_m, "dy_m": self.dy_m, "dgamma_rad": self.dgamma_rad, "value": self.value,
                 "force_n": list(self.force_n), "torque_nm": list(self.torque_nm), "settled": self.settled,
-                "stage": self.stage}
+                "stage": self.stage, "blocked": self.blocked}
 
 
 @dataclass
@@ -399,5 +400,8 @@ def _grid_point(g: Any, full: str) -> GridPoint:
     stage = g.get("stage", "paper grid")
     if not isinstance(stage, str):
         raise CellStateError(f"field '{full}.stage': expected a string, got {stage!r}")
+    blocked = g.get("blocked", False)
+    if not isinstance(blocked, bool):
+        raise CellStateError(f"field '{full}.blocked': expected true or false, got {blocked!r}")
     return GridPoint(vals["dx_m"], vals["dy_m"], vals["dgamma_rad"], vals["value"], vec["force_n"], vec["torque_nm"],
-                     settled, stage)
+                     settled, stage, blocked)

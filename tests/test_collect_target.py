@@ -243,3 +243,64 @@ def test_pick_argmin_and_least_contact_centre():
     T, best = _pick(m, centre_tolerance=0.1, stage="fine grid")
     assert best == 4 and T[0, 3] == pytest.approx(0.0) and T[1, 3] == pytest.approx(0.0)
     assert math.atan2(T[1, 0], T[0, 0]) == pytest.approx(0.01)  # gamma of the argmin
+
+
+def test_a_grid_move_stopped_on_a_force_is_recorded_blocked_and_the_arm_backs_off():
+    """Tick level, fake cell: the seated part wedges at one grid pose (x = +1 mm, y = -1 mm, first gamma);
+    the reflex stops that move, the stop wrench is its measurement (marked blocked), the arm moves back to
+    the last pose measured, and the grid goes on to the argmin; the argmin is never the blocked pose."""
+    from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+    from drivers.protocol import Wrench
+
+    T0 = DEFAULT_START_POSE
+    p = refine_target.RefineParams()
+    limit = p.move_limit.force_n
+
+    def wrench(arm):
+        e = frames.inv(T0) @ arm.pose()
+        dx, dy = float(e[0, 3]), float(e[1, 3])
+        f = [4000.0 * (dx - 0.5e-3), 3000.0 * dy, 0.0]  # a bowl around x = +0.5 mm
+        if dx > 0.9e-3 and dy < -0.9e-3 and arm.motion_state().status.value == "running":
+            f[0] = 2 * limit  # wedged on the way there
+        return Wrench(f, [0.0, 0.0, 0.0])
+
+    cell = make_fake_cell(arm=dict(start_pose=T0, motion_ticks=2, wrench_fn=wrench))
+    py_trees.blackboard.Blackboard.clear()
+    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, T0)
+    r = run(refine_target.build_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=200_000)
+    assert r.succeeded, str(r)
+    k = refine_target.RefineKeys.with_prefix()
+    bb = py_trees.blackboard.Blackboard
+    m, best = bb.get(k.measurements), bb.get(k.best)
+    assert len(m) == p.n_grid
+    blocked = [i for i, e in enumerate(m) if e["blocked"]]
+    assert blocked and all(m[i]["dx_m"] > 0.9e-3 and m[i]["dy_m"] < -0.9e-3 for i in blocked)
+    assert all(m[i]["value"] > limit and not m[i]["settled"] for i in blocked)
+    # after each blocked pose the next motion is the move back to the pose measured before it
+    moves = [c for c in cell.arm.calls if c[0] == "move_to"]
+    i = blocked[0]
+    prev = T0 @ refine_target.offset_pose(m[i - 1]["dx_m"], m[i - 1]["dy_m"], m[i - 1]["dgamma_rad"])
+    back = [c[1] for c in moves if np.allclose(c[1], prev, atol=1e-12)]
+    assert len(back) >= 2  # reached once when measured, once on the way back
+    assert best not in blocked and m[best]["dx_m"] == pytest.approx(0.5e-3)
+
+
+def test_a_blocked_grid_pose_that_cannot_back_off_is_a_fault():
+    from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+    from drivers.protocol import Wrench
+
+    T0 = DEFAULT_START_POSE
+    p = refine_target.RefineParams()
+
+    def wrench(arm):  # wedged for good past x = +0.9 mm, y = -0.9 mm
+        e = frames.inv(T0) @ arm.pose()
+        stuck = e[0, 3] > 0.9e-3 and e[1, 3] < -0.9e-3
+        return Wrench([2 * p.move_limit.force_n if stuck else 0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+
+    cell = make_fake_cell(arm=dict(start_pose=T0, motion_ticks=2, wrench_fn=wrench))
+    py_trees.blackboard.Blackboard.clear()
+    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, T0)
+    r = run(refine_target.build_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=200_000)
+    assert not r.succeeded
+    assert "BackOffGuard" in (r.failed_node or "") + r.message, str(r)
+    assert cell.arm.motion_state().status.value != "running"

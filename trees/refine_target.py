@@ -17,9 +17,14 @@ Tree (every motion under a WrenchGuard; checked when built):
           ForEachGridPose (Repeat x 100)
             GridPose (Sequence)
               NextGridPose              goal = T_R_h_aligned @ T_delta[i]
-              GridMoveGuard -> MoveToGridPose
-              WaitWrenchSettled         (at the timeout the window mean is taken, marked unsettled)
-              RecordObjective           |f| + |tau| of the settled wrench
+              MeasureOrBlocked (Selector)
+                Measure (Sequence)
+                  GridMoveGuard -> MoveToGridPose
+                  WaitWrenchSettled     (at the timeout the window mean is taken, marked unsettled)
+                Blocked (Sequence)      (project) the move was stopped on a force (the part wedged):
+                  GridMoveStoppedByForce?   the stop wrench is this pose's measurement, marked blocked
+                  BackOffGuard -> MoveBackToLastGridPose   back to the last pose measured (guarded)
+              RecordObjective           |f| + |tau| of the settled (or stop) wrench
           PickArgmin                    T~_R_h = the grid pose of least |f| + |tau|
         [FineGrid (Sequence)]           project, off by default (RefineParams.fine_pass): the same
                                         LayOutGrid / ForEachGridPose / PickArgmin over 5 x 5 poses
@@ -52,7 +57,7 @@ from behaviours.motion import MoveTo
 from behaviours.retreat import guarded
 from behaviours.sensing import WaitWrenchSettled
 from drivers import frames
-from drivers.protocol import Stiffness, Wrench, WrenchLimit
+from drivers.protocol import MotionStatus, Stiffness, Wrench, WrenchLimit
 
 PROCEDURE = "trees/refine_target.py"
 
@@ -254,7 +259,7 @@ class LayOutGrid(Leaf):
         self.offsets, self.stage, self.center_from, self.k = list(offsets), stage, center_from, k
         self.reset_measurements = reset_measurements
         self.reads(center_from)
-        self.writes(k.center, k.grid, k.index, k.stage, *([k.measurements] if reset_measurements else []))
+        self.writes(k.center, k.grid, k.index, k.stage, *([k.measurements, k.last_pose] if reset_measurements else []))
 
     def step(self) -> Status:
         self.write(self.k.center, self.read_pose(self.center_from).copy())
@@ -263,6 +268,7 @@ class LayOutGrid(Leaf):
         self.write(self.k.stage, self.stage)
         if self.reset_measurements:
             self.write(self.k.measurements, [])
+            self.write(self.k.last_pose, self.read_pose(self.center_from).copy())
         self.feedback_message = f"{self.stage}: {len(self.offsets)} grid poses"
         return Status.SUCCESS
 
@@ -274,7 +280,7 @@ class NextGridPose(Leaf):
         super().__init__(name)
         self.k, self.lift_m = k, float(lift_m)
         self.reads(k.center, k.grid, k.index)
-        self.writes(k.goal)
+        self.writes(k.goal, k.blocked)
 
     def step(self) -> Status:
         T = self.read_pose(self.k.center)
@@ -283,8 +289,31 @@ class NextGridPose(Leaf):
             raise BadInput(f"grid index {i!r} outside the grid of {len(grid)} poses")
         dx, dy, dg = grid[i]
         self.write(self.k.goal, T @ offset_pose(dx, dy, dg) @ frames.translation(z_m=-self.lift_m))
+        self.write(self.k.blocked, False)
         self.feedback_message = (f"grid pose {i + 1}/{len(grid)}: x {dx * 1e3:+.2f} mm, y {dy * 1e3:+.2f} mm, "
                                  f"gamma {math.degrees(dg):+.3f} deg")
+        return Status.SUCCESS
+
+
+class GridMoveStoppedByForce(Leaf):
+    """The grid move was stopped on a force (its reflex or its guard), not by another fault: SUCCESS, the stop
+    wrench written as this pose's wrench, marked not settled and blocked. Else FAILURE (a fault)."""
+
+    def __init__(self, name: str, arm, guard: WrenchGuard, k: "RefineKeys"):
+        super().__init__(name)
+        self.arm, self.guard, self.k = arm, guard, k
+        self.writes(k.wrench, k.settled, k.blocked)
+
+    def step(self) -> Status:
+        st = self.arm.motion_state()
+        w = st.wrench_at_stop if st.status == MotionStatus.STOPPED_BY_REFLEX else self.guard.tripped_wrench
+        if w is None:
+            self.feedback_message = f"the grid move failed, not on a force: {self.guard.feedback_message}"
+            return Status.FAILURE
+        self.write(self.k.wrench, w)
+        self.write(self.k.settled, False)
+        self.write(self.k.blocked, True)
+        self.feedback_message = f"blocked at {w}: recorded as this pose's wrench; backing off"
         return Status.SUCCESS
 
 
@@ -295,8 +324,8 @@ class RecordObjective(Leaf):
     def __init__(self, name: str, k: "RefineKeys"):
         super().__init__(name)
         self.k = k
-        self.reads(k.wrench, k.settled, k.aligned, k.goal, k.grid, k.stage)
-        self.writes(k.index, k.measurements)
+        self.reads(k.wrench, k.settled, k.aligned, k.goal, k.grid, k.stage, k.blocked)
+        self.writes(k.index, k.measurements, k.last_pose)
 
     def step(self) -> Status:
         k = self.k
@@ -307,8 +336,11 @@ class RecordObjective(Leaf):
         m = list(self.read(k.measurements))
         m.append({"dx_m": dx, "dy_m": dy, "dgamma_rad": dg, "value": float(value),
                   "force_n": [float(v) for v in w.force_n], "torque_nm": [float(v) for v in w.torque_nm],
-                  "settled": bool(self.read(k.settled)), "stage": self.read(k.stage)})
+                  "settled": bool(self.read(k.settled)), "stage": self.read(k.stage),
+                  "blocked": bool(self.read(k.blocked))})
         self.write(k.measurements, m)
+        if not m[-1]["blocked"]:
+            self.write(k.last_pose, self.read_pose(k.goal).copy())
         i, n = self.read(k.index), len(self.read(k.grid))
         self.write(k.index, i + 1)
         self.feedback_message = f"|f|+|tau| = {value:.3f} at grid pose {i + 1}/{n}"
@@ -376,6 +408,8 @@ class RefineKeys:
     settled: str
     result: str  # T~_R_h (written)
     best: str  # index of the argmin in measurements
+    blocked: str  # the current grid pose's move was stopped on a force
+    last_pose: str  # the last grid pose reached and measured (where a blocked move backs off to)
 
     @staticmethod
     def with_prefix(prefix: str = KEY_PREFIX, start: str = keys.TARGET_T_R_H,
@@ -384,7 +418,8 @@ class RefineKeys:
                           grid=f"{prefix}/grid", stage=f"{prefix}/stage", index=f"{prefix}/index",
                           measurements=f"{prefix}/measurements", goal=f"{prefix}/T_R_G_goal",
                           wrench=f"{prefix}/wrench", settled=f"{prefix}/settled",
-                          result=result or f"{prefix}/T_R_h_refined", best=f"{prefix}/best_index")
+                          result=result or f"{prefix}/T_R_h_refined", best=f"{prefix}/best_index",
+                          blocked=f"{prefix}/blocked", last_pose=f"{prefix}/T_R_G_last_measured")
 
 
 def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, offsets: list, center_from: str,
@@ -393,10 +428,21 @@ def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, o
     arm, clock = cell.arm, cell.clock
     move = MoveTo("MoveToGridPose", arm, p.move_limit, target_key=k.goal, speed_scale=p.speed_scale,
                   stiffness=p.stiffness)
+    guard = WrenchGuard("GridMoveGuard", move, arm, p.move_limit)
+    back = MoveTo("MoveBackToLastGridPose", arm, p.move_limit, target_key=k.last_pose, speed_scale=p.speed_scale,
+                  stiffness=p.stiffness)
     grid_pose = py_trees.composites.Sequence("GridPose", memory=True, children=[
         NextGridPose("NextGridPose", k, p.measure_lift_m),
-        WrenchGuard("GridMoveGuard", move, arm, p.move_limit),
-        SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
+        py_trees.composites.Selector("MeasureOrBlocked", memory=True, children=[
+            py_trees.composites.Sequence("Measure", memory=True, children=[
+                guard,
+                SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
+            ]),
+            py_trees.composites.Sequence("Blocked", memory=True, children=[
+                GridMoveStoppedByForce("GridMoveStoppedByForce?", arm, guard, k),
+                WrenchGuard("BackOffGuard", back, arm, p.move_limit),
+            ]),
+        ]),
         RecordObjective("RecordObjective", k),
     ])
     return py_trees.composites.Sequence(name, memory=True, children=[
@@ -487,9 +533,12 @@ def report_grid(measurements: list, best: int) -> None:
               f" mm, columns y: {rows}")
     for stage in sorted({m.get("stage", "paper grid") for m in measurements}):
         vals = np.array([m["value"] for m in measurements if m.get("stage", "paper grid") == stage])
-        unsettled = sum(1 for m in measurements if m.get("stage", "paper grid") == stage and not m["settled"])
+        sel = [m for m in measurements if m.get("stage", "paper grid") == stage]
+        blocked = sum(1 for m in sel if m.get("blocked", False))
+        unsettled = sum(1 for m in sel if not m["settled"] and not m.get("blocked", False))
         print(f"[refine]   {stage}: {len(vals)} poses, |f|+|tau| min {vals.min():.3f}, median {np.median(vals):.3f}, "
-              f"max {vals.max():.3f}; {unsettled} not settled within the timeout (window mean taken)")
+              f"max {vals.max():.3f}; {unsettled} not settled within the timeout (window mean taken); {blocked} "
+              "blocked (the move stopped on a force: stop wrench recorded, backed off)")
     e = measurements[best]
     print(f"[refine]   argmin ({e.get('stage')}): x {e['dx_m'] * 1e3:+.3f} mm, y {e['dy_m'] * 1e3:+.3f} mm, gamma "
           f"{math.degrees(e['dgamma_rad']):+.3f} deg in F_h of the aligned T_R_h: {e['value']:.3f}")
