@@ -26,6 +26,9 @@ Tree (every motion under a WrenchGuard; checked when built):
                   BackOffGuard -> MoveBackToLastGridPose   back to the last pose measured (guarded)
               RecordObjective           |f| + |tau| of the settled (or stop) wrench
           PickArgmin                    T~_R_h = the grid pose of least |f| + |tau|
+        FitWallCentre                   (project, default; --argmin: off) x and y of T~_R_h from the
+                                        walls fitted to every grid pose's lateral force, where both
+                                        walls were touched (trees/_refine_estimate.py)
         [FineGrid (Sequence)]           project, off by default (RefineParams.fine_pass): the same
                                         LayOutGrid / ForEachGridPose / PickArgmin over 5 x 5 poses
                                         around the paper grid's argmin at half its spacing; the
@@ -58,6 +61,7 @@ from behaviours.retreat import guarded
 from behaviours.sensing import WaitWrenchSettled
 from drivers import frames
 from drivers.protocol import MotionStatus, Stiffness, Wrench, WrenchLimit
+from trees._refine_estimate import fit_walls
 
 PROCEDURE = "trees/refine_target.py"
 
@@ -81,6 +85,10 @@ KEY_PREFIX = "/vt/refine"
 #: too tight; the window mean over 0.3 s is what is recorded. After the timeout the window mean is taken
 #: anyway and the point is marked unsettled (such points carry large forces, never the argmin).
 REFINE_SETTLE = bp.SettleParams(window_s=0.3, force_tol_n=1.5, torque_tol_nm=0.05, timeout_s=1.0)
+
+
+#: How T~_R_h's x and y are taken from the grid (RefineParams.centre_estimate).
+CENTRE_ESTIMATES = ("wall-fit", "argmin")
 
 
 @dataclass(frozen=True)
@@ -109,6 +117,10 @@ class RefineParams:
     fine_n_gamma: int = 1
     fine_xy_half_range_m: float = GRID_XY_HALF_RANGE_M / 2
     fine_gamma_half_range_rad: float = 0.0
+    #: project (not in the paper): "wall-fit" replaces the argmin's x and y by the centre between the walls,
+    #: fitted to the lateral forces of every paper-grid pose (trees/_refine_estimate.py; an axis whose walls
+    #: the grid did not both touch keeps the argmin); gamma stays the argmin's. "argmin": Eq. (1) as is.
+    centre_estimate: str = "wall-fit"
     #: project: with the fine grid, T~_R_h's x and y are the centre of the fine-grid poses whose
     #: |f| + |tau| is within this much (N + N·m) of the least (see PickArgmin); None: the argmin (Eq. 1).
     centre_tolerance: Optional[float] = None
@@ -131,6 +143,9 @@ class RefineParams:
     safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
 
     def __post_init__(self):
+        if self.centre_estimate not in CENTRE_ESTIMATES:
+            raise ValueError(f"RefineParams.centre_estimate: expected one of {CENTRE_ESTIMATES}, got "
+                             f"{self.centre_estimate!r}")
         for k in ("n_x", "n_y", "n_gamma", "fine_n_x", "fine_n_y", "fine_n_gamma"):
             v = getattr(self, k)
             if not (isinstance(v, int) and v >= 1):
@@ -391,6 +406,37 @@ class PickArgmin(Leaf):
         return Status.SUCCESS
 
 
+class FitWallCentre(Leaf):
+    """T~_R_h's x and y from the wall fit of the paper grid's lateral forces (trees/_refine_estimate.py), each
+    axis only where both walls were touched; gamma (and any axis without a fit) stays the argmin's."""
+
+    def __init__(self, name: str, k: "RefineKeys"):
+        super().__init__(name)
+        self.k = k
+        self.reads(k.aligned, k.measurements, k.best)
+        self.writes(k.result, k.wall_fit)
+
+    def step(self) -> Status:
+        T = self.read_pose(self.k.aligned)
+        m = self.read(self.k.measurements)
+        best = m[self.read(self.k.best)]
+        pts = [e for e in m if e.get("stage", "paper grid") == "paper grid" and not e.get("blocked", False)]
+        if len(pts) < 4:
+            raise BadInput(f"wall fit: {len(pts)} unblocked paper-grid measurements, expected at least 4")
+        # the force in F_G of each grid pose, turned into F_h of the aligned pose (by its gamma)
+        f_h = np.array([frames.rot_z(e["dgamma_rad"])[:3, :3] @ np.asarray(e["force_n"], dtype=float) for e in pts])
+        fits = {"x": fit_walls([e["dx_m"] for e in pts], f_h[:, 0]),
+                "y": fit_walls([e["dy_m"] for e in pts], f_h[:, 1])}
+        dx = fits["x"].centre_m if fits["x"].used else best["dx_m"]
+        dy = fits["y"].centre_m if fits["y"].used else best["dy_m"]
+        self.write(self.k.result, check_pose(T @ offset_pose(dx, dy, best["dgamma_rad"]), "T~_R_h"))
+        self.write(self.k.wall_fit, {a: f.to_json() for a, f in fits.items()})
+        self.feedback_message = "; ".join(
+            f"{a} {(f.centre_m if f.used else best[f'd{a}_m']) * 1e3:+.3f} mm ({'wall fit: ' + f.why if f.used else 'argmin: ' + f.why})"
+            for a, f in fits.items()) + f"; gamma {math.degrees(best['dgamma_rad']):+.3f} deg (argmin)"
+        return Status.SUCCESS
+
+
 # --- the subtree builder ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RefineKeys:
@@ -408,6 +454,7 @@ class RefineKeys:
     settled: str
     result: str  # T~_R_h (written)
     best: str  # index of the argmin in measurements
+    wall_fit: str  # the wall fit of x and y (FitWallCentre), when used
     blocked: str  # the current grid pose's move was stopped on a force
     last_pose: str  # the last grid pose reached and measured (where a blocked move backs off to)
 
@@ -419,7 +466,7 @@ class RefineKeys:
                           measurements=f"{prefix}/measurements", goal=f"{prefix}/T_R_G_goal",
                           wrench=f"{prefix}/wrench", settled=f"{prefix}/settled",
                           result=result or f"{prefix}/T_R_h_refined", best=f"{prefix}/best_index",
-                          blocked=f"{prefix}/blocked", last_pose=f"{prefix}/T_R_G_last_measured")
+                          wall_fit=f"{prefix}/wall_fit", blocked=f"{prefix}/blocked", last_pose=f"{prefix}/T_R_G_last_measured")
 
 
 def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, offsets: list, center_from: str,
@@ -469,6 +516,8 @@ def refinement_subtree(cell, params: Optional[RefineParams] = None, *, rkeys: Op
         _grid_stage(cell, p, k, "PaperGrid", "paper grid", grid_offsets(p), k.aligned, first=True,
                     pick=PickArgmin("PickArgmin", k)),
     ]
+    if p.centre_estimate == "wall-fit":
+        children.append(FitWallCentre("FitWallCentre", k))
     if p.fine_pass:
         pick = (PickArgmin("PickArgmin", k) if p.centre_tolerance is None else
                 PickArgmin("PickLeastContactCentre", k, centre_tolerance=p.centre_tolerance, stage="fine grid"))
@@ -510,7 +559,8 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--centre-tolerance", type=float, default=d.centre_tolerance, metavar="N",
                    help="after the fine grid, take the centre of its poses within N (N + N·m) of the least "
                         f"|f|+|tau| (project; default {d.centre_tolerance}; omit for the argmin of Eq. 1)")
-    g.add_argument("--argmin", action="store_true", help="T~_R_h is the argmin of Eq. (1), no centre estimate")
+    g.add_argument("--argmin", action="store_true", help="T~_R_h is the argmin of Eq. (1), no centre estimate "
+                   "(the paper's; default: x and y from the wall fit of the grid's lateral forces)")
     g.add_argument("--speed-scale", type=float, default=d.speed_scale, help="speed scale of the grid moves")
 
 
@@ -518,7 +568,8 @@ def params_from_args(args: argparse.Namespace) -> RefineParams:
     return replace(RefineParams(), n_x=args.n_x, n_y=args.n_y, n_gamma=args.n_gamma,
                    xy_half_range_m=args.xy_half_range_m, gamma_half_range_rad=args.gamma_half_range_rad,
                    z_align=not args.no_z_align, fine_pass=args.fine_pass, speed_scale=args.speed_scale,
-                   centre_tolerance=None if args.argmin else args.centre_tolerance)
+                   centre_tolerance=None if args.argmin else args.centre_tolerance,
+                   centre_estimate="argmin" if args.argmin else RefineParams().centre_estimate)
 
 
 def report_grid(measurements: list, best: int) -> None:

@@ -1,0 +1,43 @@
+"""The refinement's wall fit (trees/_refine_estimate.py): recovers the centre between two walls from noisy
+dead-zone forces on the paper's grid, and declines when a wall lies outside the grid or the forces say
+nothing."""
+import numpy as np
+import pytest
+
+from trees._refine_estimate import fit_walls
+
+GRID_M = np.linspace(-1e-3, 1e-3, 5)
+
+
+def forces(u, centre, half, k=6000.0, noise=0.0, seed=0):
+    d = u - centre
+    f = k * np.sign(d) * np.maximum(np.abs(d) - half, 0.0)
+    return f + np.random.default_rng(seed).normal(0.0, noise, u.shape)
+
+
+@pytest.mark.parametrize("centre", [-0.4e-3, 0.0, 0.27e-3, 0.55e-3])
+def test_recovers_the_centre_between_the_walls(centre):
+    u = np.tile(GRID_M, 20)  # 5 values, each measured 20 times (as x over the 5 x 5 x 4 grid)
+    fit = fit_walls(u, forces(u, centre, 0.25e-3, noise=0.3))
+    assert fit.used, fit.why
+    assert fit.centre_m == pytest.approx(centre, abs=0.05e-3)
+    assert fit.r2 > 0.9 and fit.stiffness_n_per_m == pytest.approx(6000.0, rel=0.2)
+
+
+def test_a_wall_outside_the_grid_keeps_the_argmin():
+    u = np.tile(GRID_M, 20)
+    fit = fit_walls(u, forces(u, 1.0e-3, 0.25e-3, noise=0.1))  # the far wall at +1.25 mm
+    assert not fit.used and "outside the grid" in fit.why
+
+
+def test_forces_without_walls_are_not_used():
+    u = np.tile(GRID_M, 20)
+    fit = fit_walls(u, np.random.default_rng(1).normal(0.0, 1.0, u.shape))
+    assert not fit.used
+
+
+def test_bad_input_names_what_was_expected():
+    with pytest.raises(ValueError, match="finite"):
+        fit_walls([0.0, 1e-3, np.nan, 2e-3], [0.0, 1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="equal length"):
+        fit_walls([0.0, 1e-3, 2e-3, 3e-3], [0.0, 1.0])

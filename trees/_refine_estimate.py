@@ -1,0 +1,67 @@
+"""Sub-grid estimate of the seated pose's x and y from the refinement grid's lateral forces (project).
+
+With the part seated, the arm's lateral force along x is about zero while the part is inside the
+clearance and grows with the arm's stiffness once a wall is touched: f_x = k sign(u) max(|u| - c, 0),
+u = dx - x0, over the commanded offsets dx of the grid. Fitting x0 (the centre between the two walls),
+c (half the free play) and k by least squares over all grid poses uses every measurement, where the
+argmin of Eq. (1) picks one grid node (0.5 mm apart). Same for y. The fit is used only when both walls
+were touched inside the grid and it explains the forces; otherwise the axis keeps the argmin.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Search of the centre x0 (m): range and step.
+CENTRE_RANGE_M = 1.6e-3
+CENTRE_STEP_M = 5e-6
+#: Search of the half free play c (m): range and step.
+HALF_PLAY_MAX_M = 0.8e-3
+HALF_PLAY_STEP_M = 1e-5
+#: The fit is used when it explains at least this fraction of the force's variance ...
+MIN_R2 = 0.5
+#: ... and both walls lie inside the grid by at least this (m): a wall outside is not seen.
+MIN_WALL_INSIDE_M = 0.1e-3
+
+
+@dataclass(frozen=True)
+class WallFit:
+    """The fit of one axis: centre (m), half free play (m), stiffness (N/m), R^2, and whether it is used."""
+
+    centre_m: float
+    half_play_m: float
+    stiffness_n_per_m: float
+    r2: float
+    used: bool
+    why: str
+
+    def to_json(self) -> dict:
+        return {"centre_m": self.centre_m, "half_play_m": self.half_play_m,
+                "stiffness_n_per_m": self.stiffness_n_per_m, "r2": self.r2, "used": self.used, "why": self.why}
+
+
+def fit_walls(offsets_m, forces_n) -> WallFit:
+    """Least-squares dead-zone fit f = k sign(u) max(|u| - c, 0), u = offset - centre (see the module)."""
+    u = np.asarray(offsets_m, dtype=float).reshape(-1)
+    f = np.asarray(forces_n, dtype=float).reshape(-1)
+    if u.shape != f.shape or u.size < 4 or not (np.all(np.isfinite(u)) and np.all(np.isfinite(f))):
+        raise ValueError(f"fit_walls: expected >= 4 finite (offset, force) pairs of equal length, got "
+                         f"{u.size} offsets and {f.size} forces")
+    centres = np.arange(-CENTRE_RANGE_M, CENTRE_RANGE_M + 1e-12, CENTRE_STEP_M)[:, None, None]
+    halves = np.arange(0.0, HALF_PLAY_MAX_M + 1e-12, HALF_PLAY_STEP_M)[None, :, None]
+    d = u[None, None, :] - centres
+    g = np.sign(d) * np.maximum(np.abs(d) - halves, 0.0)
+    gg = np.einsum("ijk,ijk->ij", g, g)
+    k = np.where(gg > 0, np.einsum("ijk,k->ij", g, f) / np.where(gg > 0, gg, 1.0), 0.0)
+    sse = np.einsum("ijk,ijk->ij", f - k[..., None] * g, f - k[..., None] * g)
+    i, j = np.unravel_index(int(np.argmin(sse)), sse.shape)
+    x0, c, kk = float(centres[i, 0, 0]), float(halves[0, j, 0]), float(k[i, j])
+    var = float(np.sum((f - f.mean()) ** 2))
+    r2 = 1.0 - float(sse[i, j]) / var if var > 0 else 0.0
+    lo, hi = x0 - c, x0 + c
+    if r2 < MIN_R2:
+        return WallFit(x0, c, kk, r2, False, f"R^2 {r2:.2f} < {MIN_R2:g}")
+    if lo < u.min() + MIN_WALL_INSIDE_M or hi > u.max() - MIN_WALL_INSIDE_M:
+        return WallFit(x0, c, kk, r2, False, f"a wall outside the grid (free play {lo * 1e3:+.2f}..{hi * 1e3:+.2f} mm)")
+    return WallFit(x0, c, kk, r2, True, f"walls at {lo * 1e3:+.3f} and {hi * 1e3:+.3f} mm, R^2 {r2:.2f}")
