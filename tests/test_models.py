@@ -312,3 +312,20 @@ def test_a_pose_baseline_makes_the_network_predict_the_residual():
     label = np.array([[-0.0025, 0.003, -0.1]])
     assert norm.targets(label, poses).numpy() == pytest.approx(np.array([[-0.0005, 0.0, 0.0]]), abs=1e-9)
     assert Normalisation.from_json(norm.to_json()).baseline_from_pose == (1, 2, 0)
+
+
+def test_inference_folds_batchnorm_into_the_convolutions_without_changing_the_outputs(tac_ckpt, vis_ckpt):
+    import torch
+
+    from models.checkpoint import load_checkpoint
+    from models.inference import inference_network
+    from models.normalisation import Normalisation
+
+    for path, kind, poses in ((tac_ckpt, "tac", torch.zeros(2, 0)), (vis_ckpt, "vis", torch.randn(2, 3))):
+        model, meta = load_checkpoint(path, kind)
+        fused = inference_network(model)
+        x = torch.randn(2, 3, *Normalisation.from_json(meta["normalisation"]).input_hw)
+        with torch.inference_mode():
+            torch.testing.assert_close(fused(x, poses), model(x, poses), atol=1e-4, rtol=1e-4)
+        assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
+        assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())
