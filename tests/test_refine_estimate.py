@@ -1,10 +1,10 @@
-"""The refinement's wall fit (trees/_refine_estimate.py): recovers the centre between two walls from noisy
-dead-zone forces on the paper's grid, and declines when a wall lies outside the grid or the forces say
-nothing."""
+"""The refinement's wrench fits (trees/_refine_estimate.py): the wall fit recovers the centre between two
+walls from noisy dead-zone forces on the paper's grid and declines when a wall lies outside the grid or
+the forces say nothing; the yaw fit finds where the mean torque about z changes sign."""
 import numpy as np
 import pytest
 
-from trees._refine_estimate import fit_walls
+from trees._refine_estimate import fit_walls, fit_yaw
 
 GRID_M = np.linspace(-1e-3, 1e-3, 5)
 
@@ -41,3 +41,26 @@ def test_bad_input_names_what_was_expected():
         fit_walls([0.0, 1e-3, np.nan, 2e-3], [0.0, 1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="equal length"):
         fit_walls([0.0, 1e-3, 2e-3, 3e-3], [0.0, 1.0])
+
+
+GAMMAS_RAD = np.radians(np.linspace(-1.0, 1.0, 4))
+
+
+def torques(gamma_true_rad, level_nm=0.03, width_rad=np.radians(0.2), noise=0.002, seed=0):
+    g = np.repeat(GAMMAS_RAD, 25)  # 25 x-y poses per gamma
+    t = level_nm * np.tanh((g - gamma_true_rad) / width_rad)
+    return g, t + np.random.default_rng(seed).normal(0.0, noise, g.shape)
+
+
+@pytest.mark.parametrize("deg", [-0.6, 0.0, 0.3, 0.77])
+def test_yaw_is_where_the_mean_torque_changes_sign(deg):
+    fit = fit_yaw(*torques(np.radians(deg)))
+    assert fit.used, fit.why
+    assert np.degrees(fit.gamma_rad) == pytest.approx(deg, abs=0.3)  # between two grid values 2/3 deg apart
+
+
+def test_yaw_without_a_sign_change_is_not_used():
+    fit = fit_yaw(*torques(np.radians(1.5)))  # the seated yaw beyond the grid: every mean torque negative
+    assert not fit.used and "no sign change" in fit.why
+    with pytest.raises(ValueError, match="equal length"):
+        fit_yaw([0.0, 0.1], [0.0])

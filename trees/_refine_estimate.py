@@ -1,4 +1,6 @@
-"""Sub-grid estimate of the seated pose's x and y from the refinement grid's lateral forces (project).
+"""Sub-grid estimate of the seated pose from the refinement grid's wrenches (project, not the paper's).
+
+x and y from the lateral forces (``fit_walls``), gamma from the torque about the insertion axis (``fit_yaw``).
 
 With the part seated, the arm's lateral force along x is about zero while the part is inside the
 clearance and grows with the arm's stiffness once a wall is touched: f_x = k sign(u) max(|u| - c, 0),
@@ -65,3 +67,45 @@ def fit_walls(offsets_m, forces_n) -> WallFit:
     if lo < u.min() + MIN_WALL_INSIDE_M or hi > u.max() - MIN_WALL_INSIDE_M:
         return WallFit(x0, c, kk, r2, False, f"a wall outside the grid (free play {lo * 1e3:+.2f}..{hi * 1e3:+.2f} mm)")
     return WallFit(x0, c, kk, r2, True, f"walls at {lo * 1e3:+.3f} and {hi * 1e3:+.3f} mm, R^2 {r2:.2f}")
+
+
+#: The yaw estimate needs at least this step (N·m) between the mean torques of two adjacent gamma values.
+MIN_YAW_TORQUE_STEP_NM = 5e-3
+
+
+@dataclass(frozen=True)
+class YawFit:
+    """gamma (rad) where the mean torque about the insertion axis changes sign, and whether it is used."""
+
+    gamma_rad: float
+    used: bool
+    why: str
+
+    def to_json(self) -> dict:
+        return {"gamma_rad": self.gamma_rad, "used": self.used, "why": self.why}
+
+
+def fit_yaw(gammas_rad, torques_z_nm) -> YawFit:
+    """The seated yaw from the grid's torques about z: pressed against a wall, a part turned off the opening's
+    yaw touches it with one corner and the torque about z takes the sign of the turn, whatever the wall. The
+    mean torque over each gamma's x-y grid therefore changes sign at the seated yaw; it is taken by linear
+    interpolation between the two adjacent gamma values with the largest opposite-sign step. No sign change
+    (or too small a step): not used."""
+    g = np.asarray(gammas_rad, dtype=float).reshape(-1)
+    t = np.asarray(torques_z_nm, dtype=float).reshape(-1)
+    if g.shape != t.shape or g.size < 2 or not (np.all(np.isfinite(g)) and np.all(np.isfinite(t))):
+        raise ValueError(f"fit_yaw: expected >= 2 finite (gamma, torque) pairs of equal length, got {g.size} "
+                         f"gammas and {t.size} torques")
+    levels = np.unique(np.round(g, 9))
+    means = np.array([t[np.isclose(np.round(g, 9), v)].mean() for v in levels])
+    best = None
+    for i in range(len(levels) - 1):
+        a, b = means[i], means[i + 1]
+        if a * b < 0 and abs(b - a) >= MIN_YAW_TORQUE_STEP_NM and (best is None or abs(b - a) > best[1]):
+            best = (i, abs(b - a))
+    table = ", ".join(f"{np.degrees(v):+.2f} deg: {m * 1e3:+.1f} mN·m" for v, m in zip(levels, means))
+    if best is None:
+        return YawFit(float("nan"), False, f"no sign change of the mean torque about z ({table})")
+    i = best[0]
+    gamma = levels[i] + (levels[i + 1] - levels[i]) * means[i] / (means[i] - means[i + 1])
+    return YawFit(float(gamma), True, f"mean torque about z changes sign at {np.degrees(gamma):+.3f} deg ({table})")

@@ -26,9 +26,9 @@ Tree (every motion under a WrenchGuard; checked when built):
                   BackOffGuard -> MoveBackToLastGridPose   back to the last pose measured (guarded)
               RecordObjective           |f| + |tau| of the settled (or stop) wrench
           PickArgmin                    T~_R_h = the grid pose of least |f| + |tau|
-        FitWallCentre                   (project, default; --argmin: off) x and y of T~_R_h from the
-                                        walls fitted to every grid pose's lateral force, where both
-                                        walls were touched (trees/_refine_estimate.py)
+        FitSeatedPose                   (project, default; --argmin: off) x and y of T~_R_h from the
+                                        walls fitted to every grid pose's lateral force, gamma where
+                                        the mean torque about z changes sign (trees/_refine_estimate.py)
         [FineGrid (Sequence)]           project, off by default (RefineParams.fine_pass): the same
                                         LayOutGrid / ForEachGridPose / PickArgmin over 5 x 5 poses
                                         around the paper grid's argmin at half its spacing; the
@@ -61,7 +61,7 @@ from behaviours.retreat import guarded
 from behaviours.sensing import WaitWrenchSettled
 from drivers import frames
 from drivers.protocol import MotionStatus, Stiffness, Wrench, WrenchLimit
-from trees._refine_estimate import fit_walls
+from trees._refine_estimate import fit_walls, fit_yaw
 
 PROCEDURE = "trees/refine_target.py"
 
@@ -88,7 +88,7 @@ REFINE_SETTLE = bp.SettleParams(window_s=0.3, force_tol_n=1.5, torque_tol_nm=0.0
 
 
 #: How T~_R_h's x and y are taken from the grid (RefineParams.centre_estimate).
-CENTRE_ESTIMATES = ("wall-fit", "argmin")
+CENTRE_ESTIMATES = ("wrench-fit", "argmin")
 
 
 @dataclass(frozen=True)
@@ -117,10 +117,10 @@ class RefineParams:
     fine_n_gamma: int = 1
     fine_xy_half_range_m: float = GRID_XY_HALF_RANGE_M / 2
     fine_gamma_half_range_rad: float = 0.0
-    #: project (not in the paper): "wall-fit" replaces the argmin's x and y by the centre between the walls,
-    #: fitted to the lateral forces of every paper-grid pose (trees/_refine_estimate.py; an axis whose walls
-    #: the grid did not both touch keeps the argmin); gamma stays the argmin's. "argmin": Eq. (1) as is.
-    centre_estimate: str = "wall-fit"
+    #: project (not in the paper): "wrench-fit" replaces the argmin's x and y by the centre between the walls
+    #: fitted to the lateral forces of every paper-grid pose, and its gamma by where the mean torque about z
+    #: changes sign (trees/_refine_estimate.py; what a fit cannot tell keeps the argmin). "argmin": Eq. (1).
+    centre_estimate: str = "wrench-fit"
     #: project: with the fine grid, T~_R_h's x and y are the centre of the fine-grid poses whose
     #: |f| + |tau| is within this much (N + N·m) of the least (see PickArgmin); None: the argmin (Eq. 1).
     centre_tolerance: Optional[float] = None
@@ -406,9 +406,10 @@ class PickArgmin(Leaf):
         return Status.SUCCESS
 
 
-class FitWallCentre(Leaf):
-    """T~_R_h's x and y from the wall fit of the paper grid's lateral forces (trees/_refine_estimate.py), each
-    axis only where both walls were touched; gamma (and any axis without a fit) stays the argmin's."""
+class FitSeatedPose(Leaf):
+    """T~_R_h from fits to the paper grid's wrenches (trees/_refine_estimate.py): x and y from the walls fitted
+    to the lateral forces (each axis where both walls were touched), gamma from the sign change of the mean
+    torque about z; what a fit cannot tell keeps the argmin's value."""
 
     def __init__(self, name: str, k: "RefineKeys"):
         super().__init__(name)
@@ -422,18 +423,23 @@ class FitWallCentre(Leaf):
         best = m[self.read(self.k.best)]
         pts = [e for e in m if e.get("stage", "paper grid") == "paper grid" and not e.get("blocked", False)]
         if len(pts) < 4:
-            raise BadInput(f"wall fit: {len(pts)} unblocked paper-grid measurements, expected at least 4")
+            raise BadInput(f"wrench fit: {len(pts)} unblocked paper-grid measurements, expected at least 4")
         # the force in F_G of each grid pose, turned into F_h of the aligned pose (by its gamma)
         f_h = np.array([frames.rot_z(e["dgamma_rad"])[:3, :3] @ np.asarray(e["force_n"], dtype=float) for e in pts])
-        fits = {"x": fit_walls([e["dx_m"] for e in pts], f_h[:, 0]),
-                "y": fit_walls([e["dy_m"] for e in pts], f_h[:, 1])}
-        dx = fits["x"].centre_m if fits["x"].used else best["dx_m"]
-        dy = fits["y"].centre_m if fits["y"].used else best["dy_m"]
-        self.write(self.k.result, check_pose(T @ offset_pose(dx, dy, best["dgamma_rad"]), "T~_R_h"))
-        self.write(self.k.wall_fit, {a: f.to_json() for a, f in fits.items()})
-        self.feedback_message = "; ".join(
-            f"{a} {(f.centre_m if f.used else best[f'd{a}_m']) * 1e3:+.3f} mm ({'wall fit: ' + f.why if f.used else 'argmin: ' + f.why})"
-            for a, f in fits.items()) + f"; gamma {math.degrees(best['dgamma_rad']):+.3f} deg (argmin)"
+        fx = fit_walls([e["dx_m"] for e in pts], f_h[:, 0])
+        fy = fit_walls([e["dy_m"] for e in pts], f_h[:, 1])
+        fg = fit_yaw([e["dgamma_rad"] for e in pts], [e["torque_nm"][2] for e in pts])
+        dx = fx.centre_m if fx.used else best["dx_m"]
+        dy = fy.centre_m if fy.used else best["dy_m"]
+        dg = fg.gamma_rad if fg.used else best["dgamma_rad"]
+        self.write(self.k.result, check_pose(T @ offset_pose(dx, dy, dg), "T~_R_h"))
+        self.write(self.k.wall_fit, {"x": fx.to_json(), "y": fy.to_json(), "gamma": fg.to_json()})
+
+        def how(used, why):
+            return ("fit: " if used else "argmin: ") + why
+
+        self.feedback_message = (f"x {dx * 1e3:+.3f} mm ({how(fx.used, fx.why)}); y {dy * 1e3:+.3f} mm "
+                                 f"({how(fy.used, fy.why)}); gamma {math.degrees(dg):+.3f} deg ({how(fg.used, fg.why)})")
         return Status.SUCCESS
 
 
@@ -454,7 +460,7 @@ class RefineKeys:
     settled: str
     result: str  # T~_R_h (written)
     best: str  # index of the argmin in measurements
-    wall_fit: str  # the wall fit of x and y (FitWallCentre), when used
+    wall_fit: str  # the fits of x, y and gamma (FitSeatedPose), when used
     blocked: str  # the current grid pose's move was stopped on a force
     last_pose: str  # the last grid pose reached and measured (where a blocked move backs off to)
 
@@ -516,8 +522,8 @@ def refinement_subtree(cell, params: Optional[RefineParams] = None, *, rkeys: Op
         _grid_stage(cell, p, k, "PaperGrid", "paper grid", grid_offsets(p), k.aligned, first=True,
                     pick=PickArgmin("PickArgmin", k)),
     ]
-    if p.centre_estimate == "wall-fit":
-        children.append(FitWallCentre("FitWallCentre", k))
+    if p.centre_estimate == "wrench-fit":
+        children.append(FitSeatedPose("FitSeatedPose", k))
     if p.fine_pass:
         pick = (PickArgmin("PickArgmin", k) if p.centre_tolerance is None else
                 PickArgmin("PickLeastContactCentre", k, centre_tolerance=p.centre_tolerance, stage="fine grid"))
@@ -560,7 +566,7 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
                    help="after the fine grid, take the centre of its poses within N (N + N·m) of the least "
                         f"|f|+|tau| (project; default {d.centre_tolerance}; omit for the argmin of Eq. 1)")
     g.add_argument("--argmin", action="store_true", help="T~_R_h is the argmin of Eq. (1), no centre estimate "
-                   "(the paper's; default: x and y from the wall fit of the grid's lateral forces)")
+                   "(the paper's; default: x, y and gamma from fits to the grid's wrenches)")
     g.add_argument("--speed-scale", type=float, default=d.speed_scale, help="speed scale of the grid moves")
 
 
