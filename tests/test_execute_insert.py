@@ -411,3 +411,23 @@ def test_part_above_receptacle_reads_the_measured_height():
         assert leaf.status == status, (height_m, leaf.feedback_message)
     with pytest.raises(ValueError, match="margin_m"):
         ei.PartAboveReceptacle("bad", cell.arm, margin_m=-1.0)
+
+
+def test_first_use_calibration_refines_as_the_shipped_cell_state_was(tmp_path):
+    """The checkpoints' labels are relative to their cell state's T~_R_h: a fresh sim calibration must refine
+    with the same estimate (a state from before centre_estimate existed: the argmin of Eq. (1))."""
+    import shutil
+
+    from models import ship
+
+    assert ei.calibration_refine_params(str(tmp_path)) is None  # no shipped state: the defaults
+    shutil.copyfile(_policies.DEFAULT_CHECKPOINT_DIR / ship.CELL_STATE, tmp_path / ship.CELL_STATE)
+    shipped = json.loads((tmp_path / ship.CELL_STATE).read_text())
+    expected = shipped["T_R_h_refined"]["obtained"]["parameters"].get("centre_estimate", "argmin")
+    assert ei.calibration_refine_params(str(tmp_path)).centre_estimate == expected
+    shipped["T_R_h_refined"]["obtained"]["parameters"]["centre_estimate"] = "wrench-fit"
+    (tmp_path / ship.CELL_STATE).write_text(json.dumps(shipped))
+    assert ei.calibration_refine_params(str(tmp_path)).centre_estimate == "wrench-fit"
+    shipped["T_R_h_refined"]["obtained"]["parameters"].pop("centre_estimate")
+    (tmp_path / ship.CELL_STATE).write_text(json.dumps(shipped))
+    assert ei.calibration_refine_params(str(tmp_path)).centre_estimate == "argmin"

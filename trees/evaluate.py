@@ -292,7 +292,8 @@ def main(argv=None) -> int:
     if args.driver == "sim":
         try:
             tg = ei.parse_grasp(args.teach_grasp) if args.teach_grasp is not None else None
-            st, _ = ei.ensure_sim_state(args.state, teach_grasp=tg)
+            st, _ = ei.ensure_sim_state(args.state, teach_grasp=tg, refine_params=(
+                ei.calibration_refine_params(args.checkpoints) if args.policy == "checkpoints" else None))
         except (cs.CellStateError, ei.CalibrationFailed, ValueError) as e:
             print(f"evaluate: {e}", file=sys.stderr)
             return 2

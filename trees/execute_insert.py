@@ -850,9 +850,10 @@ def teach_grasp_of(state) -> tuple:
     return teach_grasp()
 
 
-def calibrate_sim(path: Path, seed: int, print_fn=print, teach_grasp: Optional[tuple] = None):
-    """Teach (at ``teach_grasp``, default ``sim_teach_grasp_default()``), refine and find z_min on one sim
-    cell with the existing trees (teach, refine_target, find_zmin); write the cell state to ``path``."""
+def calibrate_sim(path: Path, seed: int, print_fn=print, teach_grasp: Optional[tuple] = None, refine_params=None):
+    """Teach (at ``teach_grasp``, default ``sim_teach_grasp_default()``), refine (``refine_params``, default
+    RefineParams()) and find z_min on one sim cell with the existing trees (teach, refine_target, find_zmin);
+    write the cell state to ``path``."""
     import argparse as _ap
 
     from behaviours.runner import run
@@ -880,7 +881,7 @@ def calibrate_sim(path: Path, seed: int, print_fn=print, teach_grasp: Optional[t
         st.set_taught(bb.get(keys.TARGET_T_R_H),
                       tt.obtained(tt.PROCEDURE, {"params": tp, "sim_initial_grasp": list(g),
                                                  "by": PROCEDURE}, ns, cell.clock.now()))
-        rp = rt.RefineParams()
+        rp = refine_params if refine_params is not None else rt.RefineParams()
         run_one(rt.build_tree(cell, rp), "refine (trees/refine_target.py tree)")
         k = rt.RefineKeys.with_prefix()
         T_ref = bb.get(k.result)
@@ -902,9 +903,29 @@ class CalibrationFailed(RuntimeError):
     """A calibration tree failed on the sim (the message names the step and its cause)."""
 
 
+def calibration_refine_params(checkpoint_dir: Optional[str]):
+    """The refinement settings of the cell state shipped with the checkpoints in ``checkpoint_dir`` (default
+    models/checkpoints), so that a first-use sim calibration reproduces the target their labels are relative
+    to; None (the defaults) when the folder ships no state. A state from before ``centre_estimate`` existed
+    was refined by the argmin of Eq. (1)."""
+    from models.ship import CELL_STATE
+    from recordings import cell_state as cs
+    from trees import refine_target as rt
+    from trees._policies import DEFAULT_CHECKPOINT_DIR
+
+    shipped = Path(checkpoint_dir or DEFAULT_CHECKPOINT_DIR) / CELL_STATE
+    if not shipped.is_file():
+        return None
+    st = cs.load_state(shipped)
+    params = st.refined.obtained.parameters if st.refined is not None else {}
+    estimate = params.get("centre_estimate", "argmin") if isinstance(params, dict) else "argmin"
+    return replace(rt.RefineParams(), centre_estimate=estimate)
+
+
 def ensure_sim_state(state_dir: Optional[str], print_fn=print, calibration_seed: int = 0,
-                     teach_grasp: Optional[tuple] = None):
-    """The sim's cell state (T~_R_h, z_min): loaded when complete, else computed once and cached."""
+                     teach_grasp: Optional[tuple] = None, refine_params=None):
+    """The sim's cell state (T~_R_h, z_min): loaded when complete, else computed once (refined with
+    ``refine_params``, default RefineParams()) and cached."""
     from recordings import cell_state as cs
 
     d = Path(state_dir) if state_dir else cs.default_state_dir("sim")
@@ -914,7 +935,7 @@ def ensure_sim_state(state_dir: Optional[str], print_fn=print, calibration_seed:
         g = tuple(teach_grasp) if teach_grasp is not None else sim_teach_grasp_default()
         print_fn(f"[insert] phase 0: no complete cell state in {path}: computing it once (teach at the sim grasp "
                  f"{g}, refine, z_min; calibration seed {calibration_seed}); cached for later runs")
-        st = calibrate_sim(path, calibration_seed, print_fn, g)
+        st = calibrate_sim(path, calibration_seed, print_fn, g, refine_params)
     print_fn(f"[insert] phase 0: cell state {path}: T~_R_h refined {st.refined.obtained.utc}, "
              f"z_min {st.z_min.z_min_m * 1e3:.1f} mm, taught at sim grasp {teach_grasp_of(st)}")
     return st, path
@@ -1059,7 +1080,8 @@ def main(argv=None) -> int:
     teach_g = None
     try:
         if args.driver == "sim":
-            st, path = ensure_sim_state(args.state, teach_grasp=teach_grasp_arg)
+            st, path = ensure_sim_state(args.state, teach_grasp=teach_grasp_arg, refine_params=(
+                calibration_refine_params(args.checkpoints) if args.policy == "checkpoints" else None))
             T_R_h, z_min, teach_g = st.refined.T_R_h, st.z_min.z_min_m, teach_grasp_of(st)
             try:
                 cell = cli.make_cell(argparse.Namespace(**{**vars(args), "seed": seed}),
