@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 if __package__ in (None, ""):  # run as a script: python models/evaluate.py
@@ -12,6 +13,7 @@ if __package__ in (None, ""):  # run as a script: python models/evaluate.py
 import numpy as np
 import torch
 
+from models.augment import noisy_pose_columns
 from models.checkpoint import load_checkpoint
 from models.data import LoadedSet, load_set, subset
 from models.kinds import kind_for_dataset
@@ -89,8 +91,12 @@ def write_report(report: dict, prefix: Path):
     print(md)
 
 
-def evaluate_checkpoint(checkpoint, data_path) -> dict:
-    """Report of a checkpoint on a dataset: its held-out grasps if it was trained on it, else all of it."""
+def evaluate_checkpoint(checkpoint, data_path, pose_noise_m: float = 0.0, seed: int = 0) -> dict:
+    """Report of a checkpoint on a dataset: its held-out grasps if it was trained on it, else all of it.
+
+    ``pose_noise_m`` (pi_vis): the goal-relative x and y inputs are perturbed by uniform +-this, the targets
+    kept: an error of the goal given to the policy (the execution's --target-noise-mm), which only the image
+    can correct. A policy that ignores its image scores about the noise's mean norm (0.77 R)."""
     ds = open_dataset(data_path)
     kind = kind_for_dataset(ds.kind)
     model, meta = load_checkpoint(checkpoint, kind.name)
@@ -98,9 +104,18 @@ def evaluate_checkpoint(checkpoint, data_path) -> dict:
     data = load_set(ds, kind, norm.input_hw)
     if ds.dataset_id == meta["dataset"]["id"]:
         data = subset(data, np.flatnonzero(np.isin(data.grasp_ids, meta["dataset"]["val_grasp_ids"])))
+    if pose_noise_m:
+        cols = list(noisy_pose_columns(tuple(meta["pose_keys"])))
+        if not cols or not (np.isfinite(pose_noise_m) and pose_noise_m > 0):
+            raise ValueError(f"pose_noise_m: expected a number > 0 for a policy with x, y pose inputs, got "
+                             f"{pose_noise_m!r} for pose inputs {meta['pose_keys']}")
+        poses = data.poses.copy()
+        poses[:, cols] += np.random.default_rng(seed).uniform(-pose_noise_m, pose_noise_m, (len(data), len(cols)))
+        data = replace(data, poses=poses)
     pred = predict_si(model, norm, data, meta["config"]["eval_batch_size"])
     report = error_report(kind.name, pred, data, tuple(meta["config"]["distance_bins_mm"]))
     report["checkpoint"], report["dataset"] = str(checkpoint), str(data_path)
+    report["pose_noise_m"] = float(pose_noise_m)
     return report
 
 
@@ -109,12 +124,16 @@ def main(argv=None):
     p.add_argument("--checkpoint", required=True, type=Path)
     p.add_argument("--data", required=True, type=Path, help="dataset store (recordings/NAME)")
     p.add_argument("--out", type=Path, help="report prefix (default: next to the checkpoint)")
+    p.add_argument("--pose-noise-mm", type=float, default=0.0, metavar="R",
+                   help="pi_vis: perturb the goal-relative x, y inputs by uniform +-R mm (a goal error only the "
+                        "image can correct); default 0")
     args = p.parse_args(argv)
     try:
-        report = evaluate_checkpoint(args.checkpoint, args.data)
+        report = evaluate_checkpoint(args.checkpoint, args.data, pose_noise_m=args.pose_noise_mm * 1e-3)
     except (ValueError, FileNotFoundError) as e:  # CheckpointError is a ValueError
         p.error(str(e))
-    write_report(report, args.out or args.checkpoint.with_name(args.checkpoint.stem + f".eval-{args.data.name}"))
+    suffix = f".eval-{args.data.name}" + (f"-posenoise{args.pose_noise_mm:g}mm" if args.pose_noise_mm else "")
+    write_report(report, args.out or args.checkpoint.with_name(args.checkpoint.stem + suffix))
 
 
 if __name__ == "__main__":

@@ -329,3 +329,14 @@ def test_inference_folds_batchnorm_into_the_convolutions_without_changing_the_ou
             torch.testing.assert_close(fused(x, poses), model(x, poses), atol=1e-4, rtol=1e-4)
         assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
         assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())
+
+
+def test_pi_vis_evaluation_with_pose_input_noise(vis_ckpt, insert_store, tac_ckpt, align_store):
+    clean = evaluate_checkpoint(vis_ckpt, insert_store)
+    noisy = evaluate_checkpoint(vis_ckpt, insert_store, pose_noise_m=2e-3)
+    assert clean["pose_noise_m"] == 0.0 and noisy["pose_noise_m"] == pytest.approx(2e-3)
+    assert noisy["n_samples"] == clean["n_samples"]
+    assert noisy["overall"] != clean["overall"]  # the x, y inputs moved, the targets did not
+    assert evaluate_checkpoint(vis_ckpt, insert_store, pose_noise_m=2e-3)["overall"] == noisy["overall"]  # seeded
+    with pytest.raises(ValueError, match="pose_noise_m"):
+        evaluate_checkpoint(tac_ckpt, align_store, pose_noise_m=1e-3)  # pi_tac has no pose inputs
