@@ -107,10 +107,11 @@ def test_refinement_measures_the_grid_and_lands_within_one_grid_step(calibrated)
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "issue 4's criterion (0.25 mm, 0.3 deg) is below what Eq. (1)'s grid resolves on this part: the grid "
-    "spacing is 0.5 mm and 2/3 deg (gamma = 0 is not on it), |f|+|tau| is flat within the clearance "
-    "(0.25/0.31 mm per side) to within the sensor noise, and a yaw within +-1 deg brings no corner of the "
-    "12 x 4.5 mm shell to the walls (measured, seeds 0/1/2/4: 0.26/0.40/0.48/0.15 mm, 0.17/0.27/0.65/1.02 deg)"))
+    "issue 4's criterion (0.25 mm, 0.3 deg) is met on 3 of 5 seeds with the wrench fit (x, y from the walls, "
+    "gamma from the torque's sign change): seed 0 (this module's) ends at 0.154 mm / 0.320 deg, and seed 1's "
+    "grid wedged the part (207 N contact, 0.33 mm slip in the grasp, 1.2 deg tilt). Eq. (1)'s argmin alone: "
+    "1 of 4 (gamma is off the grid: 4 values 2/3 deg apart; |f|+|tau| barely sees a yaw within the opening's "
+    "+-3 deg of free play)"))
 def test_refined_pose_meets_the_issue_criterion(calibrated):
     o = calibrated
     d, a = frames.distance(o["refined"], o["truth"])
