@@ -12,9 +12,16 @@ import typing
 import py_trees
 from py_trees.common import Status
 
-from drivers.protocol import Wrench, WrenchLimit
+from drivers.protocol import MotionStatus, Wrench, WrenchLimit
 
 from .params import TIME_EPS_S
+
+
+def stop_wrench(arm, guard: "WrenchGuard") -> typing.Optional[Wrench]:
+    """The wrench at which ``guard``'s motion was stopped on a force: the driver reflex's stop wrench, else
+    the guard's trip wrench; None when the motion ended otherwise (a fault that is not a force)."""
+    st = arm.motion_state()
+    return st.wrench_at_stop if st.status == MotionStatus.STOPPED_BY_REFLEX else guard.tripped_wrench
 
 
 class WrenchGuard(py_trees.decorators.Decorator):

@@ -58,7 +58,7 @@ import math
 import secrets
 import sys
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterator, List, Optional
 
@@ -73,14 +73,14 @@ from behaviours import keys, params as bp
 from behaviours.base import BadInput, Leaf, check_finite_vector, check_pose, check_wrench
 from behaviours.conditions import AttemptsBelow, IncrementAttempts, ResetAttempts
 from behaviours.guard_check import checked
-from behaviours.guards import CellTimeout, WrenchGuard
+from behaviours.guards import CellTimeout, WrenchGuard, stop_wrench
 from behaviours.introspect import deepest_failure
 from behaviours.motion import MoveBy, MoveTo, StopArm, action_to_offset
 from behaviours.policies import QueryPiTac, QueryPiVis
 from behaviours.retreat import guarded
-from behaviours.sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench
+from behaviours.sensing import ReadCamera, ReadTactile, TareWrench
 from drivers import frames
-from drivers.protocol import Frame, MotionStatus, WrenchLimit
+from drivers.protocol import Frame, WrenchLimit
 from trees._sampling import draw_uniform
 
 PROCEDURE = "trees/execute_insert.py"
@@ -476,8 +476,7 @@ class StoppedBySeatingForce(Leaf):
         self.writes(key)
 
     def step(self) -> Status:
-        st = self.arm.motion_state()
-        w = st.wrench_at_stop if st.status == MotionStatus.STOPPED_BY_REFLEX else self.guard.tripped_wrench
+        w = stop_wrench(self.arm, self.guard)
         if w is None:
             self.feedback_message = f"the descent failed, not on a force: {self.guard.feedback_message}"
             return Status.FAILURE

@@ -55,12 +55,12 @@ from py_trees.common import Status
 from behaviours import keys, params as bp
 from behaviours.base import BadInput, Leaf, check_pose, check_wrench
 from behaviours.guard_check import checked
-from behaviours.guards import WrenchGuard
+from behaviours.guards import WrenchGuard, stop_wrench
 from behaviours.motion import MoveTo
 from behaviours.retreat import guarded
 from behaviours.sensing import WaitWrenchSettled
 from drivers import frames
-from drivers.protocol import MotionStatus, Stiffness, Wrench, WrenchLimit
+from drivers.protocol import Stiffness, Wrench, WrenchLimit
 from trees._refine_estimate import fit_walls, fit_yaw
 
 PROCEDURE = "trees/refine_target.py"
@@ -320,8 +320,7 @@ class GridMoveStoppedByForce(Leaf):
         self.writes(k.wrench, k.settled, k.blocked)
 
     def step(self) -> Status:
-        st = self.arm.motion_state()
-        w = st.wrench_at_stop if st.status == MotionStatus.STOPPED_BY_REFLEX else self.guard.tripped_wrench
+        w = stop_wrench(self.arm, self.guard)
         if w is None:
             self.feedback_message = f"the grid move failed, not on a force: {self.guard.feedback_message}"
             return Status.FAILURE
