@@ -90,3 +90,18 @@ def test_pi_vis_error_is_grouped_by_where_the_tree_used_it():
     assert e["above_z_min"]["n"] == 2 and e["above_z_min"]["mean"] == pytest.approx(0.35)
     assert e["below_z_min"] == {"n": 1, "mean": pytest.approx(0.2), "median": pytest.approx(0.2)}
     assert ev.pi_vis_error([])["first_query"] == {"n": 0, "mean": None, "median": None}
+
+
+def test_start_and_limit_split_a_set_keeping_each_trials_index_and_grasp(tmp_path):
+    runs = {}
+    for name, extra in (("whole", []), ("a", ["--limit", "2"]), ("b", ["--start", "2"])):
+        out = tmp_path / name / "results.json"
+        assert ev.main(["--grasps", "random:4", "--seed", "3", "--driver", "fake", "--policy", "standin",
+                        "--no-progress", "--out", str(out), *extra]) in (0, 1)
+        runs[name] = json.loads(out.read_text())
+    assert [t["index"] for t in runs["a"]["trials"]] == [0, 1]
+    assert [t["index"] for t in runs["b"]["trials"]] == [2, 3] and runs["b"]["meta"]["trial_indices"] == [2, 3]
+    split = runs["a"]["trials"] + runs["b"]["trials"]
+    assert [(t["grasp"], t["seed"]) for t in split] == [(t["grasp"], t["seed"]) for t in runs["whole"]["trials"]]
+    assert ev.main(["--grasps", "random:4", "--driver", "fake", "--policy", "standin", "--start", "-1",
+                    "--out", str(tmp_path / "x.json")]) == 2

@@ -265,6 +265,9 @@ def main(argv=None) -> int:
                         help="sim (default) or fake (harness tests only: no physics, no ground truth)")
     parser.add_argument("--gui", action="store_true", help="pybullet GUI (sim)")
     parser.add_argument("--limit", type=int, default=None, metavar="N", help="run only the first N trials")
+    parser.add_argument("--start", type=int, default=0, metavar="I",
+                        help="begin at trial I (each trial keeps its index, grasp and seed: a set can be split "
+                             "over processes, e.g. --limit 100 and --start 100 for random:200)")
     parser.add_argument("--period", type=float, default=bp.TICK_PERIOD_S, help="tick period on the cell clock, s")
     parser.add_argument("--max-ticks", type=int, default=200_000, help="tick budget per trial")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -302,8 +305,12 @@ def main(argv=None) -> int:
     else:
         _, T_R_h, z_min = ei.fake_setup()
     grasps, note = (paper45(), "") if kind == "paper45" else random_grasps(n, args.seed, teach_g)
+    if args.start < 0:
+        print(f"evaluate: --start: expected a trial index >= 0, got {args.start}", file=sys.stderr)
+        return 2
+    indexed = list(enumerate(grasps))[args.start:]
     if args.limit is not None:
-        grasps = grasps[:max(0, args.limit)]
+        indexed = indexed[:max(0, args.limit)]
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     trials, traces = [], {}
@@ -311,14 +318,14 @@ def main(argv=None) -> int:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover
         tqdm = None
-    bar = tqdm(total=len(grasps), desc=f"evaluate {args.grasps}", unit="trial", disable=args.no_progress) \
+    bar = tqdm(total=len(indexed), desc=f"evaluate {args.grasps}", unit="trial", disable=args.no_progress) \
         if tqdm is not None else None
     t_all = time.perf_counter()
     successes = 0
     # one line per finished trial, flushed as it ends: an interrupted evaluation keeps what it measured
     partial = out.with_suffix(".trials.jsonl")
     partial.write_text("")
-    for i, g in enumerate(grasps):
+    for i, g in indexed:
         seed_i = args.seed * 1000 + i
         if args.driver == "sim":
             from drivers.sim import make_sim_cell
@@ -345,7 +352,7 @@ def main(argv=None) -> int:
         traces[i] = trace
         successes += bool(rec["success"])
         if bar is not None:
-            bar.set_postfix_str(f"success {successes}/{i + 1}")
+            bar.set_postfix_str(f"success {successes}/{len(trials)}")
             bar.update(1)
     if bar is not None:
         bar.close()
@@ -356,6 +363,7 @@ def main(argv=None) -> int:
         "trials": trials,
         "meta": {"grasps": kind if kind == "paper45" else args.grasps, "seed": args.seed, "driver": args.driver,
                  "policy": policy_desc, "target_noise_mm": args.target_noise_mm, "note": note,
+                 "trial_indices": [i for i, _ in indexed], "set_size": len(grasps),
                  "teach_grasp_sim": list(teach_g) if teach_g is not None else None,
                  "command": "python trees/evaluate.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None
                                                                                             else sys.argv[1:])),
