@@ -1,13 +1,15 @@
-"""Sensing leaves: ReadTactile (median of N frames), ReadCamera, ReadWrench (opt. Kalman), WaitWrenchSettled."""
+"""Sensing leaves: ReadTactile (median of N frames), ReadCamera, ReadWrench (opt. Kalman), WaitWrenchSettled,
+WaitWrenchWithin."""
 from __future__ import annotations
 
+import math
 from collections import deque
 from typing import Optional
 
 import numpy as np
 from py_trees.common import Status
 
-from drivers.protocol import Wrench
+from drivers.protocol import Wrench, WrenchLimit
 
 from . import keys, params
 from .params import TIME_EPS_S
@@ -146,6 +148,35 @@ class WaitWrenchSettled(Leaf):
         return Status.RUNNING
 
 
+
+
+class WaitWrenchWithin(Leaf):
+    """RUNNING while the arm's wrench exceeds ``limit``; SUCCESS once within it; FAILURE after ``timeout_s`` of
+    cell time. For a motion that must start under a guard of ``limit`` right after a stop on a force (the
+    guard would trip on the stop wrench itself)."""
+
+    def __init__(self, name: str, arm, clock, *, limit: WrenchLimit, timeout_s: float):
+        super().__init__(name)
+        if not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise ValueError(f"{name}: timeout_s must be a positive number of s, got {timeout_s!r}")
+        self.arm, self.clock, self.limit, self.timeout_s = arm, clock, limit, float(timeout_s)
+        self._t0 = 0.0
+
+    def initialise(self) -> None:
+        self._t0 = self.clock.now()
+        self.feedback_message = ""
+
+    def step(self) -> Status:
+        w = check_wrench(self.arm.wrench(), "arm wrench")
+        waited = self.clock.now() - self._t0
+        if not self.limit.exceeded_by(w):
+            self.feedback_message = f"within {self.limit} after {waited:.3f} s: {w}"
+            return Status.SUCCESS
+        if waited >= self.timeout_s - TIME_EPS_S:
+            self.feedback_message = f"still beyond {self.limit} after {self.timeout_s:g} s: {w}"
+            return Status.FAILURE
+        self.feedback_message = f"waiting: {w} beyond {self.limit}"
+        return Status.RUNNING
 
 
 class TareWrench(Leaf):

@@ -1,13 +1,14 @@
-"""Tick-level tests of ReadTactile, ReadCamera, ReadWrench, WaitWrenchSettled and TareWrench."""
+"""Tick-level tests of ReadTactile, ReadCamera, ReadWrench, WaitWrenchSettled, WaitWrenchWithin and TareWrench."""
 import numpy as np
 import py_trees
 import pytest
 from py_trees.common import Status
 
 from behaviours import keys, params
-from behaviours.sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench, WaitWrenchSettled
+from behaviours.sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench, WaitWrenchSettled, WaitWrenchWithin
 from drivers.fake import make_fake_cell, pattern_frame
-from drivers.protocol import Wrench
+from drivers.protocol import Wrench, WrenchLimit
+from tests.conftest import TEST_PERIOD_S
 
 R, S, F = Status.RUNNING, Status.SUCCESS, Status.FAILURE
 
@@ -143,3 +144,20 @@ def test_tare_wrench_zeroes_reading():
     leaf.tick_once()
     assert leaf.status == S and cell.arm.count("tare") == 1
     assert cell.arm.wrench().force_norm_n == pytest.approx(0.0)
+
+
+def test_wait_wrench_within_runs_until_the_wrench_is_within_the_limit(tick):
+    seq = [Wrench([40.0, 0.0, 0.0], np.zeros(3))] * 3 + [Wrench([20.0, 0.0, 0.0], np.zeros(3))]
+    cell = make_fake_cell(arm=dict(wrench_sequence=seq))
+    leaf = WaitWrenchWithin("Within", cell.arm, cell.clock, limit=WrenchLimit(30.0), timeout_s=1.0)
+    assert tick(leaf, cell.clock, 5) == [R, R, R, S, S]
+
+
+def test_wait_wrench_within_fails_at_its_timeout_and_refuses_a_bad_one(tick):
+    cell = make_fake_cell(arm=dict(wrench_sequence=[Wrench([40.0, 0.0, 0.0], np.zeros(3))]))
+    n = int(round(0.05 / TEST_PERIOD_S))
+    leaf = WaitWrenchWithin("Within", cell.arm, cell.clock, limit=WrenchLimit(30.0), timeout_s=0.05)
+    out = tick(leaf, cell.clock, n + 1)
+    assert out[:n] == [R] * n and out[n] == F and "still beyond" in leaf.feedback_message
+    with pytest.raises(ValueError, match="timeout_s"):
+        WaitWrenchWithin("Bad", cell.arm, cell.clock, limit=WrenchLimit(30.0), timeout_s=0.0)

@@ -303,5 +303,35 @@ def test_a_blocked_grid_pose_that_cannot_back_off_is_a_fault():
     py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, T0)
     r = run(refine_target.build_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=200_000)
     assert not r.succeeded
-    assert "BackOffGuard" in (r.failed_node or "") + r.message, str(r)
+    assert "WaitWrenchWithinLimit" in (r.failed_node or "") + r.message, str(r)
     assert cell.arm.motion_state().status.value != "running"
+
+
+def test_a_blocked_grid_pose_backs_off_once_the_stop_wrench_has_decayed():
+    """The move is stopped on a wedge force that lingers 50 ms after the stop (a guard under the same limit
+    would trip on it at once): the back-off waits for the wrench to come within the limit, then moves back,
+    and the grid completes."""
+    from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+    from drivers.protocol import Wrench
+
+    T0 = DEFAULT_START_POSE
+    p = refine_target.RefineParams()
+    limit = p.move_limit.force_n
+    wedge = {"t": None}
+
+    def wrench(arm):
+        e = frames.inv(T0) @ arm.pose()
+        now = arm.clock.now()
+        if e[0, 3] > 0.9e-3 and e[1, 3] < -0.9e-3 and wedge["t"] is None:
+            wedge["t"] = now
+        if wedge["t"] is not None and now - wedge["t"] < 0.05:
+            return Wrench([2 * limit, 0.0, 0.0], [0.0, 0.0, 0.0])
+        return Wrench([4000.0 * (e[0, 3] - 0.5e-3), 0.0, 0.0], [0.0, 0.0, 0.0])
+
+    cell = make_fake_cell(arm=dict(start_pose=T0, motion_ticks=4, wrench_fn=wrench))
+    py_trees.blackboard.Blackboard.clear()
+    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, T0)
+    r = run(refine_target.build_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=200_000)
+    assert r.succeeded, str(r)
+    m = py_trees.blackboard.Blackboard.get(refine_target.RefineKeys.with_prefix().measurements)
+    assert sum(e["blocked"] for e in m) == 1 and len(m) == p.n_grid

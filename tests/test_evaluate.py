@@ -103,5 +103,9 @@ def test_start_and_limit_split_a_set_keeping_each_trials_index_and_grasp(tmp_pat
     assert [t["index"] for t in runs["b"]["trials"]] == [2, 3] and runs["b"]["meta"]["trial_indices"] == [2, 3]
     split = runs["a"]["trials"] + runs["b"]["trials"]
     assert [(t["grasp"], t["seed"]) for t in split] == [(t["grasp"], t["seed"]) for t in runs["whole"]["trials"]]
-    assert ev.main(["--grasps", "random:4", "--driver", "fake", "--policy", "standin", "--start", "-1",
-                    "--out", str(tmp_path / "x.json")]) == 2
+    for bad in ("-1", "4"):
+        assert ev.main(["--grasps", "random:4", "--driver", "fake", "--policy", "standin", "--start", bad,
+                        "--out", str(tmp_path / "x.json")]) == 2
+    md = (tmp_path / "b" / "results.md").read_text()
+    rows = [ln for ln in md.split("## Trials")[1].splitlines() if ln.startswith("| ") and ln[2].isdigit()]
+    assert [int(r.split("|")[1]) for r in rows] == [2, 3]  # the trials' own indices

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Fewer grid poses than this (a small grid, or many blocked) are not fitted: the argmin is kept.
+MIN_FIT_POINTS = 4
 #: Search of the centre x0 (m): range and step.
 CENTRE_RANGE_M = 1.6e-3
 CENTRE_STEP_M = 5e-6
@@ -47,7 +49,7 @@ def fit_walls(offsets_m, forces_n) -> WallFit:
     """Least-squares dead-zone fit f = k sign(u) max(|u| - c, 0), u = offset - centre (see the module)."""
     u = np.asarray(offsets_m, dtype=float).reshape(-1)
     f = np.asarray(forces_n, dtype=float).reshape(-1)
-    if u.shape != f.shape or u.size < 4 or not (np.all(np.isfinite(u)) and np.all(np.isfinite(f))):
+    if u.shape != f.shape or u.size < MIN_FIT_POINTS or not (np.all(np.isfinite(u)) and np.all(np.isfinite(f))):
         raise ValueError(f"fit_walls: expected >= 4 finite (offset, force) pairs of equal length, got "
                          f"{u.size} offsets and {f.size} forces")
     centres = np.arange(-CENTRE_RANGE_M, CENTRE_RANGE_M + 1e-12, CENTRE_STEP_M)[:, None, None]

@@ -223,12 +223,12 @@ def write_report(md_path: Path, results: dict, traces: dict) -> List[Path]:
     if slow:
         fig, axes = plt.subplots(len(slow), 1, figsize=(8, 2.6 * len(slow)), squeeze=False)
         for ax, i in zip(axes[:, 0], slow):
-            tr = np.asarray(traces.get(i) or [(0.0, 0.0, 0.0)])
+            tr = np.asarray(traces.get(trials[i].get("index", i)) or [(0.0, 0.0, 0.0)])
             ax.plot(tr[:, 0], tr[:, 1], label="F_z (F_G)")
             ax.plot(tr[:, 0], tr[:, 2], label="|f|", alpha=0.7)
             ax.axhline(15.0, color="k", ls="--", lw=0.8)
             t = trials[i]
-            ax.set_title(f"trial {i}: wall {t['wall_s']:.2f} s, robot {t['robot_s']:.2f} s, "
+            ax.set_title(f"trial {t.get('index', i)}: wall {t['wall_s']:.2f} s, robot {t['robot_s']:.2f} s, "
                          f"{'success' if t['success'] else 'failure'}", fontsize=9)
             ax.set_ylabel("N")
             ax.legend(fontsize=7)
@@ -243,7 +243,7 @@ def write_report(md_path: Path, results: dict, traces: dict) -> List[Path]:
               "lateral mm | iters | peak N | wall s | robot s | failure |", "|---" * 16 + "|"]
     for i, t in enumerate(trials):
         g, pg = t["grasp"], t["predicted_grasp"] or {"x_mm": None, "z_mm": None, "beta_rad": None}
-        lines.append(f"| {i} | {g['x_mm']:+.2f} | {g['z_mm']:+.2f} | {g['beta_rad']:+.4f} | {_fmt(pg['x_mm'], '{:+.2f}')} | "
+        lines.append(f"| {t.get('index', i)} | {g['x_mm']:+.2f} | {g['z_mm']:+.2f} | {g['beta_rad']:+.4f} | {_fmt(pg['x_mm'], '{:+.2f}')} | "
                      f"{_fmt(pg['z_mm'], '{:+.2f}')} | {_fmt(pg['beta_rad'], '{:+.4f}')} | {t['success']} | "
                      f"{t['paper_criterion']} | {_fmt(t['depth_mm'])} | {_fmt(t['lateral_error_mm'], '{:.3f}')} | "
                      f"{t['iterations']} | {t['peak_force_n']:.1f} | {t['wall_s']:.2f} | {t['robot_s']:.2f} | "
@@ -307,6 +307,9 @@ def main(argv=None) -> int:
     grasps, note = (paper45(), "") if kind == "paper45" else random_grasps(n, args.seed, teach_g)
     if args.start < 0:
         print(f"evaluate: --start: expected a trial index >= 0, got {args.start}", file=sys.stderr)
+        return 2
+    if args.start >= len(grasps):
+        print(f"evaluate: --start {args.start}: the set has {len(grasps)} trials (0..{len(grasps) - 1})", file=sys.stderr)
         return 2
     indexed = list(enumerate(grasps))[args.start:]
     if args.limit is not None:

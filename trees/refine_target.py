@@ -23,6 +23,7 @@ Tree (every motion under a WrenchGuard; checked when built):
                   WaitWrenchSettled     (at the timeout the window mean is taken, marked unsettled)
                 Blocked (Sequence)      (project) the move was stopped on a force (the part wedged):
                   GridMoveStoppedByForce?   the stop wrench is this pose's measurement, marked blocked
+                  WaitWrenchWithinLimit     the wrench back within the guard's limit (else a fault)
                   BackOffGuard -> MoveBackToLastGridPose   back to the last pose measured (guarded)
               RecordObjective           |f| + |tau| of the settled (or stop) wrench
           PickArgmin                    T~_R_h = the grid pose of least |f| + |tau|
@@ -58,10 +59,10 @@ from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard, stop_wrench
 from behaviours.motion import MoveTo
 from behaviours.retreat import guarded
-from behaviours.sensing import WaitWrenchSettled
+from behaviours.sensing import WaitWrenchSettled, WaitWrenchWithin
 from drivers import frames
 from drivers.protocol import Stiffness, Wrench, WrenchLimit
-from trees._refine_estimate import fit_walls, fit_yaw
+from trees._refine_estimate import MIN_FIT_POINTS, fit_walls, fit_yaw
 
 PROCEDURE = "trees/refine_target.py"
 
@@ -120,6 +121,7 @@ class RefineParams:
     #: project (not in the paper): "wrench-fit" replaces the argmin's x and y by the centre between the walls
     #: fitted to the lateral forces of every paper-grid pose, and its gamma by where the mean torque about z
     #: changes sign (trees/_refine_estimate.py; what a fit cannot tell keeps the argmin). "argmin": Eq. (1).
+    #: With the fine pass on, the fine grid is laid around the fit's pose and its own pick is final.
     centre_estimate: str = "wrench-fit"
     #: project: with the fine grid, T~_R_h's x and y are the centre of the fine-grid poses whose
     #: |f| + |tau| is within this much (N + N·m) of the least (see PickArgmin); None: the argmin (Eq. 1).
@@ -127,6 +129,10 @@ class RefineParams:
     #: project: guard (and reflex) of every grid move; the part is seated, up to ~2 mm and 2 deg off.
     #: At the static check's ceiling: the sim's contact wrench has one-cycle spikes of 25-30 N.
     move_limit: WrenchLimit = WrenchLimit(force_n=30.0, torque_nm=3.0)
+    #: project: after a grid move stopped on a force, wait up to this (s) for the wrench to fall within
+    #: ``move_limit`` before backing off under that guard (it would trip on the stop wrench itself); a part
+    #: still pressed beyond it is a fault.
+    backoff_wait_s: float = 0.5
     #: project: speed scale of the grid moves (sub-mm moves; the jerk limits dominate).
     speed_scale: float = 0.5
     #: project (not in the paper): measure each grid pose this far above the seated height (along -z of
@@ -150,6 +156,8 @@ class RefineParams:
             v = getattr(self, k)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"RefineParams.{k}: expected an integer >= 1, got {v!r}")
+        if not (math.isfinite(self.backoff_wait_s) and self.backoff_wait_s > 0):
+            raise ValueError(f"RefineParams.backoff_wait_s: expected a positive number of s, got {self.backoff_wait_s!r}")
         for k in ("xy_half_range_m", "gamma_half_range_rad", "fine_xy_half_range_m", "fine_gamma_half_range_rad",
                   "measure_lift_m"):
             v = getattr(self, k)
@@ -421,8 +429,11 @@ class FitSeatedPose(Leaf):
         m = self.read(self.k.measurements)
         best = m[self.read(self.k.best)]
         pts = [e for e in m if e.get("stage", "paper grid") == "paper grid" and not e.get("blocked", False)]
-        if len(pts) < 4:
-            raise BadInput(f"wrench fit: {len(pts)} unblocked paper-grid measurements, expected at least 4")
+        if len(pts) < MIN_FIT_POINTS:
+            why = f"{len(pts)} unblocked paper-grid poses, a fit needs {MIN_FIT_POINTS}"
+            self.write(self.k.wall_fit, {a: {"used": False, "why": why} for a in ("x", "y", "gamma")})
+            self.feedback_message = f"argmin kept: {why}"
+            return Status.SUCCESS
         # the force in F_G of each grid pose, turned into F_h of the aligned pose (by its gamma)
         f_h = np.array([frames.rot_z(e["dgamma_rad"])[:3, :3] @ np.asarray(e["force_n"], dtype=float) for e in pts])
         fx = fit_walls([e["dx_m"] for e in pts], f_h[:, 0])
@@ -492,6 +503,7 @@ def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, o
             ]),
             py_trees.composites.Sequence("Blocked", memory=True, children=[
                 GridMoveStoppedByForce("GridMoveStoppedByForce?", arm, guard, k),
+                WaitWrenchWithin("WaitWrenchWithinLimit", arm, clock, limit=p.move_limit, timeout_s=p.backoff_wait_s),
                 WrenchGuard("BackOffGuard", back, arm, p.move_limit),
             ]),
         ]),
