@@ -109,3 +109,20 @@ def test_start_and_limit_split_a_set_keeping_each_trials_index_and_grasp(tmp_pat
     md = (tmp_path / "b" / "results.md").read_text()
     rows = [ln for ln in md.split("## Trials")[1].splitlines() if ln.startswith("| ") and ln[2].isdigit()]
     assert [int(r.split("|")[1]) for r in rows] == [2, 3]  # the trials' own indices
+
+
+def test_merge_joins_the_parts_of_a_split_set_in_index_order(tmp_path):
+    parts = {}
+    for name, extra in (("whole", []), ("a", ["--limit", "2"]), ("b", ["--start", "2"])):
+        out = tmp_path / name / "results.json"
+        ev.main(["--grasps", "random:4", "--seed", "3", "--driver", "fake", "--policy", "standin", "--no-progress",
+                 "--out", str(out), *extra])
+        parts[name] = out
+    merged = tmp_path / "merged.json"
+    # part b as its results.json, part a as the jsonl an interrupted run leaves
+    assert ev.main(["--merge", str(merged), str(parts["b"]), str(parts["a"].with_suffix(".trials.jsonl"))]) == 0
+    m, whole = json.loads(merged.read_text()), json.loads(parts["whole"].read_text())
+    assert [t["index"] for t in m["trials"]] == [0, 1, 2, 3]
+    assert [t["grasp"] for t in m["trials"]] == [t["grasp"] for t in whole["trials"]]
+    assert m["summary"]["trials"] == 4 and m["summary"]["successes"] == whole["summary"]["successes"]
+    assert ev.main(["--merge", str(tmp_path / "dup.json"), str(parts["a"]), str(parts["a"])]) == 2

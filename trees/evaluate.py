@@ -253,6 +253,31 @@ def write_report(md_path: Path, results: dict, traces: dict) -> List[Path]:
 
 
 # --- main -----------------------------------------------------------------------------------------------------
+def merge_results(inputs: list, out: Path) -> dict:
+    """One results file from parts of a set run in several processes (``--start``/``--limit``): the trials of
+    each input (a results.json, or the .trials.jsonl an interrupted run left), in index order, summarised
+    again. Refuses a trial index that appears twice."""
+    trials, metas = [], []
+    for path in map(Path, inputs):
+        if path.suffix == ".jsonl":
+            trials += [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+        else:
+            d = json.loads(path.read_text())
+            trials += d["trials"]
+            metas.append(d.get("meta", {}))
+    trials.sort(key=lambda t: t["index"])
+    idx = [t["index"] for t in trials]
+    if len(set(idx)) != len(idx):
+        raise ValueError(f"--merge: trial indices appear twice: {sorted({i for i in idx if idx.count(i) > 1})}")
+    policy_results = all(str(t.get("policy", "")).startswith("checkpoints") for t in trials)
+    meta = dict(metas[0] if metas else {}, merged_from=[str(p) for p in inputs], trial_indices=idx,
+                command="python trees/evaluate.py --merge " + " ".join([str(out), *map(str, inputs)]))
+    results = {"summary": summarise(trials, policy_results=policy_results), "trials": trials, "meta": meta}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=1, default=float))
+    return results
+
+
 def main(argv=None) -> int:
     from behaviours import params as bp
     from trees._policies import NoCheckpoints
@@ -273,7 +298,21 @@ def main(argv=None) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     ei.add_policy_args(parser)
     ei.add_params_args(parser)
+    parser.add_argument("--merge", nargs="+", metavar=("OUT.json", "PART"), default=None,
+                        help="write OUT.json from the parts of one set run in several processes (results.json or "
+                             ".trials.jsonl files), then exit; runs nothing")
     args = parser.parse_args(argv)
+    if args.merge is not None:
+        if len(args.merge) < 2:
+            parser.error("--merge: expected OUT.json and at least one part")
+        try:
+            s = merge_results(args.merge[1:], Path(args.merge[0]))["summary"]
+        except (OSError, ValueError, KeyError) as e:
+            print(f"evaluate: --merge: {e}", file=sys.stderr)
+            return 2
+        print(f"evaluate: merged {s['trials']} trials: {s['successes']} inserted (paper criterion "
+              f"{s['paper_criterion_successes']}); wrote {args.merge[0]}")
+        return 0
     try:
         kind, n = parse_grasps(args.grasps)
         p = ei.params_from_args(args)
