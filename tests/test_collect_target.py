@@ -29,8 +29,7 @@ SEED = 0
 
 
 def true_seated_pose(cell) -> np.ndarray:
-    sc = cell.info["scenario"]
-    return sc.T_R_rec() @ sc.T_rec_p_seated() @ frames.inv(cell.scoring.T_G_p())
+    return cell.scoring.T_R_G_seated()
 
 
 def in_plane_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float, float, float]:

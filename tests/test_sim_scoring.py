@@ -61,3 +61,13 @@ def test_lateral_offset_is_taken_where_the_axis_meets_the_face():
     tilt = math.radians(1.0)
     s = seated_at(0.0, 0.0, tilt_rad=tilt)  # tip centred, axis tilted about y of F_rec
     np.testing.assert_allclose(s.lateral_offset_m(), [-full * math.tan(tilt), 0.0], atol=1e-9)
+
+
+def test_seated_tcp_pose_puts_the_part_at_the_seated_pose_with_the_current_grasp():
+    sc = Scenario()
+    T_R_p = sc.T_R_rec() @ frames.translation(0.3e-3, -0.2e-3, 5e-3) @ frames.rot_z(0.01)
+    T_R_G = frames.translation(0.5, 0.0, 0.1) @ frames.rot_x(math.pi) @ frames.rot_z(0.2)
+    world = SimpleNamespace(scenario=sc, part=sc.part_type(), T_R_p=lambda: T_R_p, T_R_G=lambda: T_R_G)
+    s = SimScoring(world, sensor=None)
+    T_G_p = frames.inv(T_R_G) @ T_R_p
+    np.testing.assert_allclose(s.T_R_G_seated() @ T_G_p, sc.T_R_rec() @ sc.T_rec_p_seated(), atol=1e-12)

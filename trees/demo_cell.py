@@ -47,8 +47,7 @@ class DemoParams:
 
 def known_seated_pose(cell):
     """Ground truth (scoring interface): the gripper pose that seats the part in its current grasp."""
-    sc = cell.info["scenario"]
-    return sc.T_R_rec() @ sc.T_rec_p_seated() @ frames.inv(cell.scoring.T_G_p())
+    return cell.scoring.T_R_G_seated()
 
 
 def build_tree(cell, params: DemoParams | None = None) -> py_trees.behaviour.Behaviour:

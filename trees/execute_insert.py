@@ -706,8 +706,7 @@ class PiVisTruthLog:
             out = pi_vis(image, g)
             sc = self.cell.scoring
             if sc is not None:
-                sn = self.cell.info["scenario"]
-                T_seated = sn.T_R_rec() @ sn.T_rec_p_seated() @ frames.inv(sc.T_G_p())
+                T_seated = sc.T_R_G_seated()
                 T = self.cell.arm.pose()
                 pred = np.asarray(out, dtype=float).reshape(-1)[:2]
                 true = (T_seated[:3, 3] - T[:3, 3])[:2]
@@ -725,8 +724,7 @@ def snapshot_ground_truth(cell) -> dict:
     sc = cell.scoring
     if sc is None:
         return {}
-    sn = cell.info["scenario"]
-    T_R_G_seated = sn.T_R_rec() @ sn.T_rec_p_seated() @ frames.inv(sc.T_G_p())
+    T_R_G_seated = sc.T_R_G_seated()
     d_tcp = float(np.linalg.norm(T_R_G_seated[:3, 3] - cell.arm.pose()[:3, 3]))
     return {"seated": bool(sc.is_seated()), "depth_mm": sc.insertion_depth_m() * 1e3,
             "lateral_error_mm": sc.lateral_error_m() * 1e3,

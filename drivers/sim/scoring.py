@@ -57,6 +57,10 @@ class SimScoring:
     def T_G_p(self) -> np.ndarray:
         return frames.inv(self.world.T_R_G()) @ self.world.T_R_p()
 
+    def T_R_G_seated(self) -> np.ndarray:
+        """The TCP pose that would seat the part with the grasp as it is now (F_R)."""
+        return self.T_R_rec @ self.world.scenario.T_rec_p_seated() @ frames.inv(self.T_G_p())
+
     def true_grasp(self) -> tuple:
         """The current grasp as the paper's (x_m, z_m, beta_rad): the gripper's offset in F_G from the
         reference grasp (what pi_tac estimates)."""
