@@ -47,18 +47,18 @@ class ContactWrenchSensor:
     def _contact_wrench_on_tool_R(self, p_tcp: np.ndarray):
         """Total force and torque (about the TCP) that the environment applies to gripper + part, in F_R."""
         w = self.world
-        f_tot = np.zeros(3)
-        t_tot = np.zeros(3)
-        peak = 0.0
         contacts = [c for body in (w.plug, w.robot) for env in w.environment
                     for c in pb.getContactPoints(bodyA=body, bodyB=env, physicsClientId=w.client)]
-        for c in contacts:
-            n = np.asarray(c[7])  # normal on B pointing to A
-            f = c[9] * n + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
-            f_tot += f
-            t_tot += np.cross(np.asarray(c[5]) - p_tcp, f)
-            peak = max(peak, c[9])
-        return f_tot, t_tot, peak
+        if not contacts:
+            return np.zeros(3), np.zeros(3), 0.0
+        # One array per contact field, all contacts at once (a per-contact loop cost ~0.3 ms per step).
+        normal_n = np.array([c[9] for c in contacts])[:, None]
+        friction_n = np.array([(c[10], c[12]) for c in contacts])
+        f = (normal_n * np.array([c[7] for c in contacts])  # normal on B pointing to A
+             + friction_n[:, :1] * np.array([c[11] for c in contacts])
+             + friction_n[:, 1:] * np.array([c[13] for c in contacts]))
+        torque = np.cross(np.array([c[5] for c in contacts]) - p_tcp, f)
+        return f.sum(axis=0), torque.sum(axis=0), float(normal_n.max(initial=0.0))
 
     def update(self) -> None:
         """Once per physics step: measure, drift, add noise."""
