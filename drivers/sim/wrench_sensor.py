@@ -51,13 +51,14 @@ class ContactWrenchSensor:
                     for c in pb.getContactPoints(bodyA=body, bodyB=env, physicsClientId=w.client)]
         if not contacts:
             return np.zeros(3), np.zeros(3), 0.0
-        # One array per contact field, all contacts at once (a per-contact loop cost ~0.3 ms per step).
-        normal_n = np.array([c[9] for c in contacts])[:, None]
-        friction_n = np.array([(c[10], c[12]) for c in contacts])
-        f = (normal_n * np.array([c[7] for c in contacts])  # normal on B pointing to A
-             + friction_n[:, :1] * np.array([c[11] for c in contacts])
-             + friction_n[:, 1:] * np.array([c[13] for c in contacts]))
-        torque = np.cross(np.array([c[5] for c in contacts]) - p_tcp, f)
+        # All contacts at once (a loop over contacts cost about 0.25 ms per 1 kHz step).
+        def field(i):
+            return np.array([c[i] for c in contacts])
+
+        normal_n = field(9)
+        f = (normal_n[:, None] * field(7)  # field 7: the normal on B pointing to A
+             + field(10)[:, None] * field(11) + field(12)[:, None] * field(13))  # the two friction directions
+        torque = np.cross(field(5) - p_tcp, f)
         return f.sum(axis=0), torque.sum(axis=0), float(normal_n.max(initial=0.0))
 
     def update(self) -> None:
