@@ -4,7 +4,7 @@ the forces say nothing; the yaw fit finds where the mean torque about z changes 
 import numpy as np
 import pytest
 
-from trees._refine_estimate import fit_walls, fit_yaw
+from trees._refine_estimate import fit_walls, fit_walls_xy, fit_yaw
 
 GRID_M = np.linspace(-1e-3, 1e-3, 5)
 
@@ -41,6 +41,32 @@ def test_bad_input_names_what_was_expected():
         fit_walls([0.0, 1e-3, np.nan, 2e-3], [0.0, 1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="equal length"):
         fit_walls([0.0, 1e-3, 2e-3, 3e-3], [0.0, 1.0])
+
+
+def test_the_xy_fit_ignores_the_friction_of_the_other_axis_walls():
+    """Pressed against an x wall, the part's friction (mu = 0.8 of the normal force, one sign) adds to the y
+    force: fitting y on every pose shifts its centre; the poses with a small x force keep it."""
+    dx, dy = (a.ravel() for a in np.meshgrid(GRID_M, GRID_M, indexing="ij"))
+    dx, dy = np.tile(dx, 4), np.tile(dy, 4)  # the 5 x 5 x-y grid at each of 4 gamma values
+    cx, cy = 0.27e-3, -0.15e-3
+    fx = forces(dx, cx, 0.25e-3, noise=0.1, seed=1)
+    fy = forces(dy, cy, 0.31e-3, noise=0.1, seed=2) + 0.8 * np.abs(fx)
+    naive = fit_walls(dy, fy)
+    fit_x, fit_y = fit_walls_xy(dx, dy, fx, fy)
+    assert fit_x.used and fit_y.used, (fit_x.why, fit_y.why)
+    assert abs(naive.centre_m - cy) > 0.1e-3  # the coupling this fit removes is there
+    assert fit_y.centre_m == pytest.approx(cy, abs=0.05e-3)
+    assert fit_x.centre_m == pytest.approx(cx, abs=0.05e-3)
+
+
+def test_the_xy_fit_falls_back_to_every_pose_when_too_few_are_free():
+    u = np.tile(GRID_M, 20)
+    f = forces(u, 0.1e-3, 0.25e-3, noise=0.1)
+    pressed = np.full(u.shape, 10.0)  # every pose presses the other axis' wall
+    fit_x, _ = fit_walls_xy(u, u, f, pressed)
+    assert fit_x.used and fit_x.centre_m == pytest.approx(fit_walls(u, f).centre_m)
+    with pytest.raises(ValueError, match="equal lengths"):
+        fit_walls_xy(u, u[:3], f, f)
 
 
 GAMMAS_RAD = np.radians(np.linspace(-1.0, 1.0, 4))

@@ -62,7 +62,7 @@ from behaviours.retreat import guarded
 from behaviours.sensing import WaitWrenchSettled, WaitWrenchWithin
 from drivers import frames
 from drivers.protocol import Stiffness, Wrench, WrenchLimit
-from trees._refine_estimate import MIN_FIT_POINTS, fit_walls, fit_yaw
+from trees._refine_estimate import MIN_FIT_POINTS, fit_walls_xy, fit_yaw
 
 PROCEDURE = "trees/refine_target.py"
 
@@ -415,7 +415,8 @@ class PickArgmin(Leaf):
 
 class FitSeatedPose(Leaf):
     """T~_R_h from fits to the paper grid's wrenches (trees/_refine_estimate.py): x and y from the walls fitted
-    to the lateral forces (each axis where both walls were touched), gamma from the sign change of the mean
+    to the lateral forces (each axis where both walls were touched, on the poses not pressing the other
+    axis' walls), gamma from the sign change of the mean
     torque about z; what a fit cannot tell keeps the argmin's value."""
 
     def __init__(self, name: str, k: "RefineKeys"):
@@ -436,8 +437,7 @@ class FitSeatedPose(Leaf):
             return Status.SUCCESS
         # the force in F_G of each grid pose, turned into F_h of the aligned pose (by its gamma)
         f_h = np.array([frames.rot_z(e["dgamma_rad"])[:3, :3] @ np.asarray(e["force_n"], dtype=float) for e in pts])
-        fx = fit_walls([e["dx_m"] for e in pts], f_h[:, 0])
-        fy = fit_walls([e["dy_m"] for e in pts], f_h[:, 1])
+        fx, fy = fit_walls_xy([e["dx_m"] for e in pts], [e["dy_m"] for e in pts], f_h[:, 0], f_h[:, 1])
         fg = fit_yaw([e["dgamma_rad"] for e in pts], [e["torque_nm"][2] for e in pts])
         dx = fx.centre_m if fx.used else best["dx_m"]
         dy = fy.centre_m if fy.used else best["dy_m"]
