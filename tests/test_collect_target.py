@@ -245,6 +245,41 @@ def test_pick_argmin_and_least_contact_centre():
     assert math.atan2(T[1, 0], T[0, 0]) == pytest.approx(0.01)  # gamma of the argmin
 
 
+def _synthetic_grid(cx_m, cy_m, gamma_rad, k=6000.0):
+    """The paper grid's measurements of a part seated at (cx, cy, gamma) in F_h: dead-zone lateral forces,
+    friction of the x walls in the y force, and a torque about z only where a long (y) wall is pressed
+    (the other poses carry a misleading constant -20 mN·m)."""
+    m = []
+    for dg in np.radians(np.linspace(-1.0, 1.0, 4)):
+        for dx in np.linspace(-1e-3, 1e-3, 5):
+            for dy in np.linspace(-1e-3, 1e-3, 5):
+                ux, uy = dx - cx_m, dy - cy_m
+                fx = k * np.sign(ux) * max(abs(ux) - 0.25e-3, 0.0)
+                fy = k * np.sign(uy) * max(abs(uy) - 0.31e-3, 0.0) + 0.8 * abs(fx)
+                tz = 0.03 * np.tanh((dg - gamma_rad) / np.radians(0.2)) if abs(fy) > 2.0 else -0.02
+                m.append({"dx_m": dx, "dy_m": dy, "dgamma_rad": dg, "value": abs(fx) + abs(fy),
+                          "force_n": [fx, fy, 0.0], "torque_nm": [0.0, 0.0, tz], "stage": "paper grid"})
+    return m
+
+
+def test_fit_seated_pose_takes_x_y_from_the_walls_and_gamma_from_the_long_wall_presses():
+    k = refine_target.RefineKeys.with_prefix()
+    p = refine_target.RefineParams()
+    leaf = refine_target.FitSeatedPose("Fit", k, yaw_wall_axis=p.yaw_wall_axis,
+                                       yaw_wall_force_min_n=p.yaw_wall_force_min_n)
+    m = _synthetic_grid(0.27e-3, -0.15e-3, np.radians(0.4))
+    bb = py_trees.blackboard.Blackboard
+    bb.set(k.aligned, np.eye(4))
+    bb.set(k.measurements, m)
+    bb.set(k.best, int(np.argmin([e["value"] for e in m])))
+    leaf.tick_once()
+    assert leaf.status == py_trees.common.Status.SUCCESS, leaf.feedback_message
+    T = bb.get(k.result)
+    assert T[0, 3] == pytest.approx(0.27e-3, abs=0.05e-3) and T[1, 3] == pytest.approx(-0.15e-3, abs=0.05e-3)
+    assert math.degrees(math.atan2(T[1, 0], T[0, 0])) == pytest.approx(0.4, abs=0.15)
+    assert all(bb.get(k.wall_fit)[a]["used"] for a in ("x", "y", "gamma"))
+
+
 def test_a_grid_move_stopped_on_a_force_is_recorded_blocked_and_the_arm_backs_off():
     """Tick level, fake cell: the seated part wedges at one grid pose (x = +1 mm, y = -1 mm, first gamma);
     the reflex stops that move, the stop wrench is its measurement (marked blocked), the arm moves back to

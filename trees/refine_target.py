@@ -28,8 +28,9 @@ Tree (every motion under a WrenchGuard; checked when built):
               RecordObjective           |f| + |tau| of the settled (or stop) wrench
           PickArgmin                    T~_R_h = the grid pose of least |f| + |tau|
         FitSeatedPose                   (project, default; --argmin: off) x and y of T~_R_h from the
-                                        walls fitted to every grid pose's lateral force, gamma where
-                                        the mean torque about z changes sign (trees/_refine_estimate.py)
+                                        walls fitted to the grid poses' lateral forces, gamma where
+                                        the mean torque about z of the poses pressing the long walls
+                                        changes sign (trees/_refine_estimate.py)
         [FineGrid (Sequence)]           project, off by default (RefineParams.fine_pass): the same
                                         LayOutGrid / ForEachGridPose / PickArgmin over 5 x 5 poses
                                         around the paper grid's argmin at half its spacing; the
@@ -123,6 +124,13 @@ class RefineParams:
     #: changes sign (trees/_refine_estimate.py; what a fit cannot tell keeps the argmin). "argmin": Eq. (1).
     #: With the fine pass on, the fine grid is laid around the fit's pose and its own pick is final.
     centre_estimate: str = "wrench-fit"
+    #: project: the wrench fit's gamma uses the torques of the grid poses pressing the opening's long walls:
+    #: the axis of F_h across them (USB-A: y, the shell's thin side) and the least force on it (N). A part
+    #: turned off the opening's yaw touches a long wall with one corner, up to half the shell's width
+    #: from the axis; a short wall gives the torque little lever. On the saved grids of 4 sim seeds the
+    #: largest yaw error went from 0.282 to 0.211 deg. Fewer than 4 such poses: every pose is used.
+    yaw_wall_axis: str = "y"
+    yaw_wall_force_min_n: float = 2.0
     #: project: with the fine grid, T~_R_h's x and y are the centre of the fine-grid poses whose
     #: |f| + |tau| is within this much (N + N·m) of the least (see PickArgmin); None: the argmin (Eq. 1).
     centre_tolerance: Optional[float] = None
@@ -149,6 +157,11 @@ class RefineParams:
     safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
 
     def __post_init__(self):
+        if self.yaw_wall_axis not in ("x", "y"):
+            raise ValueError(f"RefineParams.yaw_wall_axis: expected 'x' or 'y', got {self.yaw_wall_axis!r}")
+        if not (math.isfinite(self.yaw_wall_force_min_n) and self.yaw_wall_force_min_n >= 0):
+            raise ValueError(f"RefineParams.yaw_wall_force_min_n: expected a finite number >= 0 (N), got "
+                             f"{self.yaw_wall_force_min_n!r}")
         if self.centre_estimate not in CENTRE_ESTIMATES:
             raise ValueError(f"RefineParams.centre_estimate: expected one of {CENTRE_ESTIMATES}, got "
                              f"{self.centre_estimate!r}")
@@ -416,12 +429,14 @@ class PickArgmin(Leaf):
 class FitSeatedPose(Leaf):
     """T~_R_h from fits to the paper grid's wrenches (trees/_refine_estimate.py): x and y from the walls fitted
     to the lateral forces (each axis where both walls were touched, on the poses not pressing the other
-    axis' walls), gamma from the sign change of the mean
-    torque about z; what a fit cannot tell keeps the argmin's value."""
+    axis' walls), gamma from the sign change of the mean torque about z over the poses pressing the long
+    walls (``RefineParams.yaw_wall_axis``); what a fit cannot tell keeps the argmin's value."""
 
-    def __init__(self, name: str, k: "RefineKeys"):
+    def __init__(self, name: str, k: "RefineKeys", *, yaw_wall_axis: str, yaw_wall_force_min_n: float):
         super().__init__(name)
         self.k = k
+        self.yaw_axis = {"x": 0, "y": 1}[yaw_wall_axis]
+        self.yaw_force_min_n = float(yaw_wall_force_min_n)
         self.reads(k.aligned, k.measurements, k.best)
         self.writes(k.result, k.wall_fit)
 
@@ -438,7 +453,9 @@ class FitSeatedPose(Leaf):
         # the force in F_G of each grid pose, turned into F_h of the aligned pose (by its gamma)
         f_h = np.array([frames.rot_z(e["dgamma_rad"])[:3, :3] @ np.asarray(e["force_n"], dtype=float) for e in pts])
         fx, fy = fit_walls_xy([e["dx_m"] for e in pts], [e["dy_m"] for e in pts], f_h[:, 0], f_h[:, 1])
-        fg = fit_yaw([e["dgamma_rad"] for e in pts], [e["torque_nm"][2] for e in pts])
+        pressing = np.abs(f_h[:, self.yaw_axis]) > self.yaw_force_min_n
+        yaw_pts = [e for e, on in zip(pts, pressing) if on] if pressing.sum() >= MIN_FIT_POINTS else pts
+        fg = fit_yaw([e["dgamma_rad"] for e in yaw_pts], [e["torque_nm"][2] for e in yaw_pts])
         dx = fx.centre_m if fx.used else best["dx_m"]
         dy = fy.centre_m if fy.used else best["dy_m"]
         dg = fg.gamma_rad if fg.used else best["dgamma_rad"]
@@ -534,7 +551,8 @@ def refinement_subtree(cell, params: Optional[RefineParams] = None, *, rkeys: Op
                     pick=PickArgmin("PickArgmin", k)),
     ]
     if p.centre_estimate == "wrench-fit":
-        children.append(FitSeatedPose("FitSeatedPose", k))
+        children.append(FitSeatedPose("FitSeatedPose", k, yaw_wall_axis=p.yaw_wall_axis,
+                                      yaw_wall_force_min_n=p.yaw_wall_force_min_n))
     if p.fine_pass:
         pick = (PickArgmin("PickArgmin", k) if p.centre_tolerance is None else
                 PickArgmin("PickLeastContactCentre", k, centre_tolerance=p.centre_tolerance, stage="fine grid"))
@@ -578,6 +596,9 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
                         f"|f|+|tau| (project; default {d.centre_tolerance}; omit for the argmin of Eq. 1)")
     g.add_argument("--argmin", action="store_true", help="T~_R_h is the argmin of Eq. (1), no centre estimate "
                    "(the paper's; default: x, y and gamma from fits to the grid's wrenches)")
+    g.add_argument("--yaw-wall-axis", choices=("x", "y"), default=d.yaw_wall_axis,
+                   help=f"axis of F_h across the opening's long walls, whose presses give the fit's gamma "
+                        f"(project; default {d.yaw_wall_axis}, USB-A)")
     g.add_argument("--speed-scale", type=float, default=d.speed_scale, help="speed scale of the grid moves")
 
 
@@ -585,7 +606,7 @@ def params_from_args(args: argparse.Namespace) -> RefineParams:
     return replace(RefineParams(), n_x=args.n_x, n_y=args.n_y, n_gamma=args.n_gamma,
                    xy_half_range_m=args.xy_half_range_m, gamma_half_range_rad=args.gamma_half_range_rad,
                    z_align=not args.no_z_align, fine_pass=args.fine_pass, speed_scale=args.speed_scale,
-                   centre_tolerance=None if args.argmin else args.centre_tolerance,
+                   centre_tolerance=None if args.argmin else args.centre_tolerance, yaw_wall_axis=args.yaw_wall_axis,
                    centre_estimate="argmin" if args.argmin else RefineParams().centre_estimate)
 
 
