@@ -1,13 +1,14 @@
-"""Ship trained checkpoints: copy them, their reports and the cell state they were trained against into
-``models/checkpoints/`` and write ``manifest.json`` (commands, seeds, dataset sizes, evaluation figures).
+"""Ship trained checkpoints: copy them, their reports and the cell state they are evaluated and executed with
+into ``models/checkpoints/`` and write ``manifest.json`` (commands, seeds, dataset sizes, evaluation figures).
 
 python models/ship.py --tac CK --vis CK --state CELL_STATE.json --commands FILE [--execution RESULTS.json ...]
                       [--to models/checkpoints]
 
-The labels of both datasets are relative to the refined target T~_R_h of the calibration the collections
-used, so the checkpoints are only meaningful with that target: the cell state travels with them
-(``sim_cell_state.json``) and the execution tree compares the cell's state against it
-(:func:`state_mismatch`). ``--commands`` is the text file of the exact commands that made the artefacts
+The policies' predictions are relative to the refined target T~_R_h, so the checkpoints are evaluated with
+one calibration of the cell: that cell state travels with them (``sim_cell_state.json``, what a first-use
+sim calibration reproduces) and the execution tree compares the cell's state against it
+(:func:`state_mismatch`). The labels of each dataset are relative to the target of the calibration its
+collection used (in its metadata); the manifest records how far that one is from the shipped state. ``--commands`` is the text file of the exact commands that made the artefacts
 (kept verbatim in the manifest); ``--execution`` adds the summaries of ``trees/evaluate.py`` result files.
 """
 from __future__ import annotations
@@ -54,6 +55,7 @@ def checkpoint_entry(path: Path, kind: str) -> dict:
         ds = open_dataset(ds_path)
         dataset.update({"rejected": len(ds.rejected), "seeds": ds.metadata.get("seeds"),
                         "collection_software": ds.software})
+        dataset["collection_T_R_h_refined"] = collection_target(ds.metadata)
     return {"file": path.name, "kind": kind, "bytes": path.stat().st_size, "sha256": sha256(path),
             "backbone": meta["config"]["backbone"], "config_name": meta["config_name"],
             "input_hw": meta["config"]["input_hw"], "steps": meta["steps"], "seed": meta["seed"],
@@ -61,6 +63,22 @@ def checkpoint_entry(path: Path, kind: str) -> dict:
             "tactile_shift_m": meta["config"].get("tactile_shift_m", 0.0) if kind == "tac" else None,
             "head_refit": meta.get("head_refit"),
             "evaluation_held_out_grasps": meta["evaluation"], "software": meta["software"]}
+
+
+def collection_target(metadata: dict):
+    """The refined target T~_R_h a collection's labels are relative to (alignment sets: ``target``; insertion
+    sets: ``calibration``), as a nested list; None when the metadata names none."""
+    if isinstance(metadata.get("target"), dict) and "T_R_h" in metadata["target"]:
+        return metadata["target"]["T_R_h"]
+    if isinstance(metadata.get("calibration"), dict) and "T_R_h_refined" in metadata["calibration"]:
+        return metadata["calibration"]["T_R_h_refined"]
+    return None
+
+
+def target_offset(T_a, T_b) -> dict:
+    """The distance between two targets, in mm and deg (the manifest's unit for it)."""
+    d_m, a_rad = frames.distance(np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float))
+    return {"mm": d_m * 1e3, "deg": float(np.degrees(a_rad))}
 
 
 def state_summary(state) -> dict:
@@ -72,7 +90,7 @@ def state_summary(state) -> dict:
 
 def state_mismatch(checkpoint_dir: Path, state) -> str | None:
     """None when ``state`` (a recordings.cell_state.CellState) has the target the checkpoints in
-    ``checkpoint_dir`` were trained against (or the folder ships no cell state), else what differs."""
+    ``checkpoint_dir`` are shipped with (or the folder ships no cell state), else what differs."""
     from recordings import cell_state as cs
 
     shipped = Path(checkpoint_dir) / CELL_STATE
@@ -83,8 +101,8 @@ def state_mismatch(checkpoint_dir: Path, state) -> str | None:
     if d_m <= STATE_TOLERANCE_M and a_rad <= STATE_TOLERANCE_RAD:
         return None
     return (f"the cell state's refined target T~_R_h is {d_m * 1e3:.3f} mm and {np.degrees(a_rad):.3f} deg from "
-            f"the one the checkpoints were trained against ({shipped}); their labels are relative to that "
-            f"target, so predictions carry the difference")
+            f"the one the checkpoints are shipped and were evaluated with ({shipped}); their predictions are "
+            f"relative to the target, so they carry the difference")
 
 
 def ship(tac: Path, vis: Path, state: Path, commands: Path, to: Path, execution: list) -> dict:
@@ -106,6 +124,10 @@ def ship(tac: Path, vis: Path, state: Path, commands: Path, to: Path, execution:
 
     st = cs.load_state(state)  # CellStateError (a ValueError) names the file and the field
     cs.save_state(st, to / CELL_STATE)
+    for e in entries.values():
+        T_c = e["dataset"].get("collection_T_R_h_refined")
+        e["dataset"]["collection_target_vs_shipped_state"] = (
+            None if T_c is None else target_offset(T_c, st.refined.T_R_h))
     manifest = {
         "what": "pi_tac and pi_vis trained on the simulated cell by the project's own collection and training "
                 "commands (below); trees/execute_insert.py uses this folder by default",
@@ -122,7 +144,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tac", required=True, type=Path, help="pi_tac checkpoint (models/train.py tac --out)")
     p.add_argument("--vis", required=True, type=Path, help="pi_vis checkpoint (models/train.py vis --out)")
-    p.add_argument("--state", required=True, type=Path, help="the cell state file both collections used")
+    p.add_argument("--state", required=True, type=Path,
+                   help="the cell state file the checkpoints are evaluated and executed with")
     p.add_argument("--commands", required=True, type=Path, help="text file of the exact commands run")
     p.add_argument("--execution", type=Path, nargs="*", default=[], help="trees/evaluate.py results files")
     p.add_argument("--to", type=Path, default=Path(__file__).resolve().parent / "checkpoints")

@@ -278,6 +278,7 @@ def test_ship_copies_checkpoints_with_manifest_and_cell_state(tac_ckpt, vis_ckpt
     assert tac["dataset"]["n_samples"] == 12 and tac["seed"] == 3 and tac["steps"] == 2
     assert set(tac["evaluation_held_out_grasps"]) == {"x_mm", "z_mm", "beta_rad"}
     assert (to / "pi_tac.eval.md").is_file() and (to / "pi_vis.curve.png").is_file()
+    assert "collection_target_vs_shipped_state" in tac["dataset"]
     load_checkpoint(to / "pi_vis.pt", "vis")
     assert m["cell_state"]["z_min_m"] == 0.012
     # the execution trees' check: the same target passes, one 0.5 mm off is named
@@ -286,6 +287,18 @@ def test_ship_copies_checkpoints_with_manifest_and_cell_state(tac_ckpt, vis_ckpt
     why = ship.state_mismatch(to, off)
     assert why is not None and "0.500 mm" in why
     assert ship.state_mismatch(tmp_path / "no-state-here", off) is None
+
+
+def test_the_manifest_names_each_collection_target_and_its_offset_from_the_shipped_state():
+    from drivers import frames
+    from models import ship
+
+    T = frames.translation(0.5, 0.0, 0.1)
+    assert ship.collection_target({"target": {"T_R_h": T.tolist()}}) == T.tolist()  # an alignment set
+    assert ship.collection_target({"calibration": {"T_R_h_refined": T.tolist()}}) == T.tolist()  # insertion
+    assert ship.collection_target({"cell": "sim"}) is None
+    off = ship.target_offset(T, frames.translation(0.0, 2.5e-4, 0.0) @ T)
+    assert off["mm"] == pytest.approx(0.25) and off["deg"] == pytest.approx(0.0)
 
 
 def test_ship_refuses_a_checkpoint_of_the_wrong_kind(tac_ckpt, tmp_path):

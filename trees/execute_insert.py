@@ -1017,7 +1017,7 @@ def get_policies(args):
 
 
 def warn_if_state_differs(args, state, print_fn=print) -> None:
-    """Warn when the checkpoints were trained against another refined target than the cell state's."""
+    """Warn when the checkpoints are shipped with another refined target than the cell state's."""
     if args.policy != "checkpoints":
         return
     from models.ship import state_mismatch
