@@ -87,7 +87,7 @@ def test_tree_matches_algorithm_1_step_for_step():
     assert limit == p.move_limit and limit.force_n == 15.0
     # lines 7-11: the servo moves by (dx, dy) in F_R, no rotation, and the descents of d_z along the
     # insertion axis (z of F_h = T~_R_h's z axis, straight down here), in F_R
-    kinds = []
+    kinds, descent_speeds = [], []
     for c in m[1:]:
         _, off, frame, lim = c[0], c[1], c[2], c[3]
         assert frame == Frame.ROBOT
@@ -100,8 +100,11 @@ def test_tree_matches_algorithm_1_step_for_step():
             np.testing.assert_allclose(off[:3, 3], [0.0, 0.0, -p.d_z_m], atol=1e-15)
             assert lim == p.descent_limit and lim.force_n > p.seat_force_n
             kinds.append(("descend",))
+            descent_speeds.append(c[4])
     assert kinds == [("servo", 10, -5), ("servo", 4, 4), ("descend",), ("descend",), ("servo", 0, 6),
                      ("descend",), ("descend",), ("descend",)]
+    # (project) a step that starts pressing runs slower: the 4th starts at 2.5 N, the 5th at 10 N
+    assert descent_speeds == [p.descent_speed_scale] * 3 + [p.descent_contact_speed_scale] * 2
     # line 9: one attempt per servo move; pi_vis queried at the top of each outer iteration and after each move
     assert bb.get(keys.ATTEMPTS) == 3
     assert len(vis.inputs) == 3 + 5  # 3 after the moves, 5 outer iterations

@@ -16,7 +16,8 @@ Algorithm 1, line by line, and the node that does it (names carry the line numbe
     8          move gripper by (dx, dy)       L8 ServoGuard -> L8 MoveBy(dx,dy) in F_R (dbeta unused)
     9          attempts += 1                  L9 IncrementAttempts
     10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis
-    11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 Descend (z of F_h, in F_R), or
+    11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 Descend (z of F_h, in F_R; slower
+                                              when it starts with the part pressing, project), or
                                               L11 StoppedBySeatingForce? (the step's reflex/guard stopped it
                                               with F_z > 15 N: the criterion met within the step)
     12     F_z = measured force along z       L12 MeasureFz (the stop wrench, or the wrench read now)
@@ -157,6 +158,13 @@ class InsertParams:
     align_speed_scale: float = 1.0
     servo_speed_scale: float = 1.0
     descent_speed_scale: float = 0.25
+    #: project: a d_z step that starts with the part pressing (F_z at or above descent_contact_force_n, N)
+    #: runs at descent_contact_speed_scale: a fast step into the bottom of the receptacle overshoots the force
+    #: it ends at by about 5 N (sim, paper45 trial 27: 17.2 N peak for 12.0 N at the end of the step), and the
+    #: step after the one that touches may end just under the seating force. Inside the receptacle, before
+    #: the bottom, F_z stays under 0.2 N, so only the last steps are slow.
+    descent_contact_force_n: float = 1.0
+    descent_contact_speed_scale: float = 0.1
     #: project: cell-time budget of the whole procedure (s); on expiry: safe retreat, FAILURE.
     budget_s: float = 120.0
     #: project: loop safety nets (iterations of the outer loop; the servo loop is bounded by H).
@@ -181,7 +189,10 @@ class InsertParams:
         m = self.servo_engaged_margin_m
         if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
             raise ValueError(f"InsertParams.servo_engaged_margin_m: expected None or a number >= 0 (m), got {m!r}")
-        for k in ("align_speed_scale", "servo_speed_scale", "descent_speed_scale"):
+        if not (math.isfinite(self.descent_contact_force_n) and self.descent_contact_force_n >= 0):
+            raise ValueError(f"InsertParams.descent_contact_force_n: expected a finite number >= 0 (N), got "
+                             f"{self.descent_contact_force_n!r}")
+        for k in ("align_speed_scale", "servo_speed_scale", "descent_speed_scale", "descent_contact_speed_scale"):
             v = getattr(self, k)
             if not (0.0 < v <= 1.0):
                 raise ValueError(f"InsertParams.{k}: expected a number in (0, 1], got {v!r}")
@@ -538,6 +549,26 @@ def insertion_step(T_R_h, d_z_m: float) -> np.ndarray:
     return frames.translation(*(T[:3, 2] * float(d_z_m)))
 
 
+class InsertionDescent(MoveBy):
+    """L11: d_z along the insertion axis (``insertion_step``); slower when the step starts with the part
+    pressing (F_z of F_G at or above ``contact_force_n``, see InsertParams.descent_contact_force_n)."""
+
+    def __init__(self, name: str, arm, limit: WrenchLimit, *, d_z_m: float, speed_scale: float,
+                 contact_force_n: float, contact_speed_scale: float):
+        super().__init__(name, arm, limit, offset_key=keys.TARGET_T_R_H,
+                         convert=functools.partial(insertion_step, d_z_m=d_z_m), frame=Frame.ROBOT,
+                         speed_scale=speed_scale)
+        self.free_speed_scale = self.speed_scale
+        self.contact_force_n = float(contact_force_n)
+        self.contact_speed_scale = float(contact_speed_scale)
+
+    def start_motion(self) -> None:
+        f_z = float(check_wrench(self.arm.wrench(), "arm wrench").force_n[2])
+        pressing = f_z >= self.contact_force_n
+        self.speed_scale = self.contact_speed_scale if pressing else self.free_speed_scale
+        super().start_motion()
+
+
 def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
     """Algorithm 1 as a Sequence (not guarded, not checked; ``build_tree`` does both)."""
     arm = cell.arm
@@ -562,9 +593,9 @@ def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Beha
         ]),
         max_iterations=p.horizon + 1)
     # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
-    descend = MoveBy("L11 Descend(d_z)", arm, p.descent_limit, offset_key=keys.TARGET_T_R_H,
-                     convert=functools.partial(insertion_step, d_z_m=p.d_z_m), frame=Frame.ROBOT,
-                     speed_scale=p.descent_speed_scale)
+    descend = InsertionDescent("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m,
+                               speed_scale=p.descent_speed_scale, contact_force_n=p.descent_contact_force_n,
+                               contact_speed_scale=p.descent_contact_speed_scale)
     descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
     iteration = py_trees.composites.Sequence("Iteration", memory=True, children=[
         *query_vis("L5"),
@@ -975,6 +1006,11 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
                    help=f"guard of the d_z descent, N; must exceed --seat-force-n (project {d.descent_limit.force_n:g})")
     g.add_argument("--descent-speed-scale", type=float, default=d.descent_speed_scale,
                    help=f"speed scale of the d_z descent, (0, 1] (project {d.descent_speed_scale:g})")
+    g.add_argument("--descent-contact-force-n", type=float, default=d.descent_contact_force_n,
+                   help="a d_z step that starts with F_z at or above this (N) runs at --descent-contact-speed-scale "
+                        f"(project {d.descent_contact_force_n:g})")
+    g.add_argument("--descent-contact-speed-scale", type=float, default=d.descent_contact_speed_scale,
+                   help=f"speed scale of a d_z step that starts pressing, (0, 1] (project {d.descent_contact_speed_scale:g})")
     g.add_argument("--budget-s", type=float, default=d.budget_s, help=f"cell-time budget, s (project {d.budget_s:g})")
     g.add_argument("--servo-engaged-margin-m", type=float, default=d.servo_engaged_margin_m,
                    help="servo only while the TCP is more than z_min minus this above the seated goal, m "
@@ -989,7 +1025,8 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
                    start_height_factor=args.start_height_factor,
                    move_limit=WrenchLimit(args.move_limit_n, d.move_limit.torque_nm),
                    descent_limit=WrenchLimit(args.descent_limit_n, d.descent_limit.torque_nm), budget_s=args.budget_s,
-                   descent_speed_scale=args.descent_speed_scale,
+                   descent_speed_scale=args.descent_speed_scale, descent_contact_force_n=args.descent_contact_force_n,
+                   descent_contact_speed_scale=args.descent_contact_speed_scale,
                    servo_engaged_margin_m=None if args.servo_at_every_height else args.servo_engaged_margin_m)
 
 
