@@ -119,6 +119,20 @@ def test_tree_matches_algorithm_1_step_for_step():
     assert cell.arm.motion_state().status != MotionStatus.RUNNING
 
 
+def test_the_descent_slows_near_the_seated_goal_before_any_force():
+    """(project) The step that may meet the receptacle's bottom runs slow although nothing presses yet: the
+    plane lies 0.5 mm below the seated goal; steps start 6, 4.5, 3 mm above it (free speed), then 1.5 mm
+    (within the 2 mm slow height, F_z 0) and 0 mm (pressing)."""
+    p = ei.InsertParams()
+    cell = contact_cell(2 * Z_MIN + 0.0005, stiffness=20000.0)
+    root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
+    assert result.status == Status.SUCCESS, result
+    speeds = [c[4] for c in motions(cell) if c[0] == "move_by" and c[1][2, 3] != 0.0]
+    assert speeds[:3] == [p.descent_speed_scale] * 3
+    assert speeds[3:] and set(speeds[3:]) == {p.descent_contact_speed_scale}
+    assert cell.arm.calls and py_trees.blackboard.Blackboard.get(ei.KEY_OUTCOME) == "seating_force"
+
+
 def test_horizon_H_ends_the_servo_and_the_procedure():
     p = ei.InsertParams(horizon=4)
     cell = contact_cell(0.5)  # the plane is far: F_z never rises

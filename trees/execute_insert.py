@@ -17,7 +17,7 @@ Algorithm 1, line by line, and the node that does it (names carry the line numbe
     9          attempts += 1                  L9 IncrementAttempts
     10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis
     11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 Descend (z of F_h, in F_R; slower
-                                              when it starts with the part pressing, project), or
+                                              when it starts pressing or near the bottom, project), or
                                               L11 StoppedBySeatingForce? (the step's reflex/guard stopped it
                                               with F_z > 15 N: the criterion met within the step)
     12     F_z = measured force along z       L12 MeasureFz (the stop wrench, or the wrench read now)
@@ -158,12 +158,13 @@ class InsertParams:
     align_speed_scale: float = 1.0
     servo_speed_scale: float = 1.0
     descent_speed_scale: float = 0.25
-    #: project: a d_z step that starts with the part pressing (F_z at or above descent_contact_force_n, N)
-    #: runs at descent_contact_speed_scale: a fast step into the bottom of the receptacle overshoots the force
-    #: it ends at by about 5 N (sim, paper45 trial 27: 17.2 N peak for 12.0 N at the end of the step), and the
-    #: step after the one that touches may end just under the seating force. Inside the receptacle, before
-    #: the bottom, F_z stays under 0.2 N, so only the last steps are slow.
+    #: project: a d_z step that starts with the part pressing (F_z at or above descent_contact_force_n, N) or
+    #: with the TCP within descent_slow_height_m of the seated goal T~_R_h T_p_G (where the step may meet the
+    #: receptacle's bottom) runs at descent_contact_speed_scale. On the sim a step at 0.25 into the bottom
+    #: peaked 13.8 N over the 3.3 N it ended at (paper45 trial 27: 17.2 N, before the final descent); at
+    #: 0.1, 12.7 N. Inside the receptacle, above the bottom, F_z stays under 0.2 N.
     descent_contact_force_n: float = 1.0
+    descent_slow_height_m: float = 2.0e-3
     descent_contact_speed_scale: float = 0.1
     #: project: cell-time budget of the whole procedure (s); on expiry: safe retreat, FAILURE.
     budget_s: float = 120.0
@@ -189,9 +190,10 @@ class InsertParams:
         m = self.servo_engaged_margin_m
         if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
             raise ValueError(f"InsertParams.servo_engaged_margin_m: expected None or a number >= 0 (m), got {m!r}")
-        if not (math.isfinite(self.descent_contact_force_n) and self.descent_contact_force_n >= 0):
-            raise ValueError(f"InsertParams.descent_contact_force_n: expected a finite number >= 0 (N), got "
-                             f"{self.descent_contact_force_n!r}")
+        for k in ("descent_contact_force_n", "descent_slow_height_m"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"InsertParams.{k}: expected a finite number >= 0, got {v!r}")
         for k in ("align_speed_scale", "servo_speed_scale", "descent_speed_scale", "descent_contact_speed_scale"):
             v = getattr(self, k)
             if not (0.0 < v <= 1.0):
@@ -396,6 +398,14 @@ class ActionNormAbove(Leaf):
         return Status.SUCCESS if above else Status.FAILURE
 
 
+def height_above_seated(leaf: Leaf, arm, seated_key: str, target_key: str) -> float:
+    """The TCP's measured height above the seated goal T~_R_h T_p_G along the insertion axis (z of T~_R_h), m."""
+    seated = leaf.read_pose(seated_key)
+    axis = leaf.read_pose(target_key)[:3, 2]
+    T = check_pose(arm.pose(), "arm pose")
+    return float(-np.dot(T[:3, 3] - seated[:3, 3], axis))
+
+
 class PartAboveReceptacle(Leaf):
     """L7 (project): SUCCESS while the TCP stands more than z_min - margin above T~_R_h T_p_G along the
     insertion axis (z of T~_R_h, pointing into the receptacle): the part's tip is still above the opening,
@@ -415,11 +425,8 @@ class PartAboveReceptacle(Leaf):
         self.reads(seated_key, target_key, z_min_key)
 
     def step(self) -> Status:
-        seated = self.read_pose(self.seated_key)
-        axis = self.read_pose(self.target_key)[:3, 2]
+        height = height_above_seated(self, self.arm, self.seated_key, self.target_key)
         z_min = float(self.read(self.z_min_key))
-        T = check_pose(self.arm.pose(), "arm pose")
-        height = float(-np.dot(T[:3, 3] - seated[:3, 3], axis))
         floor = z_min - self.margin_m
         above = height > floor
         self.feedback_message = (f"TCP {height * 1e3:.2f} mm above the seated goal, "
@@ -551,21 +558,26 @@ def insertion_step(T_R_h, d_z_m: float) -> np.ndarray:
 
 class InsertionDescent(MoveBy):
     """L11: d_z along the insertion axis (``insertion_step``); slower when the step starts with the part
-    pressing (F_z of F_G at or above ``contact_force_n``, see InsertParams.descent_contact_force_n)."""
+    pressing (F_z of F_G at or above ``contact_force_n``) or within ``slow_height_m`` of the seated goal,
+    where it may meet the bottom (see InsertParams.descent_contact_force_n)."""
 
     def __init__(self, name: str, arm, limit: WrenchLimit, *, d_z_m: float, speed_scale: float,
-                 contact_force_n: float, contact_speed_scale: float):
-        super().__init__(name, arm, limit, offset_key=keys.TARGET_T_R_H,
+                 contact_force_n: float, slow_height_m: float, contact_speed_scale: float,
+                 seated_key: str = KEY_SEATED_GOAL, target_key: str = keys.TARGET_T_R_H):
+        super().__init__(name, arm, limit, offset_key=target_key,
                          convert=functools.partial(insertion_step, d_z_m=d_z_m), frame=Frame.ROBOT,
                          speed_scale=speed_scale)
         self.free_speed_scale = self.speed_scale
-        self.contact_force_n = float(contact_force_n)
+        self.contact_force_n, self.slow_height_m = float(contact_force_n), float(slow_height_m)
         self.contact_speed_scale = float(contact_speed_scale)
+        self.seated_key, self.target_key = seated_key, target_key
+        self.reads(seated_key)
 
     def start_motion(self) -> None:
         f_z = float(check_wrench(self.arm.wrench(), "arm wrench").force_n[2])
-        pressing = f_z >= self.contact_force_n
-        self.speed_scale = self.contact_speed_scale if pressing else self.free_speed_scale
+        height = height_above_seated(self, self.arm, self.seated_key, self.target_key)
+        slow = f_z >= self.contact_force_n or height <= self.slow_height_m
+        self.speed_scale = self.contact_speed_scale if slow else self.free_speed_scale
         super().start_motion()
 
 
@@ -595,7 +607,7 @@ def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Beha
     # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
     descend = InsertionDescent("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m,
                                speed_scale=p.descent_speed_scale, contact_force_n=p.descent_contact_force_n,
-                               contact_speed_scale=p.descent_contact_speed_scale)
+                               slow_height_m=p.descent_slow_height_m, contact_speed_scale=p.descent_contact_speed_scale)
     descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
     iteration = py_trees.composites.Sequence("Iteration", memory=True, children=[
         *query_vis("L5"),
@@ -1009,6 +1021,9 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--descent-contact-force-n", type=float, default=d.descent_contact_force_n,
                    help="a d_z step that starts with F_z at or above this (N) runs at --descent-contact-speed-scale "
                         f"(project {d.descent_contact_force_n:g})")
+    g.add_argument("--descent-slow-height-m", type=float, default=d.descent_slow_height_m,
+                   help="a d_z step that starts within this of the seated goal (m) runs at --descent-contact-speed-scale "
+                        f"(project {d.descent_slow_height_m:g})")
     g.add_argument("--descent-contact-speed-scale", type=float, default=d.descent_contact_speed_scale,
                    help=f"speed scale of a d_z step that starts pressing, (0, 1] (project {d.descent_contact_speed_scale:g})")
     g.add_argument("--budget-s", type=float, default=d.budget_s, help=f"cell-time budget, s (project {d.budget_s:g})")
@@ -1027,6 +1042,7 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
                    descent_limit=WrenchLimit(args.descent_limit_n, d.descent_limit.torque_nm), budget_s=args.budget_s,
                    descent_speed_scale=args.descent_speed_scale, descent_contact_force_n=args.descent_contact_force_n,
                    descent_contact_speed_scale=args.descent_contact_speed_scale,
+                   descent_slow_height_m=args.descent_slow_height_m,
                    servo_engaged_margin_m=None if args.servo_at_every_height else args.servo_engaged_margin_m)
 
 
