@@ -105,13 +105,9 @@ def test_refinement_measures_the_grid_and_lands_within_one_grid_step(calibrated)
     assert d <= 0.5e-3, describe(o)  # the paper grid's spacing
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "issue 4's criterion (0.25 mm, 0.3 deg) is met on 3 of 5 seeds with the wrench fit (x, y from the walls, "
-    "gamma from the torque's sign change): seed 0 (this module's) ends at 0.154 mm / 0.320 deg, and seed 1's "
-    "grid wedged the part (207 N contact, 0.33 mm slip in the grasp, 1.2 deg tilt). Eq. (1)'s argmin alone: "
-    "1 of 4 (gamma is off the grid: 4 values 2/3 deg apart; |f|+|tau| barely sees a yaw within the opening's "
-    "+-3 deg of free play)"))
 def test_refined_pose_meets_the_issue_criterion(calibrated):
+    """0.25 mm and 0.3 deg on this module's seed (0: 0.069 mm / 0.142 deg with the wrench fit; over seeds 0-4,
+    4 of 5 meet it: test_refinement_error_over_five_seeds, -m slow)."""
     o = calibrated
     d, a = frames.distance(o["refined"], o["truth"])
     assert d <= TOL_M and a <= TOL_RAD, describe(o)
