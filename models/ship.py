@@ -55,7 +55,7 @@ def checkpoint_entry(path: Path, kind: str) -> dict:
         ds = open_dataset(ds_path)
         dataset.update({"rejected": len(ds.rejected), "seeds": ds.metadata.get("seeds"),
                         "collection_software": ds.software})
-        dataset["collection_T_R_h_refined"] = collection_target(ds.metadata)
+        dataset["collection_target"] = collection_target(ds.metadata)
     return {"file": path.name, "kind": kind, "bytes": path.stat().st_size, "sha256": sha256(path),
             "backbone": meta["config"]["backbone"], "config_name": meta["config_name"],
             "input_hw": meta["config"]["input_hw"], "steps": meta["steps"], "seed": meta["seed"],
@@ -66,12 +66,15 @@ def checkpoint_entry(path: Path, kind: str) -> dict:
 
 
 def collection_target(metadata: dict):
-    """The refined target T~_R_h a collection's labels are relative to (alignment sets: ``target``; insertion
-    sets: ``calibration``), as a nested list; None when the metadata names none."""
-    if isinstance(metadata.get("target"), dict) and "T_R_h" in metadata["target"]:
-        return metadata["target"]["T_R_h"]
-    if isinstance(metadata.get("calibration"), dict) and "T_R_h_refined" in metadata["calibration"]:
-        return metadata["calibration"]["T_R_h_refined"]
+    """The target a collection's labels are relative to, ``{"T_R_h": nested list, "source": ...}`` (alignment
+    sets: ``target``, refined or taught as its source says; insertion sets: ``calibration``'s refined
+    target); None when the metadata names none."""
+    t = metadata.get("target")
+    if isinstance(t, dict) and "T_R_h" in t:
+        return {"T_R_h": t["T_R_h"], "source": t.get("source")}
+    c = metadata.get("calibration")
+    if isinstance(c, dict) and "T_R_h_refined" in c:
+        return {"T_R_h": c["T_R_h_refined"], "source": f"calibration {c.get('source')} (refined T~_R_h)"}
     return None
 
 
@@ -123,16 +126,17 @@ def ship(tac: Path, vis: Path, state: Path, commands: Path, to: Path, execution:
     from recordings import cell_state as cs
 
     st = cs.load_state(state)  # CellStateError (a ValueError) names the file and the field
+    summary = state_summary(st)  # refuses a state without the refined target or z_min before writing it
     cs.save_state(st, to / CELL_STATE)
     for e in entries.values():
-        T_c = e["dataset"].get("collection_T_R_h_refined")
+        target = e["dataset"].get("collection_target")
         e["dataset"]["collection_target_vs_shipped_state"] = (
-            None if T_c is None else target_offset(T_c, st.refined.T_R_h))
+            None if target is None else target_offset(target["T_R_h"], st.refined.T_R_h))
     manifest = {
         "what": "pi_tac and pi_vis trained on the simulated cell by the project's own collection and training "
                 "commands (below); trees/execute_insert.py uses this folder by default",
         "checkpoints": entries,
-        "cell_state": {"file": CELL_STATE, **state_summary(st)},
+        "cell_state": {"file": CELL_STATE, **summary},
         "commands": [ln for ln in Path(commands).read_text().splitlines() if ln.strip()],
         "execution_evaluations": [{"file": str(p), **json.loads(Path(p).read_text())["summary"]} for p in execution],
     }

@@ -262,7 +262,8 @@ def test_fit_seated_pose_takes_x_y_from_the_walls_and_gamma_from_the_long_wall_p
     k = refine_target.RefineKeys.with_prefix()
     p = refine_target.RefineParams()
     leaf = refine_target.FitSeatedPose("Fit", k, yaw_wall_axis=p.yaw_wall_axis,
-                                       yaw_wall_force_min_n=p.yaw_wall_force_min_n)
+                                       yaw_wall_force_min_n=p.yaw_wall_force_min_n,
+                                       other_axis_max_n=p.wall_fit_other_axis_max_n)
     m = _synthetic_grid(0.27e-3, -0.15e-3, np.radians(0.4))
     bb = py_trees.blackboard.Blackboard
     bb.set(k.aligned, np.eye(4))

@@ -122,7 +122,7 @@ def test_tree_matches_algorithm_1_step_for_step():
 def test_the_descent_slows_near_the_seated_goal_before_any_force():
     """(project) The step that may meet the receptacle's bottom runs slow although nothing presses yet: the
     plane lies 0.5 mm below the seated goal; steps start 6, 4.5, 3 mm above it (free speed), then 1.5 mm
-    (within the 2 mm slow height, F_z 0) and 0 mm (pressing)."""
+    (it would end 0 mm above the goal, within the 0.5 mm margin; F_z 0) and 0 mm (F_z 0, below the goal)."""
     p = ei.InsertParams()
     cell = contact_cell(2 * Z_MIN + 0.0005, stiffness=20000.0)
     root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
@@ -131,6 +131,24 @@ def test_the_descent_slows_near_the_seated_goal_before_any_force():
     assert speeds[:3] == [p.descent_speed_scale] * 3
     assert speeds[3:] and set(speeds[3:]) == {p.descent_contact_speed_scale}
     assert cell.arm.calls and py_trees.blackboard.Blackboard.get(ei.KEY_OUTCOME) == "seating_force"
+
+
+def test_a_step_that_starts_pressing_on_the_face_runs_slow_and_the_next_free_one_fast():
+    """(project) The force rule alone, far above the goal: the part lands on a plane 3 mm above the seated
+    goal; the 3rd step starts there pressing nothing, the 4th and later start pressing (slow, at 3 mm: the
+    height rule does not apply). Then the leaf itself: a step that starts free after a slow one is fast."""
+    p = ei.InsertParams()
+    cell = contact_cell(2 * Z_MIN - 0.003, stiffness=5000.0)
+    root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
+    assert result.status == Status.SUCCESS, result
+    speeds = [c[4] for c in motions(cell) if c[0] == "move_by" and c[1][2, 3] != 0.0]
+    assert speeds[:3] == [p.descent_speed_scale] * 3 and set(speeds[3:]) == {p.descent_contact_speed_scale}
+    leaf = ei.find_node(root, "L11 Descend(d_z)")
+    cell2 = contact_cell(1.0)  # no contact anywhere near: free and far above the goal
+    leaf.arm = cell2.arm
+    leaf.initialise()
+    leaf.start_motion()
+    assert cell2.arm.calls[-1][4] == p.descent_speed_scale
 
 
 def test_horizon_H_ends_the_servo_and_the_procedure():

@@ -278,7 +278,9 @@ def test_ship_copies_checkpoints_with_manifest_and_cell_state(tac_ckpt, vis_ckpt
     assert tac["dataset"]["n_samples"] == 12 and tac["seed"] == 3 and tac["steps"] == 2
     assert set(tac["evaluation_held_out_grasps"]) == {"x_mm", "z_mm", "beta_rad"}
     assert (to / "pi_tac.eval.md").is_file() and (to / "pi_vis.curve.png").is_file()
-    assert "collection_target_vs_shipped_state" in tac["dataset"]
+    # the generated fixture set names no target: recorded as unknown, not as 0 mm
+    assert tac["dataset"]["collection_target"] is None
+    assert tac["dataset"]["collection_target_vs_shipped_state"] is None
     load_checkpoint(to / "pi_vis.pt", "vis")
     assert m["cell_state"]["z_min_m"] == 0.012
     # the execution trees' check: the same target passes, one 0.5 mm off is named
@@ -294,8 +296,10 @@ def test_the_manifest_names_each_collection_target_and_its_offset_from_the_shipp
     from models import ship
 
     T = frames.translation(0.5, 0.0, 0.1)
-    assert ship.collection_target({"target": {"T_R_h": T.tolist()}}) == T.tolist()  # an alignment set
-    assert ship.collection_target({"calibration": {"T_R_h_refined": T.tolist()}}) == T.tolist()  # insertion
+    align = ship.collection_target({"target": {"T_R_h": T.tolist(), "source": "teach"}})
+    assert align == {"T_R_h": T.tolist(), "source": "teach"}  # an alignment set, its source kept
+    insert = ship.collection_target({"calibration": {"T_R_h_refined": T.tolist(), "source": "state"}})
+    assert insert["T_R_h"] == T.tolist() and "refined" in insert["source"]  # an insertion set
     assert ship.collection_target({"cell": "sim"}) is None
     off = ship.target_offset(T, frames.translation(0.0, 2.5e-4, 0.0) @ T)
     assert off["mm"] == pytest.approx(0.25) and off["deg"] == pytest.approx(0.0)

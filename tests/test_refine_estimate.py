@@ -52,7 +52,7 @@ def test_the_xy_fit_ignores_the_friction_of_the_other_axis_walls():
     fx = forces(dx, cx, 0.25e-3, noise=0.1, seed=1)
     fy = forces(dy, cy, 0.31e-3, noise=0.1, seed=2) + 0.8 * np.abs(fx)
     naive = fit_walls(dy, fy)
-    fit_x, fit_y = fit_walls_xy(dx, dy, fx, fy)
+    fit_x, fit_y = fit_walls_xy(dx, dy, fx, fy, other_axis_max_n=2.0)
     assert fit_x.used and fit_y.used, (fit_x.why, fit_y.why)
     assert abs(naive.centre_m - cy) > 0.1e-3  # the coupling this fit removes is there
     assert fit_y.centre_m == pytest.approx(cy, abs=0.05e-3)
@@ -63,10 +63,10 @@ def test_the_xy_fit_falls_back_to_every_pose_when_too_few_are_free():
     u = np.tile(GRID_M, 20)
     f = forces(u, 0.1e-3, 0.25e-3, noise=0.1)
     pressed = np.full(u.shape, 10.0)  # every pose presses the other axis' wall
-    fit_x, _ = fit_walls_xy(u, u, f, pressed)
+    fit_x, _ = fit_walls_xy(u, u, f, pressed, other_axis_max_n=2.0)
     assert fit_x.used and fit_x.centre_m == pytest.approx(fit_walls(u, f).centre_m)
     with pytest.raises(ValueError, match="equal lengths"):
-        fit_walls_xy(u, u[:3], f, f)
+        fit_walls_xy(u, u[:3], f, f, other_axis_max_n=2.0)
 
 
 GAMMAS_RAD = np.radians(np.linspace(-1.0, 1.0, 4))

@@ -12,7 +12,7 @@ were touched inside the grid and it explains the forces; otherwise the axis keep
 A pose that presses the part against a wall of the other axis also carries that wall's friction (up to
 mu times the normal force, and its sign set by the direction the grid last moved) into this axis' force,
 which the dead-zone model does not know: ``fit_walls_xy`` fits each axis on the poses whose other-axis
-force is small (``OTHER_AXIS_FORCE_MAX_N``). On the saved paper grids of 4 sim seeds that took the
+force is small (``other_axis_max_n``, RefineParams.wall_fit_other_axis_max_n). On the saved paper grids of 4 sim seeds that took the
 largest centre error from 0.133 mm to 0.063 mm.
 """
 from __future__ import annotations
@@ -77,20 +77,17 @@ def fit_walls(offsets_m, forces_n) -> WallFit:
     return WallFit(x0, c, kk, r2, True, f"walls at {lo * 1e3:+.3f} and {hi * 1e3:+.3f} mm, R^2 {r2:.2f}")
 
 
-#: ``fit_walls_xy``: an axis is fitted on the poses whose force along the other axis is below this (N) ...
-OTHER_AXIS_FORCE_MAX_N = 2.0
-
-
-def fit_walls_xy(dx_m, dy_m, fx_n, fy_n) -> tuple[WallFit, WallFit]:
-    """(x fit, y fit): each axis' ``fit_walls`` on the poses that do not press a wall of the other axis (see
-    the module); an axis with fewer than MIN_FIT_POINTS such poses is fitted on all of them."""
+def fit_walls_xy(dx_m, dy_m, fx_n, fy_n, *, other_axis_max_n: float) -> tuple[WallFit, WallFit]:
+    """(x fit, y fit): each axis' ``fit_walls`` on the poses whose force along the other axis is under
+    ``other_axis_max_n`` (N; they do not press that axis' walls, see the module); an axis with fewer than
+    MIN_FIT_POINTS such poses is fitted on all of them."""
     dx, dy, fx, fy = (np.asarray(a, dtype=float).reshape(-1) for a in (dx_m, dy_m, fx_n, fy_n))
     if not (dx.shape == dy.shape == fx.shape == fy.shape):
         raise ValueError(f"fit_walls_xy: expected equal lengths of dx, dy, fx, fy, got "
                          f"{dx.size}, {dy.size}, {fx.size}, {fy.size}")
 
     def axis(u, f, f_other):
-        free = np.abs(f_other) < OTHER_AXIS_FORCE_MAX_N
+        free = np.abs(f_other) < other_axis_max_n
         return fit_walls(u[free], f[free]) if free.sum() >= MIN_FIT_POINTS else fit_walls(u, f)
 
     return axis(dx, fx, fy), axis(dy, fy, fx)

@@ -159,12 +159,12 @@ class InsertParams:
     servo_speed_scale: float = 1.0
     descent_speed_scale: float = 0.25
     #: project: a d_z step that starts with the part pressing (F_z at or above descent_contact_force_n, N) or
-    #: with the TCP within descent_slow_height_m of the seated goal T~_R_h T_p_G (where the step may meet the
-    #: receptacle's bottom) runs at descent_contact_speed_scale. On the sim a step at 0.25 into the bottom
+    #: that would end less than descent_bottom_margin_m above the seated goal T~_R_h T_p_G (where it may meet
+    #: the receptacle's bottom; with d_z 1.5 mm: starting within 2 mm) runs at descent_contact_speed_scale. On the sim a step at 0.25 into the bottom
     #: peaked 13.8 N over the 3.3 N it ended at (paper45 trial 27: 17.2 N, before the final descent); at
     #: 0.1, 12.7 N. Inside the receptacle, above the bottom, F_z stays under 0.2 N.
     descent_contact_force_n: float = 1.0
-    descent_slow_height_m: float = 2.0e-3
+    descent_bottom_margin_m: float = 0.5e-3
     descent_contact_speed_scale: float = 0.1
     #: project: cell-time budget of the whole procedure (s); on expiry: safe retreat, FAILURE.
     budget_s: float = 120.0
@@ -190,7 +190,7 @@ class InsertParams:
         m = self.servo_engaged_margin_m
         if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
             raise ValueError(f"InsertParams.servo_engaged_margin_m: expected None or a number >= 0 (m), got {m!r}")
-        for k in ("descent_contact_force_n", "descent_slow_height_m"):
+        for k in ("descent_contact_force_n", "descent_bottom_margin_m"):
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"InsertParams.{k}: expected a finite number >= 0, got {v!r}")
@@ -558,17 +558,18 @@ def insertion_step(T_R_h, d_z_m: float) -> np.ndarray:
 
 class InsertionDescent(MoveBy):
     """L11: d_z along the insertion axis (``insertion_step``); slower when the step starts with the part
-    pressing (F_z of F_G at or above ``contact_force_n``) or within ``slow_height_m`` of the seated goal,
-    where it may meet the bottom (see InsertParams.descent_contact_force_n)."""
+    pressing (F_z of F_G at or above ``contact_force_n``) or would end less than ``bottom_margin_m`` above the
+    seated goal, where it may meet the bottom (see InsertParams.descent_contact_force_n)."""
 
     def __init__(self, name: str, arm, limit: WrenchLimit, *, d_z_m: float, speed_scale: float,
-                 contact_force_n: float, slow_height_m: float, contact_speed_scale: float,
+                 contact_force_n: float, bottom_margin_m: float, contact_speed_scale: float,
                  seated_key: str = KEY_SEATED_GOAL, target_key: str = keys.TARGET_T_R_H):
         super().__init__(name, arm, limit, offset_key=target_key,
                          convert=functools.partial(insertion_step, d_z_m=d_z_m), frame=Frame.ROBOT,
                          speed_scale=speed_scale)
         self.free_speed_scale = self.speed_scale
-        self.contact_force_n, self.slow_height_m = float(contact_force_n), float(slow_height_m)
+        self.d_z_m = float(d_z_m)
+        self.contact_force_n, self.bottom_margin_m = float(contact_force_n), float(bottom_margin_m)
         self.contact_speed_scale = float(contact_speed_scale)
         self.seated_key, self.target_key = seated_key, target_key
         self.reads(seated_key)
@@ -576,7 +577,7 @@ class InsertionDescent(MoveBy):
     def start_motion(self) -> None:
         f_z = float(check_wrench(self.arm.wrench(), "arm wrench").force_n[2])
         height = height_above_seated(self, self.arm, self.seated_key, self.target_key)
-        slow = f_z >= self.contact_force_n or height <= self.slow_height_m
+        slow = f_z >= self.contact_force_n or height - self.d_z_m <= self.bottom_margin_m
         self.speed_scale = self.contact_speed_scale if slow else self.free_speed_scale
         super().start_motion()
 
@@ -607,7 +608,7 @@ def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Beha
     # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
     descend = InsertionDescent("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m,
                                speed_scale=p.descent_speed_scale, contact_force_n=p.descent_contact_force_n,
-                               slow_height_m=p.descent_slow_height_m, contact_speed_scale=p.descent_contact_speed_scale)
+                               bottom_margin_m=p.descent_bottom_margin_m, contact_speed_scale=p.descent_contact_speed_scale)
     descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
     iteration = py_trees.composites.Sequence("Iteration", memory=True, children=[
         *query_vis("L5"),
@@ -1021,11 +1022,12 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--descent-contact-force-n", type=float, default=d.descent_contact_force_n,
                    help="a d_z step that starts with F_z at or above this (N) runs at --descent-contact-speed-scale "
                         f"(project {d.descent_contact_force_n:g})")
-    g.add_argument("--descent-slow-height-m", type=float, default=d.descent_slow_height_m,
-                   help="a d_z step that starts within this of the seated goal (m) runs at --descent-contact-speed-scale "
-                        f"(project {d.descent_slow_height_m:g})")
+    g.add_argument("--descent-bottom-margin-m", type=float, default=d.descent_bottom_margin_m,
+                   help="a d_z step that would end less than this above the seated goal (m) runs at "
+                        f"--descent-contact-speed-scale (project {d.descent_bottom_margin_m:g})")
     g.add_argument("--descent-contact-speed-scale", type=float, default=d.descent_contact_speed_scale,
-                   help=f"speed scale of a d_z step that starts pressing, (0, 1] (project {d.descent_contact_speed_scale:g})")
+                   help="speed scale of a d_z step that starts pressing or may meet the bottom, (0, 1] "
+                        f"(project {d.descent_contact_speed_scale:g})")
     g.add_argument("--budget-s", type=float, default=d.budget_s, help=f"cell-time budget, s (project {d.budget_s:g})")
     g.add_argument("--servo-engaged-margin-m", type=float, default=d.servo_engaged_margin_m,
                    help="servo only while the TCP is more than z_min minus this above the seated goal, m "
@@ -1042,7 +1044,7 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
                    descent_limit=WrenchLimit(args.descent_limit_n, d.descent_limit.torque_nm), budget_s=args.budget_s,
                    descent_speed_scale=args.descent_speed_scale, descent_contact_force_n=args.descent_contact_force_n,
                    descent_contact_speed_scale=args.descent_contact_speed_scale,
-                   descent_slow_height_m=args.descent_slow_height_m,
+                   descent_bottom_margin_m=args.descent_bottom_margin_m,
                    servo_engaged_margin_m=None if args.servo_at_every_height else args.servo_engaged_margin_m)
 
 

@@ -120,8 +120,8 @@ class RefineParams:
     fine_xy_half_range_m: float = GRID_XY_HALF_RANGE_M / 2
     fine_gamma_half_range_rad: float = 0.0
     #: project (not in the paper): "wrench-fit" replaces the argmin's x and y by the centre between the walls
-    #: fitted to the lateral forces of every paper-grid pose, and its gamma by where the mean torque about z
-    #: changes sign (trees/_refine_estimate.py; what a fit cannot tell keeps the argmin). "argmin": Eq. (1).
+    #: fitted to the lateral forces of the paper-grid poses (each axis on the poses whose force along the other
+    #: axis is under wall_fit_other_axis_max_n), and its gamma by where the mean torque about z changes sign (trees/_refine_estimate.py; what a fit cannot tell keeps the argmin). "argmin": Eq. (1).
     #: With the fine pass on, the fine grid is laid around the fit's pose and its own pick is final.
     centre_estimate: str = "wrench-fit"
     #: project: the wrench fit's gamma uses the torques of the grid poses pressing the opening's long walls:
@@ -131,6 +131,9 @@ class RefineParams:
     #: largest yaw error went from 0.282 to 0.211 deg. Fewer than 4 such poses: every pose is used.
     yaw_wall_axis: str = "y"
     yaw_wall_force_min_n: float = 2.0
+    #: project: the x (y) wall fit uses the poses whose force along y (x) is under this (N): a press on the
+    #: other axis' walls adds their friction (trees/_refine_estimate.fit_walls_xy).
+    wall_fit_other_axis_max_n: float = 2.0
     #: project: with the fine grid, T~_R_h's x and y are the centre of the fine-grid poses whose
     #: |f| + |tau| is within this much (N + N·m) of the least (see PickArgmin); None: the argmin (Eq. 1).
     centre_tolerance: Optional[float] = None
@@ -159,9 +162,10 @@ class RefineParams:
     def __post_init__(self):
         if self.yaw_wall_axis not in ("x", "y"):
             raise ValueError(f"RefineParams.yaw_wall_axis: expected 'x' or 'y', got {self.yaw_wall_axis!r}")
-        if not (math.isfinite(self.yaw_wall_force_min_n) and self.yaw_wall_force_min_n >= 0):
-            raise ValueError(f"RefineParams.yaw_wall_force_min_n: expected a finite number >= 0 (N), got "
-                             f"{self.yaw_wall_force_min_n!r}")
+        for k in ("yaw_wall_force_min_n", "wall_fit_other_axis_max_n"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"RefineParams.{k}: expected a finite number >= 0 (N), got {v!r}")
         if self.centre_estimate not in CENTRE_ESTIMATES:
             raise ValueError(f"RefineParams.centre_estimate: expected one of {CENTRE_ESTIMATES}, got "
                              f"{self.centre_estimate!r}")
@@ -432,9 +436,11 @@ class FitSeatedPose(Leaf):
     axis' walls), gamma from the sign change of the mean torque about z over the poses pressing the long
     walls (``RefineParams.yaw_wall_axis``); what a fit cannot tell keeps the argmin's value."""
 
-    def __init__(self, name: str, k: "RefineKeys", *, yaw_wall_axis: str, yaw_wall_force_min_n: float):
+    def __init__(self, name: str, k: "RefineKeys", *, yaw_wall_axis: str, yaw_wall_force_min_n: float,
+                 other_axis_max_n: float):
         super().__init__(name)
         self.k = k
+        self.other_axis_max_n = float(other_axis_max_n)
         self.yaw_axis = {"x": 0, "y": 1}[yaw_wall_axis]
         self.yaw_force_min_n = float(yaw_wall_force_min_n)
         self.reads(k.aligned, k.measurements, k.best)
@@ -452,7 +458,8 @@ class FitSeatedPose(Leaf):
             return Status.SUCCESS
         # the force in F_G of each grid pose, turned into F_h of the aligned pose (by its gamma)
         f_h = np.array([frames.rot_z(e["dgamma_rad"])[:3, :3] @ np.asarray(e["force_n"], dtype=float) for e in pts])
-        fx, fy = fit_walls_xy([e["dx_m"] for e in pts], [e["dy_m"] for e in pts], f_h[:, 0], f_h[:, 1])
+        fx, fy = fit_walls_xy([e["dx_m"] for e in pts], [e["dy_m"] for e in pts], f_h[:, 0], f_h[:, 1],
+                              other_axis_max_n=self.other_axis_max_n)
         pressing = np.abs(f_h[:, self.yaw_axis]) > self.yaw_force_min_n
         yaw_pts = [e for e, on in zip(pts, pressing) if on] if pressing.sum() >= MIN_FIT_POINTS else pts
         fg = fit_yaw([e["dgamma_rad"] for e in yaw_pts], [e["torque_nm"][2] for e in yaw_pts])
@@ -552,7 +559,8 @@ def refinement_subtree(cell, params: Optional[RefineParams] = None, *, rkeys: Op
     ]
     if p.centre_estimate == "wrench-fit":
         children.append(FitSeatedPose("FitSeatedPose", k, yaw_wall_axis=p.yaw_wall_axis,
-                                      yaw_wall_force_min_n=p.yaw_wall_force_min_n))
+                                      yaw_wall_force_min_n=p.yaw_wall_force_min_n,
+                                      other_axis_max_n=p.wall_fit_other_axis_max_n))
     if p.fine_pass:
         pick = (PickArgmin("PickArgmin", k) if p.centre_tolerance is None else
                 PickArgmin("PickLeastContactCentre", k, centre_tolerance=p.centre_tolerance, stage="fine grid"))
@@ -599,6 +607,11 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--yaw-wall-axis", choices=("x", "y"), default=d.yaw_wall_axis,
                    help=f"axis of F_h across the opening's long walls, whose presses give the fit's gamma "
                         f"(project; default {d.yaw_wall_axis}, USB-A)")
+    g.add_argument("--yaw-wall-force-min-n", type=float, default=d.yaw_wall_force_min_n,
+                   help=f"least force across the long walls of a pose the yaw fit uses, N (project {d.yaw_wall_force_min_n:g})")
+    g.add_argument("--wall-fit-other-axis-max-n", type=float, default=d.wall_fit_other_axis_max_n,
+                   help="the x (y) wall fit uses poses whose force along y (x) is under this, N "
+                        f"(project {d.wall_fit_other_axis_max_n:g})")
     g.add_argument("--speed-scale", type=float, default=d.speed_scale, help="speed scale of the grid moves")
 
 
@@ -607,6 +620,7 @@ def params_from_args(args: argparse.Namespace) -> RefineParams:
                    xy_half_range_m=args.xy_half_range_m, gamma_half_range_rad=args.gamma_half_range_rad,
                    z_align=not args.no_z_align, fine_pass=args.fine_pass, speed_scale=args.speed_scale,
                    centre_tolerance=None if args.argmin else args.centre_tolerance, yaw_wall_axis=args.yaw_wall_axis,
+                   yaw_wall_force_min_n=args.yaw_wall_force_min_n, wall_fit_other_axis_max_n=args.wall_fit_other_axis_max_n,
                    centre_estimate="argmin" if args.argmin else RefineParams().centre_estimate)
 
 
