@@ -160,9 +160,10 @@ class InsertParams:
     descent_speed_scale: float = 0.25
     #: project: a d_z step that starts with the part pressing (F_z at or above descent_contact_force_n, N) or
     #: that would end less than descent_bottom_margin_m above the seated goal T~_R_h T_p_G (where it may meet
-    #: the receptacle's bottom; with d_z 1.5 mm: starting within 2 mm) runs at descent_contact_speed_scale. On the sim a step at 0.25 into the bottom
-    #: peaked 13.8 N over the 3.3 N it ended at (paper45 trial 27: 17.2 N, before the final descent); at
-    #: 0.1, 12.7 N. Inside the receptacle, above the bottom, F_z stays under 0.2 N.
+    #: the receptacle's bottom; with d_z 1.5 mm: starting within 2 mm) runs at descent_contact_speed_scale.
+    #: On the sim a step at 0.25 into the bottom peaked 13.8 N over the 3.3 N it ended at (paper45 trial 27:
+    #: 17.2 N, before the final descent); at 0.1, 12.7 N. Inside the receptacle, above the bottom, F_z
+    #: stays under 0.2 N.
     descent_contact_force_n: float = 1.0
     descent_bottom_margin_m: float = 0.5e-3
     descent_contact_speed_scale: float = 0.1
