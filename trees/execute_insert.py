@@ -609,7 +609,8 @@ def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Beha
     # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
     descend = InsertionDescent("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m,
                                speed_scale=p.descent_speed_scale, contact_force_n=p.descent_contact_force_n,
-                               bottom_margin_m=p.descent_bottom_margin_m, contact_speed_scale=p.descent_contact_speed_scale)
+                               bottom_margin_m=p.descent_bottom_margin_m,
+                               contact_speed_scale=p.descent_contact_speed_scale)
     descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
     iteration = py_trees.composites.Sequence("Iteration", memory=True, children=[
         *query_vis("L5"),

@@ -121,7 +121,8 @@ class RefineParams:
     fine_gamma_half_range_rad: float = 0.0
     #: project (not in the paper): "wrench-fit" replaces the argmin's x and y by the centre between the walls
     #: fitted to the lateral forces of the paper-grid poses (each axis on the poses whose force along the other
-    #: axis is under wall_fit_other_axis_max_n), and its gamma by where the mean torque about z changes sign (trees/_refine_estimate.py; what a fit cannot tell keeps the argmin). "argmin": Eq. (1).
+    #: axis is under wall_fit_other_axis_max_n), and its gamma by where the mean torque about z changes sign
+    #: (trees/_refine_estimate.py; what a fit cannot tell keeps the argmin). "argmin": Eq. (1).
     #: With the fine pass on, the fine grid is laid around the fit's pose and its own pick is final.
     centre_estimate: str = "wrench-fit"
     #: project: the wrench fit's gamma uses the torques of the grid poses pressing the opening's long walls:
