@@ -8,8 +8,9 @@ The policies' predictions are relative to the refined target T~_R_h, so the chec
 one calibration of the cell: that cell state travels with them (``sim_cell_state.json``, what a first-use
 sim calibration reproduces) and the execution tree compares the cell's state against it
 (:func:`state_mismatch`). The labels of each dataset are relative to the target of the calibration its
-collection used (in its metadata); the manifest records how far that one is from the shipped state. ``--commands`` is the text file of the exact commands that made the artefacts
-(kept verbatim in the manifest); ``--execution`` adds the summaries of ``trees/evaluate.py`` result files.
+collection used (in its metadata); the manifest records how far that one is from the shipped state.
+``--commands`` is the text file of the exact commands that made the artefacts (kept verbatim in the
+manifest); ``--execution`` adds the summaries of ``trees/evaluate.py`` result files.
 """
 from __future__ import annotations
 

@@ -12,8 +12,8 @@ were touched inside the grid and it explains the forces; otherwise the axis keep
 A pose that presses the part against a wall of the other axis also carries that wall's friction (up to
 mu times the normal force, and its sign set by the direction the grid last moved) into this axis' force,
 which the dead-zone model does not know: ``fit_walls_xy`` fits each axis on the poses whose other-axis
-force is small (``other_axis_max_n``, RefineParams.wall_fit_other_axis_max_n). On the saved paper grids of 4 sim seeds that took the
-largest centre error from 0.133 mm to 0.063 mm.
+force is small (``other_axis_max_n``, RefineParams.wall_fit_other_axis_max_n). On the saved paper grids of
+4 sim seeds that took the largest centre error from 0.133 mm to 0.063 mm.
 """
 from __future__ import annotations
 
