@@ -94,6 +94,8 @@ def test_bad_params_are_refused():
         ci.InsertParams(grasps=126).validated()
     with pytest.raises(ValueError, match="height_range_m"):
         ci.InsertParams(height_range_m=(-0.001, 0.005)).validated()
+    with pytest.raises(ValueError, match="unplug_margin_m"):
+        ci.InsertParams(unplug_margin_m=-0.001).validated()
 
 
 # --- fake cell: the tree's logic -----------------------------------------------------------------------
@@ -130,6 +132,22 @@ def test_fake_cell_dry_run_stores_every_pose_with_consistent_labels(mode):
     assert cell.gripper.count("grasp") == 2 and cell.gripper.calls[-1][0] == "open"
 
 
+@pytest.mark.parametrize("margin_m", [0.0, 0.001])
+def test_t_unplug_is_the_grasp_target_raised_by_z_min_and_the_margin(margin_m):
+    """ZAWF: T_unplug(g) = Trans_R(z = z_min + unplug_margin_m) @ T~_R_h @ grasp_offset(g), for every sample."""
+    cell = make_fake_cell()
+    cal = _fake_calibration(cell)
+    store = ci.MemoryStore()
+    p = dataclasses.replace(_fake_params(refine="once"), unplug_margin_m=margin_m)
+    result = run(ci.build_tree(cell, p, store=store, seed=5, calibration=lambda: cal), cell.clock, arm=cell.arm,
+                 max_ticks=50000)
+    assert result.succeeded, result
+    for s in store.samples:
+        T_expected = (frames.translation(z_m=cal.z_min_m + margin_m) @ cal.T_R_h_refined
+                      @ frames.grasp_offset(*s["grasp_xzb"]))
+        assert np.allclose(s["T_R_unplug"], T_expected, atol=1e-12)
+
+
 def test_per_grasp_grid_moves_the_part_in_f_h_with_the_gripper_at_the_grasp():
     """refine_grid_frame F_h: every grid move is T~_R_h @ T_delta @ grasp_offset(g) (x, y, gamma in F_h)."""
     import py_trees
@@ -152,7 +170,7 @@ def test_per_grasp_grid_moves_the_part_in_f_h_with_the_gripper_at_the_grasp():
     s0 = store.samples[0]
     best = m[py_trees.blackboard.Blackboard.get(f"{ci.KEY_REFINE_PREFIX}/best_index")]
     T_target = cal.T_R_h_refined @ offset_pose(best["dx_m"], best["dy_m"], best["dgamma_rad"]) @ G
-    assert np.allclose(s0["T_R_unplug"], frames.translation(z_m=0.012) @ T_target, atol=1e-12)
+    assert np.allclose(s0["T_R_unplug"], frames.translation(z_m=0.012 + p.unplug_margin_m) @ T_target, atol=1e-12)
 
 
 def test_fake_cell_default_tree_calibrates_first():

@@ -25,8 +25,11 @@ Then per grasp ``g`` (grasp_order k):
    both frames tripped the refinement's 25 N guard at the grasp (0, -6.5 mm, pi/15));
    ``once`` (ZAWF): ``T~_R_h @ grasp_offset(g)`` with T~_R_h from the single refinement;
    ``none`` (ZA): ``z_axis_aligned(T_R_h) @ grasp_offset(g)``, the taught pose only z-axis aligned;
-3. ``T_unplug(g)`` = ``T~_R_h(g)`` raised by ``z_min`` straight up (+z of F_R); the part is unplugged by
-   lifting it straight up from where it sits (the re-grasp pose) to the highest sample layer;
+3. ``T_unplug(g)`` = ``T~_R_h(g)`` raised by ``z_min`` plus ``unplug_margin_m`` (one find_zmin step, 1 mm)
+   straight up (+z of F_R); the part is unplugged by lifting it straight up from where it sits (the
+   re-grasp pose) to the highest sample layer. The margin: z_min is the first 1 mm step at which a 1 mm
+   probe moves freely, and a tip still in the receptacle's lead-in passes that probe (sim: z_min 11 mm for
+   the 11.5 mm shell), while the lowest layer's poses go 5 mm sideways (they met the face at 10 N);
 4. the poses: 5 x 5 x 5 translations in F_R relative to T_unplug(g), x, y in [-5, 5] mm, and the paper's
    z in [-5, 0] mm, which this code reads as **0 to 5 mm above T_unplug(g)**: the paper counts z toward
    the board as positive (like z of F_G, which points down), and a pose below T_unplug would push the part
@@ -182,6 +185,9 @@ class InsertParams:
     grasp_z_range_m: tuple = (-0.008, -0.002)
     #: paper: grasp beta about y of F_G, [-pi/15, pi/15] (rad).
     grasp_beta_range_rad: tuple = (-math.pi / 15, math.pi / 15)
+    #: project: T_unplug(g) is T~_R_h(g) raised by z_min plus this (m): one find_zmin step, so that the
+    #: lowest layer's 5 mm lateral moves start with the tip out of the receptacle (see the module doc).
+    unplug_margin_m: float = 0.001
     #: paper: translation levels (x, y, z) around T_unplug: 5 each.
     translation_levels: tuple = (5, 5, 5)
     #: paper: x in F_R relative to T_unplug(g), [-5, 5] mm (m).
@@ -265,6 +271,9 @@ class InsertParams:
         for name in ("grasp_x_range_m", "grasp_z_range_m", "grasp_beta_range_rad", "x_range_m", "y_range_m",
                      "height_range_m", "rotation_range_rad"):
             _range(getattr(self, name), name)
+        if not (isinstance(self.unplug_margin_m, (int, float)) and math.isfinite(self.unplug_margin_m)
+                and self.unplug_margin_m >= 0):
+            raise ValueError(f"unplug_margin_m: must be a number of m >= 0, got {self.unplug_margin_m!r}")
         if self.height_range_m[0] < 0:
             raise ValueError(f"height_range_m: heights below T_unplug would collide, got {self.height_range_m}")
         lo, hi = self.rotation_range_rad
@@ -648,7 +657,7 @@ def collection_metadata(cell, p: InsertParams, *, seed: int, calibration: Calibr
             "z_h_m": "z of inv(T~_R_h) @ T_R_G (z of F_h points into the receptacle: negative is above)",
             "dx_m, dy_m, dbeta_rad": "label: action from T_R_G back to T_R_unplug (translation in F_R; rotation "
                                      "about y of F_G as the difference of beta_h)",
-            "T_R_unplug": "T~_R_h(g) translated by +z_min along z of F_R",
+            "T_R_unplug": "T~_R_h(g) translated by z_min + unplug_margin_m along +z of F_R",
             "grasp_xzb": "grasp offset: T_R_G at the grasp = T~_R_h @ frames.grasp_offset(x, z, beta)",
             "offset_cmd": "commanded pose = translation(x, y, height) @ T_R_unplug @ rot_y(rotation)",
             "height": "the paper's z in [-5, 0] mm read as 0 to 5 mm above T_unplug(g)",
@@ -843,11 +852,15 @@ def attach_tool(subtree: py_trees.behaviour.Behaviour, tool: GraspTool) -> int:
 
 
 class SetGraspTarget(Leaf):
-    """T~_R_h(g) by the mode, and T_unplug(g) = T~_R_h(g) raised by z_min along +z of F_R."""
+    """T~_R_h(g) by the mode, and T_unplug(g) = T~_R_h(g) raised by z_min + ``unplug_margin_m`` along +z of F_R."""
 
-    def __init__(self, name: str, mode: str, *, refined_key: Optional[str] = None, tool: Optional[GraspTool] = None):
+    def __init__(self, name: str, mode: str, *, unplug_margin_m: float, refined_key: Optional[str] = None,
+                 tool: Optional[GraspTool] = None):
         super().__init__(name)
+        if not (math.isfinite(unplug_margin_m) and unplug_margin_m >= 0):
+            raise ValueError(f"unplug_margin_m: must be a number of m >= 0, got {unplug_margin_m!r}")
         self.mode, self.refined_key, self.tool = mode, refined_key, tool
+        self.unplug_margin_m = float(unplug_margin_m)
         self.reads(KEY_GRASP, KEY_CALIBRATION, *([refined_key] if refined_key else []))
 
     def step(self) -> Status:
@@ -865,7 +878,7 @@ class SetGraspTarget(Leaf):
             except ValueError as e:
                 raise BadInput(str(e)) from None
         g.T_target = check_pose(T, "T~_R_h(g)").copy()
-        g.T_unplug = frames.translation(z_m=float(c.z_min_m)) @ g.T_target
+        g.T_unplug = frames.translation(z_m=float(c.z_min_m) + float(self.unplug_margin_m)) @ g.T_target
         d, a = frames.distance(g.T_R_G_grasp, g.T_target)
         self.feedback_message = (f"{PAPER_NAMES[self.mode]} target: {d * 1e3:.3f} mm, {math.degrees(a):.3f} deg "
                                  "from T~_R_h @ grasp")
@@ -1128,9 +1141,10 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
         target = py_trees.composites.Sequence("GraspTarget", memory=True, children=[
             SetRefineStart("SetRefineStart", rk_g.start, tool),
             refine,
-            SetGraspTarget("SetGraspTarget", p.refine, refined_key=rk_g.result, tool=tool)])
+            SetGraspTarget("SetGraspTarget", p.refine, unplug_margin_m=p.unplug_margin_m,
+                           refined_key=rk_g.result, tool=tool)])
     else:
-        target = SetGraspTarget("SetGraspTarget", p.refine)
+        target = SetGraspTarget("SetGraspTarget", p.refine, unplug_margin_m=p.unplug_margin_m)
     top = float(max(p.height_range_m))
 
     pose = py_trees.composites.Sequence("Pose", memory=True, children=[
