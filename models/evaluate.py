@@ -44,12 +44,23 @@ def _stats(abs_err: np.ndarray, columns) -> dict:
     return result
 
 
+def _bias(err: np.ndarray, columns) -> dict:
+    """{column_unit: mean signed error (prediction minus label)} of the per-axis columns."""
+    return {f"{name}_{unit}": float(np.mean(err[:, idx]) * scale) for name, idx, scale, unit in columns
+            if idx is not None}
+
+
 def error_report(kind: str, pred_si: np.ndarray, data: LoadedSet, distance_bins_mm: tuple) -> dict:
-    """Mean and std of absolute errors (x, z mm and beta rad; or (dx, dy), dx, dy mm and dbeta rad)."""
-    abs_err = np.abs(pred_si - data.targets)
+    """Mean and std of absolute errors (x, z mm and beta rad; or (dx, dy), dx, dy mm and dbeta rad), and the
+    mean signed error per axis (``bias``: on a set from another collection, the shift of its labels, e.g. the
+    part sitting elsewhere in the receptacle's clearance while the alignment set was collected) with the
+    absolute errors once it is removed (``overall_bias_removed``)."""
+    err = pred_si - data.targets
+    abs_err = np.abs(err)
     columns = _TAC_COLUMNS if kind == "tac" else _VIS_COLUMNS
     report = {"kind": kind, "n_samples": len(data), "n_grasps": int(len(np.unique(data.grasp_ids))),
-              "overall": _stats(abs_err, columns)}
+              "overall": _stats(abs_err, columns), "bias": _bias(err, columns),
+              "overall_bias_removed": _stats(np.abs(err - err.mean(axis=0)), columns)}
     if kind == "vis":
         edges = [*distance_bins_mm, np.inf]
         d_mm = data.distance_m * 1e3

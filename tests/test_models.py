@@ -357,3 +357,19 @@ def test_pi_vis_evaluation_with_pose_input_noise(vis_ckpt, insert_store, tac_ckp
     assert evaluate_checkpoint(vis_ckpt, insert_store, pose_noise_m=2e-3)["overall"] == noisy["overall"]  # seeded
     with pytest.raises(ValueError, match="pose_noise_m"):
         evaluate_checkpoint(tac_ckpt, align_store, pose_noise_m=1e-3)  # pi_tac has no pose inputs
+
+
+def test_error_report_separates_a_shift_of_the_labels_from_the_scatter():
+    """bias = mean signed error per axis; overall_bias_removed = the absolute errors once it is removed."""
+    from models.data import LoadedSet
+    from models.evaluate import error_report
+
+    targets = np.zeros((4, 3))
+    pred = np.array([[1.1e-4, 0.0, 0.001], [0.9e-4, 0.0, -0.001], [1.1e-4, 0.0, 0.001], [0.9e-4, 0.0, -0.001]])
+    data = LoadedSet(images=torch.zeros((4, 3, 2, 2), dtype=torch.uint8), poses=np.zeros((4, 0)), targets=targets,
+                     grasp_ids=np.arange(4), distance_m=np.full(4, np.nan))
+    r = error_report("tac", pred, data, (0.0,))
+    assert r["overall"]["x_mm"]["mean"] == pytest.approx(0.1)
+    assert r["bias"] == pytest.approx({"x_mm": 0.1, "z_mm": 0.0, "beta_rad": 0.0})
+    assert r["overall_bias_removed"]["x_mm"]["mean"] == pytest.approx(0.01)
+    assert r["overall_bias_removed"]["beta_rad"]["mean"] == pytest.approx(0.001)
