@@ -82,6 +82,11 @@ def to_markdown(report: dict) -> str:
              "", head, "|---" * (len(columns) + 1) + "|"]
     for stat, label in (("mean", "Mean error"), ("std", "Standard deviation")):
         lines.append(f"| {label} | " + " | ".join(f"{report['overall'][k][stat]:.3e}" for k in keys) + " |")
+    if "bias" in report:
+        lines.append("| Mean signed error (shift) | "
+                     + " | ".join(f"{report['bias'][k]:+.3e}" if k in report["bias"] else "-" for k in keys) + " |")
+        lines.append("| Mean error without the shift | "
+                     + " | ".join(f"{report['overall_bias_removed'][k]['mean']:.3e}" for k in keys) + " |")
     if report.get("by_distance"):
         lines += ["", "By gripper-to-target distance (mean ± std of the absolute error):", "",
                   "| distance (mm) | n | " + " | ".join(f"{n} ({u})" for n, _, _, u in columns) + " |",

@@ -94,8 +94,26 @@ def test_bad_params_are_refused():
         ci.InsertParams(grasps=126).validated()
     with pytest.raises(ValueError, match="height_range_m"):
         ci.InsertParams(height_range_m=(-0.001, 0.005)).validated()
-    with pytest.raises(ValueError, match="unplug_margin_m"):
-        ci.InsertParams(unplug_margin_m=-0.001).validated()
+    for bad in (-0.001, 0.02, True):  # negative, mm typed as m, a bool
+        with pytest.raises(ValueError, match="unplug_margin_m"):
+            ci.InsertParams(unplug_margin_m=bad).validated()
+
+
+def test_a_store_from_before_the_unplug_margin_resumes_as_margin_zero():
+    """Its metadata lacks unplug_margin_m and describes T_unplug as z_min only: it matches margin 0, not 1 mm."""
+    cell = make_fake_cell()
+    cal = _fake_calibration(cell)
+    now = ci.collection_metadata(cell, dataclasses.replace(_fake_params(), unplug_margin_m=0.0), seed=5,
+                                 calibration=cal)
+    old = json.loads(json.dumps(now))
+    del old["parameters"]["unplug_margin_m"]
+    old["frames"]["T_R_unplug"] = "T~_R_h(g) translated by +z_min along z of F_R"
+    from recordings import metadata_differences
+
+    assert metadata_differences(ci._as_current(old), now) == []
+    margin = ci.collection_metadata(cell, _fake_params(), seed=5, calibration=cal)
+    assert [d.split(" ")[0] for d in metadata_differences(ci._as_current(old), margin)] == \
+        ["parameters.unplug_margin_m"]
 
 
 # --- fake cell: the tree's logic -----------------------------------------------------------------------
@@ -142,6 +160,7 @@ def test_t_unplug_is_the_grasp_target_raised_by_z_min_and_the_margin(margin_m):
     result = run(ci.build_tree(cell, p, store=store, seed=5, calibration=lambda: cal), cell.clock, arm=cell.arm,
                  max_ticks=50000)
     assert result.succeeded, result
+    assert len(store) == 10
     for s in store.samples:
         T_expected = (frames.translation(z_m=cal.z_min_m + margin_m) @ cal.T_R_h_refined
                       @ frames.grasp_offset(*s["grasp_xzb"]))

@@ -1,6 +1,6 @@
 """The shipped checkpoints (models/checkpoints/): they load, match their manifest, and pi_tac's error on a
 fresh simulated alignment set (a collection seed not used for training) stays within the manifest's
-held-out figures with a margin, once the shift of the fresh set's labels (within the clearance) is removed."""
+held-out figures with a margin (along x: its scatter, and its shift against the training set's labels)."""
 from __future__ import annotations
 
 import json
@@ -21,6 +21,10 @@ MAX_BYTES = 10 * 1024 * 1024
 FRESH_SAMPLES = 12
 FRESH_SEED = 9001
 MARGIN = 2.0
+#: The shift of this fresh set's x labels against the training collection's (mm): the part sits elsewhere
+#: in the receptacle's 0.25 mm clearance (measured: -0.117 mm with the shipped pi_tac, -0.122 mm with the
+#: one before it, both trained on out/ship/align; a separate 200-sample collection gives +0.004 mm).
+FRESH_SHIFT_X_MM = -0.12
 
 
 def manifest() -> dict:
@@ -42,7 +46,6 @@ def test_the_checkpoints_are_shipped_and_match_their_manifest():
 
 def test_pi_tac_error_on_a_fresh_sim_set_is_within_the_manifest(tmp_path):
     pytest.importorskip("pybullet")
-    from drivers.sim.scenario import Scenario
     from models.evaluate import evaluate_checkpoint
     from trees import collect_align
 
@@ -60,15 +63,17 @@ def test_pi_tac_error_on_a_fresh_sim_set_is_within_the_manifest(tmp_path):
     report = evaluate_checkpoint(CK / "pi_tac.pt", data)
     assert report["n_samples"] == FRESH_SAMPLES
     print()
-    # A fresh collection seats the part anew: it may sit elsewhere in the receptacle's clearance than during
-    # the training collection, which shifts all its x labels alike (seed 9001: -0.12 mm, for the shipped
-    # checkpoint and for the one before it). So the scatter is held to the manifest, and the shift to the
-    # clearance along x; along z (the part rests on the bottom) and beta there is no such slack.
-    slack = {"x_mm": 1e3 * Scenario().clearance_per_side_m[0]}
     for key, shipped in tac["evaluation_held_out_grasps"].items():
-        fresh, bias = report["overall_bias_removed"][key]["mean"], report["bias"][key]
-        print(f"pi_tac {key}: fresh mean abs error {report['overall'][key]['mean']:.4f} (shift {bias:+.4f}, "
-              f"{fresh:.4f} without it), manifest (held-out grasps) {shipped['mean']:.4f}")
-        assert fresh <= MARGIN * shipped["mean"], f"{key}: {fresh:.4f} > {MARGIN} x {shipped['mean']:.4f}"
-        bound = slack.get(key, MARGIN * shipped["mean"])
-        assert abs(bias) <= bound, f"{key}: shift {bias:+.4f} beyond {bound:.4f}"
+        total, bias = report["overall"][key]["mean"], report["bias"][key]
+        scatter = report["overall_bias_removed"][key]["mean"]
+        print(f"pi_tac {key}: fresh mean abs error {total:.4f} (shift {bias:+.4f}, {scatter:.4f} without it), "
+              f"manifest (held-out grasps) {shipped['mean']:.4f}")
+        if key == "x_mm":
+            # The fresh collection seats its part elsewhere in the receptacle's clearance along x than the
+            # training collection did, which shifts all its x labels alike: held to the scatter, the shift to
+            # the one measured for this seed.
+            assert scatter <= MARGIN * shipped["mean"], f"{key}: {scatter:.4f} > {MARGIN} x {shipped['mean']:.4f}"
+            assert abs(bias - FRESH_SHIFT_X_MM) <= MARGIN * shipped["mean"], \
+                f"{key}: shift {bias:+.4f}, expected {FRESH_SHIFT_X_MM:+.2f} within {MARGIN} x {shipped['mean']:.4f}"
+        else:  # z: the part rests on the bottom; beta: no slack either
+            assert total <= MARGIN * shipped["mean"], f"{key}: {total:.4f} > {MARGIN} x {shipped['mean']:.4f}"

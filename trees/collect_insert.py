@@ -25,11 +25,12 @@ Then per grasp ``g`` (grasp_order k):
    both frames tripped the refinement's 25 N guard at the grasp (0, -6.5 mm, pi/15));
    ``once`` (ZAWF): ``T~_R_h @ grasp_offset(g)`` with T~_R_h from the single refinement;
    ``none`` (ZA): ``z_axis_aligned(T_R_h) @ grasp_offset(g)``, the taught pose only z-axis aligned;
-3. ``T_unplug(g)`` = ``T~_R_h(g)`` raised by ``z_min`` plus ``unplug_margin_m`` (one find_zmin step, 1 mm)
-   straight up (+z of F_R); the part is unplugged by lifting it straight up from where it sits (the
-   re-grasp pose) to the highest sample layer. The margin: z_min is the first 1 mm step at which a 1 mm
-   probe moves freely, and a tip still in the receptacle's lead-in passes that probe (sim: z_min 11 mm for
-   the 11.5 mm shell), while the lowest layer's poses go 5 mm sideways (they met the face at 10 N);
+3. ``T_unplug(g)`` = ``T~_R_h(g)`` raised by ``z_min`` plus ``unplug_margin_m`` (project: 1 mm, find_zmin's
+   default step; 0 is the paper's T_unplug) straight up (+z of F_R); the part is unplugged by lifting it
+   straight up from where it sits (the re-grasp pose) to the highest sample layer. The margin: z_min is
+   the first 1 mm step at which a 1 mm probe moves freely, and a tip still inside the opening can pass
+   that probe (sim, wall-fit cell state: z_min 11 mm, the tip about 0.5 mm inside the 11.5 mm shell),
+   while the lowest layer's poses go 5 mm sideways (there they met the face at 10 N);
 4. the poses: 5 x 5 x 5 translations in F_R relative to T_unplug(g), x, y in [-5, 5] mm, and the paper's
    z in [-5, 0] mm, which this code reads as **0 to 5 mm above T_unplug(g)**: the paper counts z toward
    the board as positive (like z of F_G, which points down), and a pose below T_unplug would push the part
@@ -185,8 +186,9 @@ class InsertParams:
     grasp_z_range_m: tuple = (-0.008, -0.002)
     #: paper: grasp beta about y of F_G, [-pi/15, pi/15] (rad).
     grasp_beta_range_rad: tuple = (-math.pi / 15, math.pi / 15)
-    #: project: T_unplug(g) is T~_R_h(g) raised by z_min plus this (m): one find_zmin step, so that the
-    #: lowest layer's 5 mm lateral moves start with the tip out of the receptacle (see the module doc).
+    #: project: T_unplug(g) is T~_R_h(g) raised by z_min plus this (m; 1 mm, find_zmin's default step; 0 is
+    #: the paper's), so that the lowest layer's 5 mm lateral moves start with the tip out of the receptacle
+    #: (see the module doc). Stores from before this field were collected with 0 and resume as such.
     unplug_margin_m: float = 0.001
     #: paper: translation levels (x, y, z) around T_unplug: 5 each.
     translation_levels: tuple = (5, 5, 5)
@@ -271,9 +273,7 @@ class InsertParams:
         for name in ("grasp_x_range_m", "grasp_z_range_m", "grasp_beta_range_rad", "x_range_m", "y_range_m",
                      "height_range_m", "rotation_range_rad"):
             _range(getattr(self, name), name)
-        if not (isinstance(self.unplug_margin_m, (int, float)) and math.isfinite(self.unplug_margin_m)
-                and self.unplug_margin_m >= 0):
-            raise ValueError(f"unplug_margin_m: must be a number of m >= 0, got {self.unplug_margin_m!r}")
+        _check_unplug_margin(self.unplug_margin_m)
         if self.height_range_m[0] < 0:
             raise ValueError(f"height_range_m: heights below T_unplug would collide, got {self.height_range_m}")
         lo, hi = self.rotation_range_rad
@@ -443,7 +443,8 @@ class Calibration:
                 "T_R_h_refined": np.asarray(self.T_R_h_refined, float).tolist(),
                 "z_min_m": float(self.z_min_m), "source": self.source,
                 "frames": "T_R_h, T_R_h_refined: F_R <- F_h (gripper pose with the part seated, row-major "
-                          "4x4, m); z_min_m: unplug height along -z of F_G from T_R_h_refined (m)"}
+                          "4x4, m); z_min_m: find_zmin's minimum unplug height along -z of F_G from "
+                          "T_R_h_refined (m); T_unplug adds parameters.unplug_margin_m"}
 
     @staticmethod
     def from_json(d: dict) -> "Calibration":
@@ -524,6 +525,19 @@ class MemoryStore:
             self.metadata = dict(self.metadata, insertions=summary)
 
 
+#: frames.T_R_unplug of the stores written before InsertParams.unplug_margin_m (they raised T_unplug by z_min).
+_T_R_UNPLUG_BEFORE_MARGIN = "T~_R_h(g) translated by +z_min along z of F_R"
+
+
+def _as_current(stored: dict) -> dict:
+    """Stored metadata as this code writes it: a store from before ``unplug_margin_m`` reads as margin 0."""
+    params = stored.get("parameters") or {}
+    if "unplug_margin_m" in params or stored.get("frames", {}).get("T_R_unplug") != _T_R_UNPLUG_BEFORE_MARGIN:
+        return stored
+    frames_doc = dict(stored["frames"], T_R_unplug=collection_frames_doc()["T_R_unplug"])
+    return dict(stored, parameters=dict(params, unplug_margin_m=0.0), frames=frames_doc)
+
+
 class ZarrStore:
     """A ``recordings.DatasetWriter`` (kind ``insert``) plus the insertion log next to it.
 
@@ -563,7 +577,8 @@ class ZarrStore:
             return []
         from recordings import metadata_differences
 
-        return metadata_differences(self.stored_metadata, dict(metadata, calibration=self.stored_metadata["calibration"]))
+        return metadata_differences(_as_current(self.stored_metadata),
+                                    dict(metadata, calibration=self.stored_metadata["calibration"]))
 
     def open(self, metadata: dict) -> None:
         from recordings import DatasetWriter
@@ -650,19 +665,24 @@ def collection_metadata(cell, p: InsertParams, *, seed: int, calibration: Calibr
                   "translations": "numpy.random.default_rng([seed, 0x705E, grasp_id]).permutation (subset)",
                   "rotations": "numpy.random.default_rng([seed, 0x207, grasp_id, translation]).random(2)"},
         "calibration": calibration.to_json(),
-        "frames": {
-            "T_R_G": "measured TCP pose in F_R when the image was taken",
-            "x_h_m, y_h_m, beta_h_rad": "behaviours.policies.gripper_in_h(T~_R_h, T_R_G): pi_vis's pose input, "
-                                        "F_h = calibration.T_R_h_refined",
-            "z_h_m": "z of inv(T~_R_h) @ T_R_G (z of F_h points into the receptacle: negative is above)",
-            "dx_m, dy_m, dbeta_rad": "label: action from T_R_G back to T_R_unplug (translation in F_R; rotation "
-                                     "about y of F_G as the difference of beta_h)",
-            "T_R_unplug": "T~_R_h(g) translated by z_min + unplug_margin_m along +z of F_R",
-            "grasp_xzb": "grasp offset: T_R_G at the grasp = T~_R_h @ frames.grasp_offset(x, z, beta)",
-            "offset_cmd": "commanded pose = translation(x, y, height) @ T_R_unplug @ rot_y(rotation)",
-            "height": "the paper's z in [-5, 0] mm read as 0 to 5 mm above T_unplug(g)",
-        },
+        "frames": collection_frames_doc(),
         "units": {"length": "m", "angle": "rad", "force": "N", "torque": "N·m", "image": "uint8 RGB"},
+    }
+
+
+def collection_frames_doc() -> dict:
+    """The frames and meaning of every array of the store (its metadata's ``frames``)."""
+    return {
+        "T_R_G": "measured TCP pose in F_R when the image was taken",
+        "x_h_m, y_h_m, beta_h_rad": "behaviours.policies.gripper_in_h(T~_R_h, T_R_G): pi_vis's pose input, "
+                                    "F_h = calibration.T_R_h_refined",
+        "z_h_m": "z of inv(T~_R_h) @ T_R_G (z of F_h points into the receptacle: negative is above)",
+        "dx_m, dy_m, dbeta_rad": "label: action from T_R_G back to T_R_unplug (translation in F_R; rotation "
+                                 "about y of F_G as the difference of beta_h)",
+        "T_R_unplug": "T~_R_h(g) translated by z_min + unplug_margin_m along +z of F_R",
+        "grasp_xzb": "grasp offset: T_R_G at the grasp = T~_R_h @ frames.grasp_offset(x, z, beta)",
+        "offset_cmd": "commanded pose = translation(x, y, height) @ T_R_unplug @ rot_y(rotation)",
+        "height": "the paper's z in [-5, 0] mm read as 0 to 5 mm above T_unplug(g)",
     }
 
 
@@ -851,16 +871,25 @@ def attach_tool(subtree: py_trees.behaviour.Behaviour, tool: GraspTool) -> int:
     return n
 
 
+#: The largest unplug margin accepted (m): a larger one is more likely mm typed as m.
+MAX_UNPLUG_MARGIN_M = 0.01
+
+
+def _check_unplug_margin(v) -> float:
+    """``v`` as a float in [0, MAX_UNPLUG_MARGIN_M] m, or ValueError naming unplug_margin_m."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v <= MAX_UNPLUG_MARGIN_M):
+        raise ValueError(f"unplug_margin_m: expected a number of m in [0, {MAX_UNPLUG_MARGIN_M}], got {v!r}")
+    return float(v)
+
+
 class SetGraspTarget(Leaf):
     """T~_R_h(g) by the mode, and T_unplug(g) = T~_R_h(g) raised by z_min + ``unplug_margin_m`` along +z of F_R."""
 
     def __init__(self, name: str, mode: str, *, unplug_margin_m: float, refined_key: Optional[str] = None,
                  tool: Optional[GraspTool] = None):
         super().__init__(name)
-        if not (math.isfinite(unplug_margin_m) and unplug_margin_m >= 0):
-            raise ValueError(f"unplug_margin_m: must be a number of m >= 0, got {unplug_margin_m!r}")
         self.mode, self.refined_key, self.tool = mode, refined_key, tool
-        self.unplug_margin_m = float(unplug_margin_m)
+        self.unplug_margin_m = _check_unplug_margin(unplug_margin_m)
         self.reads(KEY_GRASP, KEY_CALIBRATION, *([refined_key] if refined_key else []))
 
     def step(self) -> Status:
@@ -878,7 +907,7 @@ class SetGraspTarget(Leaf):
             except ValueError as e:
                 raise BadInput(str(e)) from None
         g.T_target = check_pose(T, "T~_R_h(g)").copy()
-        g.T_unplug = frames.translation(z_m=float(c.z_min_m) + float(self.unplug_margin_m)) @ g.T_target
+        g.T_unplug = frames.translation(z_m=float(c.z_min_m) + self.unplug_margin_m) @ g.T_target
         d, a = frames.distance(g.T_R_G_grasp, g.T_target)
         self.feedback_message = (f"{PAPER_NAMES[self.mode]} target: {d * 1e3:.3f} mm, {math.degrees(a):.3f} deg "
                                  "from T~_R_h @ grasp")
