@@ -609,7 +609,8 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
                    help=f"axis of F_h across the opening's long walls, whose presses give the fit's gamma "
                         f"(project; default {d.yaw_wall_axis}, USB-A)")
     g.add_argument("--yaw-wall-force-min-n", type=float, default=d.yaw_wall_force_min_n,
-                   help=f"least force across the long walls of a pose the yaw fit uses, N (project {d.yaw_wall_force_min_n:g})")
+                   help="least force across the long walls of a pose the yaw fit uses, N "
+                        f"(project {d.yaw_wall_force_min_n:g})")
     g.add_argument("--wall-fit-other-axis-max-n", type=float, default=d.wall_fit_other_axis_max_n,
                    help="the x (y) wall fit uses poses whose force along y (x) is under this, N "
                         f"(project {d.wall_fit_other_axis_max_n:g})")
@@ -621,7 +622,8 @@ def params_from_args(args: argparse.Namespace) -> RefineParams:
                    xy_half_range_m=args.xy_half_range_m, gamma_half_range_rad=args.gamma_half_range_rad,
                    z_align=not args.no_z_align, fine_pass=args.fine_pass, speed_scale=args.speed_scale,
                    centre_tolerance=None if args.argmin else args.centre_tolerance, yaw_wall_axis=args.yaw_wall_axis,
-                   yaw_wall_force_min_n=args.yaw_wall_force_min_n, wall_fit_other_axis_max_n=args.wall_fit_other_axis_max_n,
+                   yaw_wall_force_min_n=args.yaw_wall_force_min_n,
+                   wall_fit_other_axis_max_n=args.wall_fit_other_axis_max_n,
                    centre_estimate="argmin" if args.argmin else RefineParams().centre_estimate)
 
 
