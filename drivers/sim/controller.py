@@ -48,8 +48,20 @@ class CartesianTrajectory:
         pos, vel, _ = self._traj.at_time(t)
         T = np.eye(4)
         T[:3, 3] = self.T_start[:3, 3] + np.asarray(pos[:3])
-        T[:3, :3] = Rotation.from_rotvec(self.axis * pos[3]).as_matrix() @ self.T_start[:3, :3]
+        T[:3, :3] = frames.rotate_about(self.axis, pos[3]) @ self.T_start[:3, :3]
         return T, np.asarray(vel[:3]), self.axis * vel[3]
+
+
+def _pinv_of_transpose(J: np.ndarray) -> np.ndarray:
+    """pinv(J^T) = (J J^T)^-1 J for the full-rank 6x7 Jacobian (a 6x6 solve, a tenth of an SVD's cost);
+    the SVD pseudo-inverse where J J^T is singular or the solve is not finite."""
+    try:
+        out = np.linalg.solve(J @ J.T, J)
+        if np.isfinite(out).all():
+            return out
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.pinv(J.T)
 
 
 class ImpedanceController:
@@ -92,10 +104,10 @@ class ImpedanceController:
         qd = [s[1] for s in states]
         ls = pb.getLinkState(w.robot, w.tcp_link, computeLinkVelocity=1, computeForwardKinematics=1,
                              physicsClientId=cid)
-        p, quat, v, om = np.asarray(ls[4]), ls[5], np.asarray(ls[6]), np.asarray(ls[7])
-        R = Rotation.from_quat(quat).as_matrix()
+        p, v, om = np.asarray(ls[4]), np.asarray(ls[6]), np.asarray(ls[7])
+        R = np.reshape(pb.getMatrixFromQuaternion(ls[5]), (3, 3))
         e_p = self.T_d[:3, 3] - p
-        e_r = Rotation.from_matrix(self.T_d[:3, :3] @ R.T).as_rotvec()
+        e_r = frames.rotvec_fast(self.T_d[:3, :3] @ R.T)
         e = np.concatenate([e_p, e_r])
         de = np.concatenate([v - self.v_d, om - self.w_d])
         F = self.K @ e - self.D @ de
@@ -107,7 +119,7 @@ class ImpedanceController:
         qda = np.asarray(qd)[self._arm_cols]
         kn = self.config.nullspace_stiffness_nm_per_rad
         tau_posture = kn * (self._q_rest - qa) - 2 * np.sqrt(kn) * qda
-        N = np.eye(7) - J.T @ np.linalg.pinv(J.T)
+        N = np.eye(7) - J.T @ _pinv_of_transpose(J)
         tau = J.T @ F + N @ tau_posture + tau_bias
         tau = np.clip(tau, -self._tau_max, self._tau_max)
         pb.setJointMotorControlArray(w.robot, w.arm_joints, pb.TORQUE_CONTROL, forces=tau.tolist(),
