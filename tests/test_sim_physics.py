@@ -68,7 +68,9 @@ def test_aligned_descent_seats_with_low_force():
 def test_offset_jams_and_reflex_stops_in_the_crossing_cycle():
     cell = make_sim_cell(seed=2, initial_grasp=(0.0, -0.005, 0.0))
     T_seat = seated_pose(cell)
-    T_off = frames.translation(0.0005, 0, 0) @ T_seat  # 0.5 mm along the wide side, clearance 0.25 mm
+    # 1 mm along the wide side: beyond the clearance (0.25 mm) and the lead-in (0.2 mm) with the margin the
+    # arm's lateral compliance adds (with the pyramid friction an offset of 0.6 mm still slid in; 0.8 mm jammed)
+    T_off = frames.translation(0.001, 0, 0) @ T_seat
     cell.arm.move_to(frames.translation(0, 0, 0.0135) @ T_off, LIMIT)  # tip 2 mm above the face
     assert run(cell).status is MotionStatus.DONE
     world = cell.info["world"]
@@ -208,3 +210,54 @@ def test_lead_in_guides_an_offset_within_clearance_plus_chamfer():
     print(f"\n[lead-in] 0.4 mm off: depth {cell.scoring.insertion_depth_m() * 1e3:.3f} mm, seated "
           f"{cell.scoring.is_seated()}, peak {cell.scoring.peak_contact_force_n():.2f} N")
     assert cell.scoring.insertion_depth_m() > 0.011
+
+
+@pytest.mark.parametrize("feedforward", [True, False], ids=["feed-forward", "impedance only"])
+def test_a_free_move_ends_with_its_trajectory_when_the_acceleration_is_fed_forward(feedforward):
+    """A 1.5 mm step (Algorithm 1's d_z) in free air: with the setpoint's acceleration fed forward the TCP
+    is within the done tolerance a few cycles after the trajectory ends, as a Franka's tracking is; with
+    impedance alone it lags, and the motion waits ~0.1 s to settle."""
+    from dataclasses import replace
+
+    from drivers.sim.config import SimConfig
+
+    base = SimConfig()
+    cfg = replace(base, controller=replace(base.controller, acceleration_feedforward=feedforward))
+    cell = make_sim_cell(seed=5, config=cfg, initial_grasp=(0.0, -0.005, 0.0))
+    try:
+        from drivers.sim.controller import CartesianTrajectory
+
+        step = frames.translation(0, 0, -1.5e-3)
+        T0 = cell.arm.pose()
+        duration_s = CartesianTrajectory(T0, step @ T0, cfg.limits, 1.0).duration_s
+        t0 = cell.clock.now()
+        cell.arm.move_by(step, Frame.ROBOT, LIMIT, speed_scale=1.0)
+        state = run(cell)
+        assert state.status is MotionStatus.DONE and "reached" in state.reason, state
+        wait_s = state.ended_at_s - t0 - duration_s
+        print(f"\n[ff={feedforward}] trajectory {duration_s:.3f} s, then {wait_s * 1e3:.0f} ms to the tolerance")
+        if feedforward:
+            assert wait_s < 0.03
+        else:
+            assert wait_s > 0.05
+    finally:
+        cell.close()
+
+
+def test_a_held_seated_part_rests_in_its_contacts():
+    """The arm holding the seated part (the teach pose): the contact wrench is still. With Bullet's cone
+    friction it chattered at 2.6 N peak to peak on every seed (filtered 0.6 N, over the settle check's
+    0.3 N tolerance); with the pyramid (PhysicsConfig.cone_friction False) 0.1 N."""
+    cell = make_sim_cell(seed=1, initial_grasp=(0.0, 0.0, 0.0))
+    try:
+        cell.arm.teach()
+        world, sensor = cell.info["world"], cell.arm.sensor
+        world.advance(1.0)
+        true_f = []
+        for _ in range(200):
+            world.step()
+            true_f.append(np.linalg.norm(sensor.true_wrench[:3]))
+        print(f"\n[rest] true |f| {np.mean(true_f):.3f} N, peak to peak {np.ptp(true_f):.3f} N over 0.2 s")
+        assert np.ptp(true_f) < 0.5
+    finally:
+        cell.close()

@@ -154,10 +154,12 @@ class InsertParams:
     #: has met the criterion: L11 StoppedBySeatingForce?), and below the safe retreat's guard (25 N), so the
     #: retreat can start from wherever a descent's reflex stopped the arm (a fault: |f| over it, F_z not).
     descent_limit: WrenchLimit = WrenchLimit(force_n=20.0, torque_nm=2.0)
-    #: project: speed scales of the alignment move, the servo moves and the descent, in (0, 1].
+    #: project: speed scales of the alignment move, the servo moves and the descent, in (0, 1]. The d_z
+    #: steps in free air run at full scale (0.1 s per 1.5 mm; 0.19 s at the earlier 0.25): the steps that may
+    #: meet the part's stop run at descent_contact_speed_scale (below).
     align_speed_scale: float = 1.0
     servo_speed_scale: float = 1.0
-    descent_speed_scale: float = 0.25
+    descent_speed_scale: float = 1.0
     #: project: a d_z step that starts with the part pressing (F_z at or above descent_contact_force_n, N) or
     #: that would end less than descent_bottom_margin_m above the seated goal T~_R_h T_p_G (where it may meet
     #: the receptacle's bottom; with d_z 1.5 mm: starting within 2 mm) runs at descent_contact_speed_scale.

@@ -98,8 +98,8 @@ class SimArm:
 
     def _control(self) -> None:
         if self._traj is not None:
-            T, v, w = self._traj.at(self.world.time_s - self._t0)
-            self.controller.T_d, self.controller.v_d, self.controller.w_d = T, v, w
+            c = self.controller
+            c.T_d, c.v_d, c.w_d, c.a_d, c.alpha_d = self._traj.at(self.world.time_s - self._t0)
         self.controller.update()
 
     def _monitor(self) -> None:
@@ -115,6 +115,8 @@ class SimArm:
         if now >= self._traj_end_s:
             self.controller.v_d = np.zeros(3)
             self.controller.w_d = np.zeros(3)
+            self.controller.a_d = np.zeros(3)
+            self.controller.alpha_d = np.zeros(3)
             dp, dr = self.controller.tracking_error()
             c = self.controller.config
             if dp <= c.done_position_tolerance_m and dr <= c.done_rotation_tolerance_rad:

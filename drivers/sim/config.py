@@ -14,6 +14,10 @@ class PhysicsConfig:
     time_step_s: float = 1e-3  # 1 kHz: physics and the control loop
     solver_iterations: int = 150
     erp: float = 0.8
+    #: Bullet's cone friction (pybullet's default) or its two-direction pyramid (False). With the cone, a
+    #: part held seated by the arm chattered in its contacts (true |f| 2.6 N peak to peak at rest, 25 Hz
+    #: swings of 5-15 N pressed on the bottom, still there at 300 solver iterations); the pyramid: 0.01 N.
+    cone_friction: bool = False
     gravity_m_s2: float = 9.81
 
 
@@ -28,6 +32,10 @@ class ControllerConfig:
     effective_mass_kg: float = 2.0
     effective_inertia_kgm2: float = 0.05
     nullspace_stiffness_nm_per_rad: float = 10.0
+    #: Feed forward the setpoint's acceleration through the arm's inverse dynamics (computed torque), as
+    #: the Franka's internal controller tracks its motion generator: without it the TCP lags a trajectory
+    #: and a motion waits ~0.1 s after its trajectory to come within done_position_tolerance_m.
+    acceleration_feedforward: bool = True
     #: A motion is done when the trajectory has ended and the TCP is within these of its target ...
     done_position_tolerance_m: float = 5e-5
     done_rotation_tolerance_rad: float = 1e-3

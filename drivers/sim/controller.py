@@ -43,13 +43,14 @@ class CartesianTrajectory:
         self.duration_s = float(self._traj.duration)
 
     def at(self, t_s: float):
-        """(T, linear velocity, angular velocity) at time ``t_s`` after the start."""
+        """(T, linear velocity, angular velocity, linear acceleration, angular acceleration) at ``t_s``
+        after the start (zero rates outside the trajectory's duration)."""
         t = min(max(t_s, 0.0), self.duration_s)
-        pos, vel, _ = self._traj.at_time(t)
+        pos, vel, acc = self._traj.at_time(t)
         T = np.eye(4)
         T[:3, 3] = self.T_start[:3, 3] + np.asarray(pos[:3])
         T[:3, :3] = frames.rotate_about(self.axis, pos[3]) @ self.T_start[:3, :3]
-        return T, np.asarray(vel[:3]), self.axis * vel[3]
+        return T, np.asarray(vel[:3]), self.axis * vel[3], np.asarray(acc[:3]), self.axis * acc[3]
 
 
 def _pinv_of_transpose(J: np.ndarray) -> np.ndarray:
@@ -73,6 +74,8 @@ class ImpedanceController:
         self.T_d = world.T_R_G()
         self.v_d = np.zeros(3)
         self.w_d = np.zeros(3)
+        self.a_d = np.zeros(3)
+        self.alpha_d = np.zeros(3)
         self.set_stiffness(None)
         self._n_all = len(world.movable_joints)
         self._arm_cols = [world.movable_joints.index(j) for j in world.arm_joints]
@@ -95,6 +98,7 @@ class ImpedanceController:
 
     def hold(self, T: np.ndarray) -> None:
         self.T_d, self.v_d, self.w_d = T.copy(), np.zeros(3), np.zeros(3)
+        self.a_d, self.alpha_d = np.zeros(3), np.zeros(3)
 
     def update(self) -> None:
         w = self.world
@@ -114,12 +118,18 @@ class ImpedanceController:
         zeros = [0.0] * self._n_all
         Jl, Ja = pb.calculateJacobian(w.robot, w.tcp_link, [0, 0, 0], q, zeros, zeros, physicsClientId=cid)
         J = np.vstack([np.asarray(Jl)[:, self._arm_cols], np.asarray(Ja)[:, self._arm_cols]])
-        tau_bias = np.asarray(pb.calculateInverseDynamics(w.robot, q, qd, zeros, physicsClientId=cid))[self._arm_cols]
+        J_pinv_T = _pinv_of_transpose(J)
+        # gravity and Coriolis, plus (feed-forward) the torques that give the setpoint's acceleration
+        qdd = np.zeros(self._n_all)
+        if self.config.acceleration_feedforward:
+            qdd[self._arm_cols] = J_pinv_T.T @ np.concatenate([self.a_d, self.alpha_d])
+        tau_bias = np.asarray(pb.calculateInverseDynamics(w.robot, q, qd, qdd.tolist(),
+                                                          physicsClientId=cid))[self._arm_cols]
         qa = np.asarray(q)[self._arm_cols]
         qda = np.asarray(qd)[self._arm_cols]
         kn = self.config.nullspace_stiffness_nm_per_rad
         tau_posture = kn * (self._q_rest - qa) - 2 * np.sqrt(kn) * qda
-        N = np.eye(7) - J.T @ _pinv_of_transpose(J)
+        N = np.eye(7) - J.T @ J_pinv_T
         tau = J.T @ F + N @ tau_posture + tau_bias
         tau = np.clip(tau, -self._tau_max, self._tau_max)
         pb.setJointMotorControlArray(w.robot, w.arm_joints, pb.TORQUE_CONTROL, forces=tau.tolist(),

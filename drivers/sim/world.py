@@ -51,6 +51,7 @@ class SimWorld:
         pb.setGravity(0, 0, -pc.gravity_m_s2, physicsClientId=self.client)
         pb.setPhysicsEngineParameter(numSolverIterations=pc.solver_iterations, erp=pc.erp, contactERP=pc.erp,
                                      frictionERP=0.2, deterministicOverlappingPairs=1,
+                                     enableConeFriction=int(pc.cone_friction),
                                      physicsClientId=self.client)
         self._build_board()
         self._build_part()
