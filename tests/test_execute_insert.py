@@ -103,8 +103,10 @@ def test_tree_matches_algorithm_1_step_for_step():
             descent_speeds.append(c[4])
     assert kinds == [("servo", 10, -5), ("servo", 4, 4), ("descend",), ("descend",), ("servo", 0, 6),
                      ("descend",), ("descend",), ("descend",)]
-    # (project) a step that starts pressing runs slower: the 4th starts at 2.5 N, the 5th at 10 N
-    assert descent_speeds == [p.descent_speed_scale] * 3 + [p.descent_contact_speed_scale] * 2
+    # (project) the steps that end within z_min + 1 mm = 4 mm of the seated goal (the 2nd and 3rd: 3 and
+    # 1.5 mm) run at the receptacle's speed, the ones that start pressing slowest: the 4th (2.5 N), the 5th (10 N)
+    assert descent_speeds == ([p.descent_speed_scale] + [p.descent_receptacle_speed_scale] * 2
+                              + [p.descent_contact_speed_scale] * 2)
     # line 9: one attempt per servo move; pi_vis queried at the top of each outer iteration and after each move
     assert bb.get(keys.ATTEMPTS) == 3
     assert len(vis.inputs) == 3 + 5  # 3 after the moves, 5 outer iterations
@@ -121,28 +123,32 @@ def test_tree_matches_algorithm_1_step_for_step():
 
 def test_the_descent_slows_near_the_seated_goal_before_any_force():
     """(project) The step that may meet the receptacle's bottom runs slow although nothing presses yet: the
-    plane lies 0.5 mm below the seated goal; steps start 6, 4.5, 3 mm above it (free speed), then 1.5 mm
-    (it would end 0 mm above the goal, within the 0.5 mm margin; F_z 0) and 0 mm (F_z 0, below the goal)."""
+    plane lies 0.5 mm below the seated goal; steps start 6 mm above it (ends 4.5 mm, above z_min + 1 mm = 4 mm:
+    free speed), 4.5 and 3 mm (end within 4 mm: the receptacle's speed), then 1.5 mm (it would end 0 mm above
+    the goal, within the 0.5 mm margin; F_z 0) and 0 mm (F_z 0, below the goal): the slowest."""
     p = ei.InsertParams()
     cell = contact_cell(2 * Z_MIN + 0.0005, stiffness=20000.0)
     root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
     assert result.status == Status.SUCCESS, result
     speeds = [c[4] for c in motions(cell) if c[0] == "move_by" and c[1][2, 3] != 0.0]
-    assert speeds[:3] == [p.descent_speed_scale] * 3
+    assert speeds[:3] == [p.descent_speed_scale] + [p.descent_receptacle_speed_scale] * 2
     assert speeds[3:] and set(speeds[3:]) == {p.descent_contact_speed_scale}
+    assert len({p.descent_speed_scale, p.descent_receptacle_speed_scale, p.descent_contact_speed_scale}) == 3
     assert cell.arm.calls and py_trees.blackboard.Blackboard.get(ei.KEY_OUTCOME) == "seating_force"
 
 
 def test_a_step_that_starts_pressing_on_the_face_runs_slow_and_the_next_free_one_fast():
-    """(project) The force rule alone, far above the goal: the part lands on a plane 3 mm above the seated
-    goal; the 3rd step starts there pressing nothing, the 4th and later start pressing (slow, at 3 mm: the
-    height rule does not apply). Then the leaf itself: a step that starts free after a slow one is fast."""
+    """(project) The force rule above the bottom: the part lands on a plane 3 mm above the seated goal at the
+    end of the 2nd step; the 3rd starts there pressing nothing (the receptacle's speed: it ends 1.5 mm above
+    the goal, within z_min + 1 mm), the 4th and later start pressing (slowest, the bottom rule does not apply
+    at 3 mm). Then the leaf itself: a step that starts free and far above the goal after a slow one is fast."""
     p = ei.InsertParams()
     cell = contact_cell(2 * Z_MIN - 0.003, stiffness=5000.0)
     root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
     assert result.status == Status.SUCCESS, result
     speeds = [c[4] for c in motions(cell) if c[0] == "move_by" and c[1][2, 3] != 0.0]
-    assert speeds[:3] == [p.descent_speed_scale] * 3 and set(speeds[3:]) == {p.descent_contact_speed_scale}
+    assert speeds[:3] == [p.descent_speed_scale] + [p.descent_receptacle_speed_scale] * 2
+    assert speeds[3:] and set(speeds[3:]) == {p.descent_contact_speed_scale}
     leaf = ei.find_node(root, "L11 Descend(d_z)")
     cell2 = contact_cell(1.0)  # no contact anywhere near: free and far above the goal
     leaf.arm = cell2.arm

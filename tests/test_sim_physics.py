@@ -68,9 +68,7 @@ def test_aligned_descent_seats_with_low_force():
 def test_offset_jams_and_reflex_stops_in_the_crossing_cycle():
     cell = make_sim_cell(seed=2, initial_grasp=(0.0, -0.005, 0.0))
     T_seat = seated_pose(cell)
-    # 1 mm along the wide side: beyond the clearance (0.25 mm) and the lead-in (0.2 mm) with the margin the
-    # arm's lateral compliance adds (with the pyramid friction an offset of 0.6 mm still slid in; 0.8 mm jammed)
-    T_off = frames.translation(0.001, 0, 0) @ T_seat
+    T_off = frames.translation(0.0005, 0, 0) @ T_seat  # 0.5 mm along the wide side, clearance 0.25 mm
     cell.arm.move_to(frames.translation(0, 0, 0.0135) @ T_off, LIMIT)  # tip 2 mm above the face
     assert run(cell).status is MotionStatus.DONE
     world = cell.info["world"]
@@ -245,19 +243,24 @@ def test_a_free_move_ends_with_its_trajectory_when_the_acceleration_is_fed_forwa
 
 
 def test_a_held_seated_part_rests_in_its_contacts():
-    """The arm holding the seated part (the teach pose): the contact wrench is still. With Bullet's cone
-    friction it chattered at 2.6 N peak to peak on every seed (filtered 0.6 N, over the settle check's
-    0.3 N tolerance); with the pyramid (PhysicsConfig.cone_friction False) 0.1 N."""
+    """The arm holding the seated part (the teach pose): the wrench reading is still enough for the settle
+    check. With Bullet's friction ERP 0.2 and 1 mm contact slop the contacts chattered at 2.2-2.6 N peak to
+    peak (the reading's spread 0.6 N, over the check's 0.3 N); with PhysicsConfig's 0.8 and 0: about 1 N."""
+    from behaviours.params import SETTLE_FORCE_TOL_N
+
     cell = make_sim_cell(seed=1, initial_grasp=(0.0, 0.0, 0.0))
     try:
         cell.arm.teach()
         world, sensor = cell.info["world"], cell.arm.sensor
         world.advance(1.0)
-        true_f = []
+        true_f, read_f = [], []
         for _ in range(200):
             world.step()
             true_f.append(np.linalg.norm(sensor.true_wrench[:3]))
-        print(f"\n[rest] true |f| {np.mean(true_f):.3f} N, peak to peak {np.ptp(true_f):.3f} N over 0.2 s")
-        assert np.ptp(true_f) < 0.5
+            read_f.append(cell.arm.wrench().force_norm_n)
+        print(f"\n[rest] true |f| {np.mean(true_f):.3f} N, peak to peak {np.ptp(true_f):.3f} N; reading's spread "
+              f"{np.ptp(read_f):.3f} N over 0.2 s")
+        assert np.ptp(read_f) < SETTLE_FORCE_TOL_N
+        assert np.ptp(true_f) < 1.5
     finally:
         cell.close()

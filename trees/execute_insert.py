@@ -155,11 +155,16 @@ class InsertParams:
     #: retreat can start from wherever a descent's reflex stopped the arm (a fault: |f| over it, F_z not).
     descent_limit: WrenchLimit = WrenchLimit(force_n=20.0, torque_nm=2.0)
     #: project: speed scales of the alignment move, the servo moves and the descent, in (0, 1]. The d_z
-    #: steps in free air run at full scale (0.1 s per 1.5 mm; 0.19 s at the earlier 0.25): the steps that may
-    #: meet the part's stop run at descent_contact_speed_scale (below).
+    #: steps well above the receptacle run at descent_speed_scale (1.0: 0.1 s per 1.5 mm); a step that would
+    #: end less than z_min + descent_face_margin_m above the seated goal, where the part's tip can meet the
+    #: face or the walls, at descent_receptacle_speed_scale (0.25: 0.19 s; on the sim, steps at 1.0 there
+    #: struck the face of a target off by the +-1 mm noise over 15 N at once: paper45 with noise 10/45 against
+    #: 16/45); the steps that may meet the bottom at descent_contact_speed_scale (below).
     align_speed_scale: float = 1.0
     servo_speed_scale: float = 1.0
     descent_speed_scale: float = 1.0
+    descent_receptacle_speed_scale: float = 0.25
+    descent_face_margin_m: float = 1e-3
     #: project: a d_z step that starts with the part pressing (F_z at or above descent_contact_force_n, N) or
     #: that would end less than descent_bottom_margin_m above the seated goal T~_R_h T_p_G (where it may meet
     #: the receptacle's bottom; with d_z 1.5 mm: starting within 2 mm) runs at descent_contact_speed_scale.
@@ -193,11 +198,12 @@ class InsertParams:
         m = self.servo_engaged_margin_m
         if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
             raise ValueError(f"InsertParams.servo_engaged_margin_m: expected None or a number >= 0 (m), got {m!r}")
-        for k in ("descent_contact_force_n", "descent_bottom_margin_m"):
+        for k in ("descent_contact_force_n", "descent_bottom_margin_m", "descent_face_margin_m"):
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"InsertParams.{k}: expected a finite number >= 0, got {v!r}")
-        for k in ("align_speed_scale", "servo_speed_scale", "descent_speed_scale", "descent_contact_speed_scale"):
+        for k in ("align_speed_scale", "servo_speed_scale", "descent_speed_scale", "descent_receptacle_speed_scale",
+                  "descent_contact_speed_scale"):
             v = getattr(self, k)
             if not (0.0 < v <= 1.0):
                 raise ValueError(f"InsertParams.{k}: expected a number in (0, 1], got {v!r}")
@@ -560,28 +566,37 @@ def insertion_step(T_R_h, d_z_m: float) -> np.ndarray:
 
 
 class InsertionDescent(MoveBy):
-    """L11: d_z along the insertion axis (``insertion_step``); slower when the step starts with the part
-    pressing (F_z of F_G at or above ``contact_force_n``) or would end less than ``bottom_margin_m`` above the
-    seated goal, where it may meet the bottom (see InsertParams.descent_contact_force_n)."""
+    """L11: d_z along the insertion axis (``insertion_step``), at one of three speeds: the slowest when the
+    step starts with the part pressing (F_z of F_G at or above ``contact_force_n``) or would end less than
+    ``bottom_margin_m`` above the seated goal, where it may meet the bottom; the middle one when it would end
+    less than z_min + ``face_margin_m`` above it, where the tip can meet the face or the walls; else the
+    free-air one (see InsertParams.descent_speed_scale and descent_contact_force_n)."""
 
     def __init__(self, name: str, arm, limit: WrenchLimit, *, d_z_m: float, speed_scale: float,
+                 receptacle_speed_scale: float, face_margin_m: float,
                  contact_force_n: float, bottom_margin_m: float, contact_speed_scale: float,
-                 seated_key: str = KEY_SEATED_GOAL, target_key: str = keys.TARGET_T_R_H):
+                 seated_key: str = KEY_SEATED_GOAL, target_key: str = keys.TARGET_T_R_H,
+                 z_min_key: str = KEY_Z_MIN):
         super().__init__(name, arm, limit, offset_key=target_key,
                          convert=functools.partial(insertion_step, d_z_m=d_z_m), frame=Frame.ROBOT,
                          speed_scale=speed_scale)
         self.free_speed_scale = self.speed_scale
         self.d_z_m = float(d_z_m)
+        self.receptacle_speed_scale, self.face_margin_m = float(receptacle_speed_scale), float(face_margin_m)
         self.contact_force_n, self.bottom_margin_m = float(contact_force_n), float(bottom_margin_m)
         self.contact_speed_scale = float(contact_speed_scale)
-        self.seated_key, self.target_key = seated_key, target_key
-        self.reads(seated_key)
+        self.seated_key, self.target_key, self.z_min_key = seated_key, target_key, z_min_key
+        self.reads(seated_key, z_min_key)
 
     def start_motion(self) -> None:
         f_z = float(check_wrench(self.arm.wrench(), "arm wrench").force_n[2])
-        height = height_above_seated(self, self.arm, self.seated_key, self.target_key)
-        slow = f_z >= self.contact_force_n or height - self.d_z_m <= self.bottom_margin_m
-        self.speed_scale = self.contact_speed_scale if slow else self.free_speed_scale
+        end_height = height_above_seated(self, self.arm, self.seated_key, self.target_key) - self.d_z_m
+        if f_z >= self.contact_force_n or end_height <= self.bottom_margin_m:
+            self.speed_scale = self.contact_speed_scale
+        elif end_height <= float(self.read(self.z_min_key)) + self.face_margin_m:
+            self.speed_scale = self.receptacle_speed_scale
+        else:
+            self.speed_scale = self.free_speed_scale
         super().start_motion()
 
 
@@ -610,7 +625,9 @@ def algorithm1(cell, p: InsertParams, pi_tac, pi_vis) -> py_trees.behaviour.Beha
         max_iterations=p.horizon + 1)
     # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
     descend = InsertionDescent("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m,
-                               speed_scale=p.descent_speed_scale, contact_force_n=p.descent_contact_force_n,
+                               speed_scale=p.descent_speed_scale,
+                               receptacle_speed_scale=p.descent_receptacle_speed_scale,
+                               face_margin_m=p.descent_face_margin_m, contact_force_n=p.descent_contact_force_n,
                                bottom_margin_m=p.descent_bottom_margin_m,
                                contact_speed_scale=p.descent_contact_speed_scale)
     descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
@@ -1022,7 +1039,12 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--descent-limit-n", type=float, default=d.descent_limit.force_n,
                    help=f"guard of the d_z descent, N; must exceed --seat-force-n (project {d.descent_limit.force_n:g})")
     g.add_argument("--descent-speed-scale", type=float, default=d.descent_speed_scale,
-                   help=f"speed scale of the d_z descent, (0, 1] (project {d.descent_speed_scale:g})")
+                   help=f"speed scale of the d_z steps well above the receptacle, (0, 1] (project {d.descent_speed_scale:g})")
+    g.add_argument("--descent-receptacle-speed-scale", type=float, default=d.descent_receptacle_speed_scale,
+                   help="speed scale of a d_z step that would end less than z_min + --descent-face-margin-m above "
+                        f"the seated goal, (0, 1] (project {d.descent_receptacle_speed_scale:g})")
+    g.add_argument("--descent-face-margin-m", type=float, default=d.descent_face_margin_m,
+                   help=f"see --descent-receptacle-speed-scale, m (project {d.descent_face_margin_m:g})")
     g.add_argument("--descent-contact-force-n", type=float, default=d.descent_contact_force_n,
                    help="a d_z step that starts with F_z at or above this (N) runs at --descent-contact-speed-scale "
                         f"(project {d.descent_contact_force_n:g})")
@@ -1046,7 +1068,9 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
                    start_height_factor=args.start_height_factor,
                    move_limit=WrenchLimit(args.move_limit_n, d.move_limit.torque_nm),
                    descent_limit=WrenchLimit(args.descent_limit_n, d.descent_limit.torque_nm), budget_s=args.budget_s,
-                   descent_speed_scale=args.descent_speed_scale, descent_contact_force_n=args.descent_contact_force_n,
+                   descent_speed_scale=args.descent_speed_scale,
+                   descent_receptacle_speed_scale=args.descent_receptacle_speed_scale,
+                   descent_face_margin_m=args.descent_face_margin_m, descent_contact_force_n=args.descent_contact_force_n,
                    descent_contact_speed_scale=args.descent_contact_speed_scale,
                    descent_bottom_margin_m=args.descent_bottom_margin_m,
                    servo_engaged_margin_m=None if args.servo_at_every_height else args.servo_engaged_margin_m)

@@ -145,10 +145,8 @@ class RefineParams:
     #: ``move_limit`` before backing off under that guard (it would trip on the stop wrench itself); a part
     #: still pressed beyond it is a fault.
     backoff_wait_s: float = 0.5
-    #: project: speed scale of the grid moves, the part seated (sub-mm moves into the walls). 0.1: with the
-    #: sim arm tracking its trajectory as a Franka does (ControllerConfig.acceleration_feedforward), the
-    #: earlier 0.5 struck the walls hard enough to slip the part (49 N, 0.36 mm; ZAWFG test scenario).
-    speed_scale: float = 0.1
+    #: project: speed scale of the grid moves (sub-mm moves; the jerk limits dominate).
+    speed_scale: float = 0.5
     #: project (not in the paper): measure each grid pose this far above the seated height (along -z of
     #: F_h), the housing off the face. Default 0, the paper's seated measurement: lifted, nothing but the
     #: pads' torsional friction holds the part's rotation about the finger axis against the wall

@@ -14,10 +14,14 @@ class PhysicsConfig:
     time_step_s: float = 1e-3  # 1 kHz: physics and the control loop
     solver_iterations: int = 150
     erp: float = 0.8
-    #: Bullet's cone friction (pybullet's default) or its two-direction pyramid (False). With the cone, a
-    #: part held seated by the arm chattered in its contacts (true |f| 2.6 N peak to peak at rest, 25 Hz
-    #: swings of 5-15 N pressed on the bottom, still there at 300 solver iterations); the pyramid: 0.01 N.
-    cone_friction: bool = False
+    #: Friction and contact solving. With frictionERP 0.2 and Bullet's default contact slop, a part held
+    #: seated by the arm chattered in its contacts (true |f| 2.2-2.6 N peak to peak at rest; 5-15 N swings
+    #: pressed on the bottom, random:200 trial 96); with friction ERP 0.8 and no slop: about 1 N. Bullet's
+    #: pyramid friction (cone_friction False) is stiller still (0.01 N) but wedged a part tilted 1 deg in
+    #: the receptacle that the cone lets slide in (paper45 trial 44).
+    friction_erp: float = 0.8
+    contact_slop_m: float = 0.0
+    cone_friction: bool = True
     gravity_m_s2: float = 9.81
 
 

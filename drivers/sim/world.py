@@ -50,8 +50,8 @@ class SimWorld:
         pb.setTimeStep(pc.time_step_s, physicsClientId=self.client)
         pb.setGravity(0, 0, -pc.gravity_m_s2, physicsClientId=self.client)
         pb.setPhysicsEngineParameter(numSolverIterations=pc.solver_iterations, erp=pc.erp, contactERP=pc.erp,
-                                     frictionERP=0.2, deterministicOverlappingPairs=1,
-                                     enableConeFriction=int(pc.cone_friction),
+                                     frictionERP=pc.friction_erp, contactSlop=pc.contact_slop_m,
+                                     enableConeFriction=int(pc.cone_friction), deterministicOverlappingPairs=1,
                                      physicsClientId=self.client)
         self._build_board()
         self._build_part()
