@@ -244,8 +244,8 @@ def test_a_free_move_ends_with_its_trajectory_when_the_acceleration_is_fed_forwa
 
 def test_a_held_seated_part_rests_in_its_contacts():
     """The arm holding the seated part (the teach pose): the wrench reading is still enough for the settle
-    check. With Bullet's friction ERP 0.2 and 1 mm contact slop the contacts chattered at 2.2-2.6 N peak to
-    peak (the reading's spread 0.6 N, over the check's 0.3 N); with PhysicsConfig's 0.8 and 0: about 1 N."""
+    check. With Bullet's default contact slop the contacts chattered at 2.2-2.6 N peak to peak (the
+    reading's spread 0.6 N, over the check's 0.3 N); with PhysicsConfig's contact_slop_m 0: about 0.6 N."""
     from behaviours.params import SETTLE_FORCE_TOL_N
 
     cell = make_sim_cell(seed=1, initial_grasp=(0.0, 0.0, 0.0))
