@@ -3,7 +3,8 @@
 Naming: ``T_a_b`` maps coordinates in frame b to frame a (the pose of b in a). Frames follow the
 paper: F_R robot base, F_G gripper (TCP between the fingertips, z along the approach/insertion
 direction, y the finger closing axis), F_p part, F_h human-provided target. Units: m and rad.
-Rotations go through scipy so that no hand-written Euler code exists in the project.
+Rotations go through scipy so that no hand-written Euler code exists in the project; the exceptions are the
+two axis-angle helpers of the 1 kHz control loop (``rotvec_fast``, ``rotate_about``), tested against scipy.
 """
 from __future__ import annotations
 

@@ -138,17 +138,19 @@ def test_the_descent_slows_near_the_seated_goal_before_any_force():
 
 
 def test_a_step_that_starts_pressing_on_the_face_runs_slow_and_the_next_free_one_fast():
-    """(project) The force rule above the bottom: the part lands on a plane 3 mm above the seated goal at the
-    end of the 2nd step; the 3rd starts there pressing nothing (the receptacle's speed: it ends 1.5 mm above
-    the goal, within z_min + 1 mm), the 4th and later start pressing (slowest, the bottom rule does not apply
-    at 3 mm). Then the leaf itself: a step that starts free and far above the goal after a slow one is fast."""
+    """(project) The force rule alone: the part meets a plane 4 mm above the seated goal in the 2nd step
+    (4.5 -> 3 mm, the receptacle's speed), which ends pressing 5 N; the 3rd step starts there and ends 1.5 mm
+    above the goal, where neither the bottom rule (0.5 mm) applies nor would the height rule make it slower
+    than the receptacle's speed: it runs slowest because it starts pressing. Then the leaf itself: a step
+    that starts free and far above the goal after a slow one is fast."""
     p = ei.InsertParams()
-    cell = contact_cell(2 * Z_MIN - 0.003, stiffness=5000.0)
+    cell = contact_cell(2 * Z_MIN - 0.004, stiffness=5000.0)  # 2 mm below the alignment pose: 4 mm above the goal
     root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
     assert result.status == Status.SUCCESS, result
-    speeds = [c[4] for c in motions(cell) if c[0] == "move_by" and c[1][2, 3] != 0.0]
-    assert speeds[:3] == [p.descent_speed_scale] + [p.descent_receptacle_speed_scale] * 2
-    assert speeds[3:] and set(speeds[3:]) == {p.descent_contact_speed_scale}
+    steps = [c for c in motions(cell) if c[0] == "move_by" and c[1][2, 3] != 0.0]
+    speeds = [c[4] for c in steps]
+    assert speeds[:2] == [p.descent_speed_scale, p.descent_receptacle_speed_scale]
+    assert len(speeds) >= 3 and set(speeds[2:]) == {p.descent_contact_speed_scale}
     leaf = ei.find_node(root, "L11 Descend(d_z)")
     cell2 = contact_cell(1.0)  # no contact anywhere near: free and far above the goal
     leaf.arm = cell2.arm

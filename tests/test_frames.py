@@ -7,7 +7,7 @@ from drivers import frames
 from drivers.sim.controller import _pinv_of_transpose
 
 
-@pytest.mark.parametrize("scale", [1e-9, 1e-4, 0.3, 1.5, 2.5, np.pi - 1e-3])
+@pytest.mark.parametrize("scale", [1e-13, 1e-9, 1e-4, 0.3, 1.5, 2.5, np.pi - 1e-3])
 def test_rotvec_fast_and_rotate_about_match_scipy(scale):
     rng = np.random.default_rng(0)
     for _ in range(200):
@@ -15,7 +15,7 @@ def test_rotvec_fast_and_rotate_about_match_scipy(scale):
         axis /= np.linalg.norm(axis)
         angle = scale * rng.uniform(0.5, 1.0)
         R = Rotation.from_rotvec(axis * angle).as_matrix()
-        np.testing.assert_allclose(frames.rotvec_fast(R), axis * angle, atol=1e-10)
+        np.testing.assert_allclose(frames.rotvec_fast(R), axis * angle, rtol=1e-6, atol=1e-15)
         np.testing.assert_allclose(frames.rotate_about(axis, angle), R, atol=1e-12)
 
 

@@ -235,7 +235,7 @@ def test_a_free_move_ends_with_its_trajectory_when_the_acceleration_is_fed_forwa
         wait_s = state.ended_at_s - t0 - duration_s
         print(f"\n[ff={feedforward}] trajectory {duration_s:.3f} s, then {wait_s * 1e3:.0f} ms to the tolerance")
         if feedforward:
-            assert wait_s < 0.03
+            assert wait_s < 0.005
         else:
             assert wait_s > 0.05
     finally:
@@ -246,21 +246,25 @@ def test_a_held_seated_part_rests_in_its_contacts():
     """The arm holding the seated part (the teach pose): the wrench reading is still enough for the settle
     check. With Bullet's default contact slop the contacts chattered at 2.2-2.6 N peak to peak (the
     reading's spread 0.6 N, over the check's 0.3 N); with PhysicsConfig's contact_slop_m 0: about 0.6 N."""
-    from behaviours.params import SETTLE_FORCE_TOL_N
+    from behaviours.params import SETTLE_FORCE_TOL_N, SETTLE_TORQUE_TOL_NM
 
     cell = make_sim_cell(seed=1, initial_grasp=(0.0, 0.0, 0.0))
     try:
         cell.arm.teach()
         world, sensor = cell.info["world"], cell.arm.sensor
         world.advance(1.0)
-        true_f, read_f = [], []
+        true_f, read_f, read_t = [], [], []
         for _ in range(200):
             world.step()
             true_f.append(np.linalg.norm(sensor.true_wrench[:3]))
-            read_f.append(cell.arm.wrench().force_norm_n)
+            w = cell.arm.wrench()
+            read_f.append(w.force_n)
+            read_t.append(w.torque_nm)
+        spread_f, spread_t = np.ptp(read_f, axis=0).max(), np.ptp(read_t, axis=0).max()
         print(f"\n[rest] true |f| {np.mean(true_f):.3f} N, peak to peak {np.ptp(true_f):.3f} N; reading's spread "
-              f"{np.ptp(read_f):.3f} N over 0.2 s")
-        assert np.ptp(read_f) < SETTLE_FORCE_TOL_N
-        assert np.ptp(true_f) < 1.5
+              f"{spread_f:.3f} N, {spread_t:.4f} N·m over 0.2 s (largest axis)")
+        # what WaitWrenchSettled checks: the largest per-axis spread of force and of torque
+        assert spread_f < SETTLE_FORCE_TOL_N and spread_t < SETTLE_TORQUE_TOL_NM
+        assert np.ptp(true_f) < 1.0
     finally:
         cell.close()

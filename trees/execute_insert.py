@@ -17,7 +17,8 @@ Algorithm 1, line by line, and the node that does it (names carry the line numbe
     9          attempts += 1                  L9 IncrementAttempts
     10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis
     11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 Descend (z of F_h, in F_R; slower
-                                              when it starts pressing or near the bottom, project), or
+                                              when it starts pressing or near the bottom, at a middle
+                                              speed where it may meet the face, project), or
                                               L11 StoppedBySeatingForce? (the step's reflex/guard stopped it
                                               with F_z > 15 N: the criterion met within the step)
     12     F_z = measured force along z       L12 MeasureFz (the stop wrench, or the wrench read now)
@@ -582,6 +583,13 @@ class InsertionDescent(MoveBy):
                          speed_scale=speed_scale)
         self.free_speed_scale = self.speed_scale
         self.d_z_m = float(d_z_m)
+        for label, v in (("receptacle_speed_scale", receptacle_speed_scale), ("contact_speed_scale", contact_speed_scale)):
+            if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
+                raise ValueError(f"{name}: {label} must be in (0, 1], got {v!r}")
+        for label, v in (("face_margin_m", face_margin_m), ("bottom_margin_m", bottom_margin_m),
+                         ("contact_force_n", contact_force_n)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: {label} must be a finite number >= 0, got {v!r}")
         self.receptacle_speed_scale, self.face_margin_m = float(receptacle_speed_scale), float(face_margin_m)
         self.contact_force_n, self.bottom_margin_m = float(contact_force_n), float(bottom_margin_m)
         self.contact_speed_scale = float(contact_speed_scale)

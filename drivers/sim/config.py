@@ -14,10 +14,10 @@ class PhysicsConfig:
     time_step_s: float = 1e-3  # 1 kHz: physics and the control loop
     solver_iterations: int = 150
     erp: float = 0.8
-    #: Friction and contact solving. With Bullet's default contact slop a part held seated by the arm
-    #: chattered in its contacts (true |f| 2.2-2.6 N peak to peak at rest, the reading's spread 0.6 N over
+    #: Friction and contact solving. With pybullet's default contact slop a part held seated by the
+    #: arm chattered in its contacts (true |f| 2.2-2.6 N peak to peak at rest, the reading's spread 0.6 N over
     #: the settle check's 0.3 N; 5-15 N swings pressed on the bottom, random:200 trial 96); with no slop:
-    #: 0.6 N (0.12 N). Friction ERP 0.8 stilled it to 1 N too but blew up the final seating push (130-300 N
+    #: 0.6 N (the reading's spread 0.08-0.13 N). Friction ERP 0.8 stilled it to 1 N too but blew up the final seating push (130-300 N
     #: of contact, 0.9-1.8 mm of slip in 3 of random:200); Bullet's pyramid friction (cone_friction False)
     #: wedged a part tilted 1 deg in the receptacle that the cone lets slide in (paper45 trial 44).
     friction_erp: float = 0.2
@@ -28,7 +28,7 @@ class PhysicsConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Torque-mode Cartesian impedance (J^T) control with a null-space posture term."""
+    """Torque-mode Cartesian impedance (J^T) control with acceleration feed-forward and a null-space posture term."""
 
     translational_stiffness_n_per_m: float = 6000.0
     rotational_stiffness_nm_per_rad: float = 300.0

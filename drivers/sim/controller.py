@@ -1,6 +1,7 @@
 """The simulated arm's 1 kHz control: ruckig jerk-limited Cartesian trajectories tracked by a
-torque-mode Cartesian impedance controller (J^T K e - D v, plus gravity and Coriolis compensation and a
-null-space posture term), the way a Franka's cascaded impedance controller runs."""
+torque-mode Cartesian impedance controller (J^T K e - D v, plus gravity and Coriolis compensation, the
+setpoint's acceleration fed forward through the inverse dynamics, and a null-space posture term), the way a
+Franka's cascaded impedance controller runs and tracks its motion generator."""
 from __future__ import annotations
 
 from typing import Optional
@@ -122,6 +123,7 @@ class ImpedanceController:
         # gravity and Coriolis, plus (feed-forward) the torques that give the setpoint's acceleration
         qdd = np.zeros(self._n_all)
         if self.config.acceleration_feedforward:
+            # qdd = J^+ a_d, without the -J'q' term (about 0.015 m/s^2 against 0.65 m/s^2 at these speeds)
             qdd[self._arm_cols] = J_pinv_T.T @ np.concatenate([self.a_d, self.alpha_d])
         tau_bias = np.asarray(pb.calculateInverseDynamics(w.robot, q, qd, qdd.tolist(),
                                                           physicsClientId=cid))[self._arm_cols]
