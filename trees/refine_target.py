@@ -146,8 +146,8 @@ class RefineParams:
     #: still pressed beyond it is a fault.
     backoff_wait_s: float = 0.5
     #: project: speed scale of the grid moves (sub-mm moves, acceleration-limited). Re-checked with the sim
-    #: arm's acceleration feed-forward: seed 0 refines to 0.067 mm / 0.145 deg (with the pyramid friction of
-    #: commit 2514106, 0.5 struck the walls at 49 N in the ZAWFG test scenario).
+    #: arm's acceleration feed-forward: seed 0 refines to 0.067 mm / 0.145 deg (with the feed-forward and the
+    #: sim's earlier contact slop, 0.5 struck the walls at 49 N in the ZAWFG test scenario).
     speed_scale: float = 0.5
     #: project (not in the paper): measure each grid pose this far above the seated height (along -z of
     #: F_h), the housing off the face. Default 0, the paper's seated measurement: lifted, nothing but the
