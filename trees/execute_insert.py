@@ -583,7 +583,8 @@ class InsertionDescent(MoveBy):
                          speed_scale=speed_scale)
         self.free_speed_scale = self.speed_scale
         self.d_z_m = float(d_z_m)
-        for label, v in (("receptacle_speed_scale", receptacle_speed_scale), ("contact_speed_scale", contact_speed_scale)):
+        for label, v in (("receptacle_speed_scale", receptacle_speed_scale),
+                         ("contact_speed_scale", contact_speed_scale)):
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ValueError(f"{name}: {label} must be in (0, 1], got {v!r}")
         for label, v in (("face_margin_m", face_margin_m), ("bottom_margin_m", bottom_margin_m),
@@ -1047,7 +1048,8 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--descent-limit-n", type=float, default=d.descent_limit.force_n,
                    help=f"guard of the d_z descent, N; must exceed --seat-force-n (project {d.descent_limit.force_n:g})")
     g.add_argument("--descent-speed-scale", type=float, default=d.descent_speed_scale,
-                   help=f"speed scale of the d_z steps well above the receptacle, (0, 1] (project {d.descent_speed_scale:g})")
+                   help="speed scale of the d_z steps well above the receptacle, (0, 1] "
+                        f"(project {d.descent_speed_scale:g})")
     g.add_argument("--descent-receptacle-speed-scale", type=float, default=d.descent_receptacle_speed_scale,
                    help="speed scale of a d_z step that would end less than z_min + --descent-face-margin-m above "
                         f"the seated goal, (0, 1] (project {d.descent_receptacle_speed_scale:g})")
@@ -1078,7 +1080,8 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
                    descent_limit=WrenchLimit(args.descent_limit_n, d.descent_limit.torque_nm), budget_s=args.budget_s,
                    descent_speed_scale=args.descent_speed_scale,
                    descent_receptacle_speed_scale=args.descent_receptacle_speed_scale,
-                   descent_face_margin_m=args.descent_face_margin_m, descent_contact_force_n=args.descent_contact_force_n,
+                   descent_face_margin_m=args.descent_face_margin_m,
+                   descent_contact_force_n=args.descent_contact_force_n,
                    descent_contact_speed_scale=args.descent_contact_speed_scale,
                    descent_bottom_margin_m=args.descent_bottom_margin_m,
                    servo_engaged_margin_m=None if args.servo_at_every_height else args.servo_engaged_margin_m)
