@@ -46,6 +46,11 @@ RETREAT_LIMIT = WrenchLimit(force_n=25.0, torque_nm=2.5)
 RETREAT_SPEED_SCALE = 0.2
 #: project: cell-clock timeout of the safe retreat (s).
 RETREAT_TIMEOUT_S = 10.0
+#: project: after its stop, the safe retreat waits up to this (s) for the wrench to fall within its guard's
+#: limit before backing off. A retreat that follows a guard trip starts on the trip's own (band-limited)
+#: reading: the sim's 20 Hz wrench reading takes ~0.1 s to fall from 53 N to 25 N once the arm holds.
+#: Still beyond the limit after the wait, the retreat fails with the arm stopped.
+RETREAT_RELIEF_WAIT_S = 0.5
 #: project: WaitWrenchSettled window (s), spread tolerances (N, N·m) and timeout (s).
 SETTLE_WINDOW_S = 0.2
 SETTLE_FORCE_TOL_N = 0.3
@@ -70,6 +75,7 @@ class RetreatParams:
     limit: WrenchLimit = RETREAT_LIMIT
     speed_scale: float = RETREAT_SPEED_SCALE
     timeout_s: float = RETREAT_TIMEOUT_S
+    relief_wait_s: float = RETREAT_RELIEF_WAIT_S
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """The safe-retreat subtree and ``guarded(procedure)``: every procedure ends done or in the safe state.
 
-``safe_retreat``: stop the arm, then back off along the insertion axis (-z of F_G) at low stiffness by
-``RetreatParams.distance_m`` (or up to ``safe_height_m``), under its own WrenchGuard and a cell-clock
-timeout.
+``safe_retreat``: stop the arm, wait (briefly) for the wrench to fall within the retreat's guard limit,
+then back off along the insertion axis (-z of F_G) at low stiffness by ``RetreatParams.distance_m`` (or up
+to ``safe_height_m``), under its own WrenchGuard and a cell-clock timeout.
 
 ``guarded(procedure)``: Selector(memory) [procedure, OnFailure[NoteFailure, SafeRetreat, ProcedureFailed]].
 When the procedure succeeds, so does the root. When it fails (guard trip or any failure), the arm
@@ -24,6 +24,7 @@ from . import params
 from .guards import CellTimeout, WrenchGuard
 from .introspect import deepest_failure, path_of
 from .motion import MoveBy, StopArm
+from .sensing import WaitWrenchWithin
 
 
 def back_off_distance_m(T_R_G: np.ndarray, retreat: params.RetreatParams) -> float:
@@ -38,7 +39,8 @@ def back_off_distance_m(T_R_G: np.ndarray, retreat: params.RetreatParams) -> flo
 
 def safe_retreat(arm, clock, retreat: params.RetreatParams = params.RetreatParams(),
                  name: str = "SafeRetreat") -> py_trees.behaviour.Behaviour:
-    """Stop, then a guarded, compliant back-off along -z of F_G (see ``back_off_distance_m``)."""
+    """Stop; wait up to ``relief_wait_s`` for the wrench to fall within the retreat's limit (else FAILURE, the
+    arm stopped); then a guarded, compliant back-off along -z of F_G (see ``back_off_distance_m``)."""
     def offset() -> np.ndarray:
         return frames.translation(z_m=-back_off_distance_m(arm.pose(), retreat))
 
@@ -46,7 +48,9 @@ def safe_retreat(arm, clock, retreat: params.RetreatParams = params.RetreatParam
                       frame=Frame.GRIPPER, speed_scale=retreat.speed_scale, stiffness=retreat.stiffness)
     guard = WrenchGuard("RetreatGuard", back_off, arm, retreat.limit)
     timed = CellTimeout("RetreatTimeout", guard, clock, retreat.timeout_s)
-    return py_trees.composites.Sequence(name, memory=True, children=[StopArm("StopArm", arm), timed])
+    relief = WaitWrenchWithin("WaitWrenchWithinRetreatLimit", arm, clock, limit=retreat.limit,
+                              timeout_s=retreat.relief_wait_s)
+    return py_trees.composites.Sequence(name, memory=True, children=[StopArm("StopArm", arm), relief, timed])
 
 
 class _Cause:

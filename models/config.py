@@ -19,6 +19,12 @@ class ModelConfig:
     backbone: str = "regnet_y_400mf"
     #: Height and width (px) the image is resized to (bilinear, antialiased). Not stated in the paper.
     input_hw: tuple = (96, 128)
+    #: pi_vis only (project, not in the paper; the paper configuration keeps ()): the region of the camera
+    #: image that is resized to ``input_hw``, as (top, left, height, width), each a fraction of the image's
+    #: height or width; () resizes the whole image. Over the shipped insertion set, the sim's 128x128 wrist
+    #: image changes only in rows 48-80, cols 30-78 (the fingertips, the plug, the receptacle's rim; the
+    #: rest is the board): rows 40-88, cols 16-80 doubles them at the network's input.
+    vis_crop: tuple = (0.3125, 0.125, 0.375, 0.5)
     #: Image normalisation after scaling to [0, 1]: (x - mean) / std per RGB channel.
     image_mean: tuple = IMAGE_MEAN_RGB
     image_std: tuple = IMAGE_STD_RGB
@@ -77,6 +83,10 @@ class ModelConfig:
                      "eval_curve_max_samples", "eval_batch_size"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"config {name}: expected a positive value, got {getattr(self, name)}")
+        c = self.vis_crop
+        if c and (len(c) != 4 or min(c) < 0 or min(c[2:]) <= 0 or c[0] + c[2] > 1 or c[1] + c[3] > 1):
+            raise ValueError(f"config vis_crop: expected () or (top, left, height, width) as fractions of the image "
+                             f"with a positive size inside it, got {c}")
         for name in ("input_hw", "image_std"):
             if min(getattr(self, name)) <= 0:
                 raise ValueError(f"config {name}: expected positive values, got {getattr(self, name)}")
@@ -103,7 +113,7 @@ class ModelConfig:
 CONFIGS = {
     "default": ModelConfig(),
     "paper": ModelConfig(backbone="regnet_y_3_2gf", input_hw=(192, 256), pose_xy_noise_m=0.0, head_refit=(),
-                         tactile_shift_m=0.0),
+                         tactile_shift_m=0.0, vis_crop=()),
 }
 
 

@@ -13,9 +13,23 @@ from models.kinds import PolicyKind
 LOAD_CHUNK_SAMPLES = 256
 
 
-def resize_uint8(images_nhwc: np.ndarray, input_hw: tuple) -> torch.Tensor:
-    """uint8 (N, H, W, 3) -> uint8 (N, 3, h, w) resized to ``input_hw`` (bilinear, antialiased)."""
-    x = torch.from_numpy(np.ascontiguousarray(images_nhwc)).permute(0, 3, 1, 2).float()
+def crop_nhwc(images_nhwc: np.ndarray, crop: tuple) -> np.ndarray:
+    """The (top, left, height, width) region of every image, each a fraction of the image's height or
+    width (rounded to whole pixels); ``()`` keeps the whole image."""
+    if not crop:
+        return images_nhwc
+    height, width = images_nhwc.shape[1:3]
+    top, left, h, w = (int(round(f * n)) for f, n in zip(crop, (height, width, height, width)))
+    if h < 1 or w < 1 or top + h > height or left + w > width:
+        raise ValueError(f"image crop {tuple(crop)} (top, left, height, width as fractions): gives rows "
+                         f"{top}:{top + h}, cols {left}:{left + w}, which do not fit the {height}x{width} px images")
+    return images_nhwc[:, top:top + h, left:left + w]
+
+
+def resize_uint8(images_nhwc: np.ndarray, input_hw: tuple, crop: tuple = ()) -> torch.Tensor:
+    """uint8 (N, H, W, 3) -> uint8 (N, 3, h, w): the ``crop`` region (``crop_nhwc``) resized to ``input_hw``
+    (bilinear, antialiased)."""
+    x = torch.from_numpy(np.ascontiguousarray(crop_nhwc(images_nhwc, crop))).permute(0, 3, 1, 2).float()
     if tuple(x.shape[-2:]) != tuple(input_hw):
         x = F.interpolate(x, size=tuple(input_hw), mode="bilinear", antialias=True, align_corners=False)
     return x.round().clamp(0, 255).to(torch.uint8)
@@ -93,11 +107,11 @@ def check_dataset(ds, kind: PolicyKind):
         raise ValueError(f"{ds.path}: no committed samples")
 
 
-def load_set(ds, kind: PolicyKind, input_hw: tuple) -> LoadedSet:
-    """Read every committed sample of ``ds`` that ``kind`` needs, resizing images chunk by chunk."""
+def load_set(ds, kind: PolicyKind, input_hw: tuple, crop: tuple = ()) -> LoadedSet:
+    """Read every committed sample of ``ds`` that ``kind`` needs, cropping and resizing images chunk by chunk."""
     check_dataset(ds, kind)
     n = len(ds)
-    images = torch.cat([resize_uint8(ds.read(kind.image_key, i, i + LOAD_CHUNK_SAMPLES), input_hw)
+    images = torch.cat([resize_uint8(ds.read(kind.image_key, i, i + LOAD_CHUNK_SAMPLES), input_hw, crop)
                         for i in range(0, n, LOAD_CHUNK_SAMPLES)])
     distance = (np.linalg.norm(_columns(ds, kind.distance_keys), axis=1) if kind.distance_keys
                 else np.full(n, np.nan))

@@ -117,7 +117,7 @@ def evaluate_checkpoint(checkpoint, data_path, pose_noise_m: float = 0.0, seed: 
     kind = kind_for_dataset(ds.kind)
     model, meta = load_checkpoint(checkpoint, kind.name)
     norm = Normalisation.from_json(meta["normalisation"])
-    data = load_set(ds, kind, norm.input_hw)
+    data = load_set(ds, kind, norm.input_hw, norm.crop)
     if ds.dataset_id == meta["dataset"]["id"]:
         data = subset(data, np.flatnonzero(np.isin(data.grasp_ids, meta["dataset"]["val_grasp_ids"])))
     if pose_noise_m:

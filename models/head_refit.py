@@ -116,7 +116,7 @@ def refit_checkpoint(checkpoint: Path, data_path: Path, out: Path, lambdas: tupl
                          f"{meta['dataset']['id']} ({meta['dataset']['path']}); the refit needs its training split")
     cfg = meta["config"]
     norm = Normalisation.from_json(meta["normalisation"])
-    data = load_set(ds, kind, norm.input_hw)
+    data = load_set(ds, kind, norm.input_hw, norm.crop)
     if len(data) != meta["dataset"]["n_samples"]:
         raise ValueError(f"{data_path}: {len(data)} samples now, {meta['dataset']['n_samples']} when {checkpoint} "
                          "was trained; the refit needs the same training split")

@@ -51,7 +51,7 @@ class _Policy:
                 raise ValueError(f"{name}: expected a finite number, got {value!r}")
         poses = np.asarray([pose_si], dtype=float).reshape(1, -1)
         with torch.inference_mode():
-            x = self.norm.images(resize_uint8(image[None], self.norm.input_hw))
+            x = self.norm.images(resize_uint8(image[None], self.norm.input_hw, self.norm.crop))
             y = self.model(x, self.norm.poses(poses))
         return tuple(float(v) for v in self.norm.outputs_si(y, poses)[0])
 

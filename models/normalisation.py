@@ -8,13 +8,15 @@ from models.data import Standardiser, normalise_images, to_unit
 
 
 class Normalisation:
-    """Image resize size and normalisation, pose-input and target standardisers of one trained policy, and
-    the pose baseline: with ``baseline_from_pose`` (one pose column per target), target column i is
-    ``-pose[:, baseline_from_pose[i]]`` plus what the network predicts (models/kinds.py)."""
+    """Image crop (top, left, height, width as fractions of the image; () for none) and resize size, image
+    normalisation, pose-input and target standardisers of one trained policy, and the pose baseline: with
+    ``baseline_from_pose`` (one pose column per target), target column i is ``-pose[:, baseline_from_pose[i]]``
+    plus what the network predicts (models/kinds.py)."""
 
     def __init__(self, input_hw: tuple, image_mean: tuple, image_std: tuple, pose: Standardiser,
-                 target: Standardiser, baseline_from_pose: tuple | None = None):
+                 target: Standardiser, baseline_from_pose: tuple | None = None, crop: tuple = ()):
         self.input_hw = tuple(input_hw)
+        self.crop = tuple(float(v) for v in crop)
         self.image_mean, self.image_std = tuple(image_mean), tuple(image_std)
         self.pose, self.target = pose, target
         self.baseline_from_pose = tuple(int(i) for i in baseline_from_pose) if baseline_from_pose else None
@@ -48,9 +50,10 @@ class Normalisation:
     def to_json(self) -> dict:
         return {"input_hw": list(self.input_hw), "image_mean": list(self.image_mean),
                 "image_std": list(self.image_std), "pose": self.pose.to_json(), "target": self.target.to_json(),
-                "baseline_from_pose": list(self.baseline_from_pose) if self.baseline_from_pose else None}
+                "baseline_from_pose": list(self.baseline_from_pose) if self.baseline_from_pose else None,
+                "crop": list(self.crop)}
 
     @staticmethod
     def from_json(d: dict) -> "Normalisation":
         return Normalisation(d["input_hw"], d["image_mean"], d["image_std"], Standardiser.from_json(d["pose"]),
-                             Standardiser.from_json(d["target"]), d.get("baseline_from_pose"))
+                             Standardiser.from_json(d["target"]), d.get("baseline_from_pose"), d.get("crop", ()))

@@ -82,7 +82,13 @@ def fit_normalisation(train_set: LoadedSet, kind, cfg: ModelConfig, seed: int) -
                            torch.Generator().manual_seed(seed))
         targets = targets + noisy[:, list(kind.baseline_from_pose)]
     return Normalisation(cfg.input_hw, cfg.image_mean, cfg.image_std, pose_std,
-                         Standardiser.fit(targets, cfg.standardise_targets), kind.baseline_from_pose or None)
+                         Standardiser.fit(targets, cfg.standardise_targets), kind.baseline_from_pose or None,
+                         image_crop(kind, cfg))
+
+
+def image_crop(kind, cfg: ModelConfig) -> tuple:
+    """The crop of ``kind``'s images: the config's ``vis_crop`` for pi_vis, none for pi_tac."""
+    return tuple(cfg.vis_crop) if kind.name == "vis" else ()
 
 
 def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_name: str, seed: int) -> dict:
@@ -90,7 +96,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
     kind = get_kind(kind_name)
     torch.manual_seed(seed)
     ds = open_dataset(data_path)
-    data = load_set(ds, kind, cfg.input_hw)
+    data = load_set(ds, kind, cfg.input_hw, image_crop(kind, cfg))
     train_idx, val_idx = split_by_grasp(data.grasp_ids, cfg.val_fraction, seed)
     train_set, val_set = subset(data, train_idx), subset(data, val_idx)
     norm = fit_normalisation(train_set, kind, cfg, seed)

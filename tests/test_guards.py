@@ -177,19 +177,35 @@ def test_guarded_guard_trip_retreats_then_reports_failure(tick):
 
 
 def test_guarded_retreat_failure_is_failure_too(tick):
-    # the wrench stays above the retreat guard: retreat cannot run, root still FAILURE (arm held)
+    # the wrench stays above the retreat guard: the retreat waits relief_wait_s, cannot run, root still FAILURE
     cell = make_fake_cell(arm=dict(motion_ticks=10, wrench_sequence=[push(0), push(40.0)]))
     root = guarded(procedure_with_guard(cell), cell.arm, cell.clock)
-    statuses = tick(root, cell.clock, 2)
-    assert statuses == [R, F]
+    wait_ticks = round(params.RETREAT_RELIEF_WAIT_S / params.TICK_PERIOD_S)
+    statuses = tick(root, cell.clock, 1 + wait_ticks + 1)
+    assert statuses == [R] * (1 + wait_ticks) + [F]
     retreat = root.children[1].children[1].children[0]
     assert retreat.name == "SafeRetreat" and retreat.status == F
-    assert "RetreatGuard" in retreat.children[1].children[0].name
-    assert cell.arm.count("stop") >= 1
-    # the report names the first fault (the procedure's guard) and the second (the retreat's guard)
+    assert retreat.children[1].name == "WaitWrenchWithinRetreatLimit" and retreat.children[1].status == F
+    assert cell.arm.count("stop") >= 1 and cell.arm.count("move_by") == 1  # the procedure's move only
+    # the report names the first fault (the procedure's guard) and the second (the retreat's wait)
     node, message = deepest_failure(root)
     assert node.name == "RetreatFailed" and "Proc/Guard" in node.cause_path
-    assert "guard tripped" in message and "safe retreat failed too" in message and "RetreatGuard" in message
+    assert "guard tripped" in message and "safe retreat failed too" in message
+    assert "WaitWrenchWithinRetreatLimit" in message and "still beyond" in message
+
+
+def test_the_retreat_waits_for_the_trip_wrench_to_relax_before_backing_off(tick):
+    # the trip reading (40 N, over the retreat's 25 N) decays once the arm holds: the retreat then backs off
+    seq = [push(0), push(40.0), push(40.0), push(30.0), push(10.0)]
+    cell = make_fake_cell(arm=dict(motion_ticks=3, wrench_sequence=seq))
+    root = guarded(procedure_with_guard(cell), cell.arm, cell.clock)
+    statuses = tick(root, cell.clock, 8)
+    assert statuses[-1] == F and F not in statuses[:-1]
+    retreat = root.children[1].children[1].children[0]
+    assert retreat.children[1].status == S and retreat.children[2].status == S  # waited, then backed off
+    offsets = [c[1] for c in cell.arm.calls if c[0] == "move_by"]
+    assert len(offsets) == 2 and offsets[-1][2, 3] == pytest.approx(-params.RETREAT_DISTANCE_M)
+    assert "retreated" in root.children[1].children[-1].feedback_message
 
 
 def test_guard_over_non_motion_leaf(tick):

@@ -9,10 +9,11 @@ from models import train as train_module
 from models.augment import jitter, sample_factors
 from models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from models.config import CONFIGS, get_config
-from models.data import split_by_grasp
+from models.data import crop_nhwc, resize_uint8, split_by_grasp
 from models.evaluate import evaluate_checkpoint
 from models.inference import TacPolicy, VisPolicy
 from models.networks import PiVis
+from models.normalisation import Normalisation
 from recordings import DatasetWriter, align_spec, insert_spec, open_dataset
 
 HW = (24, 32)
@@ -229,6 +230,39 @@ def test_configs_carry_the_paper_parameters():
         get_config("huge")
 
 
+def test_the_vis_crop_is_a_fraction_of_the_image_and_names_a_bad_one():
+    images = np.random.default_rng(0).integers(0, 255, (2, 128, 128, 3), dtype=np.uint8)
+    crop = get_config("default").vis_crop
+    assert crop_nhwc(images, crop).shape == (2, 48, 64, 3)  # rows 40-88, cols 16-80 of the sim's wrist image
+    assert np.array_equal(crop_nhwc(images, crop), images[:, 40:88, 16:80])
+    assert torch.equal(resize_uint8(images, (96, 128), crop), resize_uint8(images[:, 40:88, 16:80], (96, 128)))
+    assert crop_nhwc(images, ()) is images and CONFIGS["paper"].vis_crop == ()
+    with pytest.raises(ValueError, match=r"image crop .* do not fit the 4x4 px images"):
+        crop_nhwc(images[:, :4, :4], (0.0, 0.0, 0.1, 0.5))  # rounds to zero rows
+    with pytest.raises(ValueError, match="config vis_crop: expected"):
+        get_config("default", vis_crop=(0.5, 0.0, 0.6, 0.5))  # runs past the bottom edge
+    with pytest.raises(ValueError, match="config vis_crop: expected"):
+        get_config("default", vis_crop=(0.1, 0.1, 0.5))
+
+
+def test_pi_vis_reads_only_its_crop_and_pi_tac_the_whole_image(tac_ckpt, vis_ckpt):
+    """The crop travels in the checkpoint: pixels outside it do not change pi_vis's action, inside they do."""
+    _, vis_meta = load_checkpoint(vis_ckpt, "vis")
+    _, tac_meta = load_checkpoint(tac_ckpt, "tac")
+    assert vis_meta["normalisation"]["crop"] == list(get_config("default").vis_crop)
+    assert tac_meta["normalisation"]["crop"] == []
+    legacy = {k: v for k, v in vis_meta["normalisation"].items() if k != "crop"}
+    assert Normalisation.from_json(legacy).crop == ()  # checkpoints saved before the crop existed
+    vis = VisPolicy(vis_ckpt, threads=1)
+    rng = np.random.default_rng(4)
+    image = rng.integers(0, 255, (*HW, 3), dtype=np.uint8)
+    outside, inside = image.copy(), image.copy()
+    outside[:, :3] = 255 - outside[:, :3]  # cols 0-2: left of the crop's cols 4-20
+    inside[8:17, 4:20] = 255 - inside[8:17, 4:20]
+    assert vis.predict(outside, 0.0, 0.0, 0.0) == vis.predict(image, 0.0, 0.0, 0.0)
+    assert vis.predict(inside, 0.0, 0.0, 0.0) != vis.predict(image, 0.0, 0.0, 0.0)
+
+
 @pytest.mark.slow
 def test_pi_tac_learns_a_position_code(tmp_path):
     """On images whose bright spot encodes (x, z), a short training beats predicting the mean by 2x."""
@@ -318,7 +352,6 @@ def test_ship_refuses_a_checkpoint_of_the_wrong_kind(tac_ckpt, tmp_path):
 
 def test_a_pose_baseline_makes_the_network_predict_the_residual():
     from models.data import Standardiser
-    from models.normalisation import Normalisation
 
     ident = Standardiser(np.zeros(3), np.ones(3))
     norm = Normalisation((8, 8), (0, 0, 0), (1, 1, 1), ident, ident, baseline_from_pose=(1, 2, 0))
@@ -336,7 +369,6 @@ def test_inference_folds_batchnorm_into_the_convolutions_without_changing_the_ou
 
     from models.checkpoint import load_checkpoint
     from models.inference import inference_network
-    from models.normalisation import Normalisation
 
     for path, kind, poses in ((tac_ckpt, "tac", torch.zeros(2, 0)), (vis_ckpt, "vis", torch.randn(2, 3))):
         model, meta = load_checkpoint(path, kind)
