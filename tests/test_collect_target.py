@@ -160,6 +160,45 @@ def test_cli_teach_refine_zmin_on_the_fake_cell(tmp_path, capsys):
     assert st.refined.obtained.driver == "fake" and st.z_min.z_min_m == pytest.approx(0.001)
 
 
+def _blocked_grid_run(backoff_stiffness):
+    """A 2-pose grid (x = -1, +1 mm) on the fake cell with a wall at x = +0.2 mm that pushes back (100 N/mm)
+    only on a move toward it: the second move is stopped by its guard, then backs off to the first pose."""
+    from behaviours.params import TICK_PERIOD_S
+    from drivers.fake import make_fake_cell
+    from drivers.protocol import MotionStatus, Wrench
+
+    py_trees.blackboard.Blackboard.clear()
+    cell = make_fake_cell(arm=dict(motion_ticks=1, max_step_m=0.1e-3))
+    x0 = cell.arm.pose()[0, 3]
+
+    def wall(arm):
+        moving_in = arm.motion_state().status is MotionStatus.RUNNING and arm.calls[-1][1][0, 3] > arm.pose()[0, 3]
+        pen = arm.pose()[0, 3] - (x0 + 0.2e-3)
+        return Wrench([-1e5 * pen if moving_in and pen > 0 else 0.0, 0.0, 0.0], np.zeros(3))
+
+    cell.arm.wrench_fn = wall
+    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, cell.arm.pose())
+    p = refine_target.RefineParams(n_x=2, n_y=1, n_gamma=1, centre_estimate="argmin",
+                                   backoff_stiffness=backoff_stiffness)
+    k = refine_target.RefineKeys.with_prefix()
+    r = run(refine_target.refinement_subtree(cell, p, rkeys=k), cell.clock, arm=cell.arm, period_s=TICK_PERIOD_S,
+            require_checked=False)
+    return r, cell, py_trees.blackboard.Blackboard.get(k.measurements), x0
+
+
+@pytest.mark.parametrize("stiffness", [refine_target.RefineParams().backoff_stiffness, None])
+def test_a_blocked_grid_move_backs_off_at_the_backoff_stiffness_and_the_grid_goes_on(stiffness):
+    r, cell, grid, x0 = _blocked_grid_run(stiffness)
+    assert r.succeeded, str(r)
+    assert [m["blocked"] for m in grid] == [False, True]
+    assert grid[1]["value"] > refine_target.RefineParams().move_limit.force_n  # the stop wrench is recorded
+    moves = [c for c in cell.arm.calls if c[0] == "move_to"]
+    back = moves[2]  # grid pose 1, grid pose 2 (blocked), the back-off, the final move to T~_R_h
+    assert back[1][0, 3] == pytest.approx(x0 - 1e-3) and back[4] == stiffness
+    assert [m[4] for m in (moves[0], moves[1], moves[3])] == [None] * 3  # the grid moves stay stiff
+    assert cell.arm.pose()[0, 3] == pytest.approx(x0 - 1e-3)  # the argmin: the unblocked pose
+
+
 def test_cli_bad_usage_exits_2(tmp_path):
     assert refine_target.main(["--driver", "fake", "--state", str(tmp_path)]) == 2  # nothing taught yet
     assert find_zmin.main(["--driver", "fake", "--state", str(tmp_path)]) == 2

@@ -24,7 +24,8 @@ Tree (every motion under a WrenchGuard; checked when built):
                 Blocked (Sequence)      (project) the move was stopped on a force (the part wedged):
                   GridMoveStoppedByForce?   the stop wrench is this pose's measurement, marked blocked
                   WaitWrenchWithinLimit     the wrench back within the guard's limit (else a fault)
-                  BackOffGuard -> MoveBackToLastGridPose   back to the last pose measured (guarded)
+                  BackOffGuard -> MoveBackToLastGridPose   back to the last pose measured (guarded,
+                                                           compliant: RefineParams.backoff_stiffness)
               RecordObjective           |f| + |tau| of the settled (or stop) wrench
           PickArgmin                    T~_R_h = the grid pose of least |f| + |tau|
         FitSeatedPose                   (project, default; --argmin: off) x and y of T~_R_h from the
@@ -145,6 +146,11 @@ class RefineParams:
     #: ``move_limit`` before backing off under that guard (it would trip on the stop wrench itself); a part
     #: still pressed beyond it is a fault.
     backoff_wait_s: float = 0.5
+    #: project: Cartesian impedance of that back-off; compliant (the safe retreat's), so that a part the
+    #: blocked move wedged, or turned in the grasp, is not pressed harder on the way back: the back-off
+    #: ends where the contact lets it, and the next grid move starts from there. None: the stiff default
+    #: (seed 3 of the sim refinement: a stiff back-off pressed the wedged part at 53 N and tripped its guard).
+    backoff_stiffness: Optional[Stiffness] = bp.RETREAT_STIFFNESS
     #: project: speed scale of the grid moves (sub-mm moves, acceleration-limited). Re-checked with the sim
     #: arm's acceleration feed-forward: seed 0 refines to 0.067 mm / 0.145 deg (with the feed-forward and the
     #: sim's earlier contact slop, 0.5 struck the walls at 49 N in the ZAWFG test scenario).
@@ -520,7 +526,7 @@ def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, o
                   stiffness=p.stiffness)
     guard = WrenchGuard("GridMoveGuard", move, arm, p.move_limit)
     back = MoveTo("MoveBackToLastGridPose", arm, p.move_limit, target_key=k.last_pose, speed_scale=p.speed_scale,
-                  stiffness=p.stiffness)
+                  stiffness=p.backoff_stiffness)
     grid_pose = py_trees.composites.Sequence("GridPose", memory=True, children=[
         NextGridPose("NextGridPose", k, p.measure_lift_m),
         py_trees.composites.Selector("MeasureOrBlocked", memory=True, children=[
@@ -617,6 +623,23 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
                    help="the x (y) wall fit uses poses whose force along y (x) is under this, N "
                         f"(project {d.wall_fit_other_axis_max_n:g})")
     g.add_argument("--speed-scale", type=float, default=d.speed_scale, help="speed scale of the grid moves")
+    k = d.backoff_stiffness
+    g.add_argument("--backoff-stiffness", type=_stiffness_arg, default=k, metavar="N_PER_M,NM_PER_RAD|stiff",
+                   help="impedance of the back-off after a blocked grid move (project; default "
+                        f"{k.translational_n_per_m:g},{k.rotational_nm_per_rad:g}; 'stiff': the driver's default)")
+
+
+def _stiffness_arg(text: str) -> Optional[Stiffness]:
+    """'K_T,K_R' (N/m, N·m/rad, both positive) or 'stiff' (None: the driver's stiff default)."""
+    if text.strip().lower() == "stiff":
+        return None
+    try:
+        k_t, k_r = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N_PER_M,NM_PER_RAD or 'stiff', got {text!r}") from None
+    if not (math.isfinite(k_t) and math.isfinite(k_r) and k_t > 0 and k_r > 0):
+        raise argparse.ArgumentTypeError(f"expected two positive stiffnesses, got {text!r}")
+    return Stiffness(k_t, k_r)
 
 
 def params_from_args(args: argparse.Namespace) -> RefineParams:
@@ -625,7 +648,7 @@ def params_from_args(args: argparse.Namespace) -> RefineParams:
                    z_align=not args.no_z_align, fine_pass=args.fine_pass, speed_scale=args.speed_scale,
                    centre_tolerance=None if args.argmin else args.centre_tolerance, yaw_wall_axis=args.yaw_wall_axis,
                    yaw_wall_force_min_n=args.yaw_wall_force_min_n,
-                   wall_fit_other_axis_max_n=args.wall_fit_other_axis_max_n,
+                   wall_fit_other_axis_max_n=args.wall_fit_other_axis_max_n, backoff_stiffness=args.backoff_stiffness,
                    centre_estimate="argmin" if args.argmin else RefineParams().centre_estimate)
 
 
