@@ -106,8 +106,9 @@ def test_refinement_measures_the_grid_and_lands_within_one_grid_step(calibrated)
 
 
 def test_refined_pose_meets_the_issue_criterion(calibrated):
-    """0.25 mm and 0.3 deg on this module's seed (0: 0.069 mm / 0.142 deg with the wrench fit; over seeds 0-4,
-    4 of 5 meet it: test_refinement_error_over_five_seeds, -m slow)."""
+    """0.25 mm and 0.3 deg on this module's seed (0: 0.067 mm / 0.145 deg with the wrench fit; over seeds 0-4,
+    3 of 5 meet it, measured 2026-12-14: seed 1, taught 1.05 mm off, 0.317 mm / 1.389 deg after a 0.27 mm slip;
+    seed 3, 0.162 mm / 0.422 deg: test_refinement_error_over_five_seeds, -m slow)."""
     o = calibrated
     d, a = frames.distance(o["refined"], o["truth"])
     assert d <= TOL_M and a <= TOL_RAD, describe(o)
