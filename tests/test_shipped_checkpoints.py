@@ -44,6 +44,23 @@ def test_the_checkpoints_are_shipped_and_match_their_manifest():
     assert (CK / ship.CELL_STATE).is_file()
 
 
+def test_the_policies_run_with_the_threads_asked_for():
+    """--policy-threads: each of several processes sharing the cores asks for 1 (models.inference.DEFAULT_THREADS
+    otherwise)."""
+    import torch
+
+    from models.inference import DEFAULT_THREADS
+
+    before = torch.get_num_threads()
+    try:
+        _policies.load_policies(None, threads=1)
+        assert torch.get_num_threads() == 1
+        _policies.load_policies(None)
+        assert torch.get_num_threads() == DEFAULT_THREADS
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_pi_tac_error_on_a_fresh_sim_set_is_within_the_manifest(tmp_path):
     pytest.importorskip("pybullet")
     from models.evaluate import evaluate_checkpoint

@@ -86,12 +86,14 @@ def has_checkpoints(directory=None) -> bool:
         return False
 
 
-def load_policies(directory=None):
-    """(pi_tac, pi_vis, description) from the checkpoints in ``directory`` (NoCheckpoints if absent)."""
+def load_policies(directory=None, threads=None):
+    """(pi_tac, pi_vis, description) from the checkpoints in ``directory`` (NoCheckpoints if absent), run with
+    ``threads`` intra-op threads (None: models.inference.DEFAULT_THREADS)."""
     tac_path, vis_path = checkpoint_paths(directory)
-    from models.inference import TacPolicy, VisPolicy  # torch only when real policies are asked for
+    from models.inference import DEFAULT_THREADS, TacPolicy, VisPolicy  # torch only when real policies are asked for
 
-    return (TacAdapter(TacPolicy(tac_path)), VisAdapter(VisPolicy(vis_path)),
+    n = DEFAULT_THREADS if threads is None else threads
+    return (TacAdapter(TacPolicy(tac_path, threads=n)), VisAdapter(VisPolicy(vis_path, threads=n)),
             f"checkpoints {tac_path} + {vis_path}")
 
 

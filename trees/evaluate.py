@@ -292,7 +292,8 @@ def main(argv=None) -> int:
     parser.add_argument("--limit", type=int, default=None, metavar="N", help="run only the first N trials")
     parser.add_argument("--start", type=int, default=0, metavar="I",
                         help="begin at trial I (each trial keeps its index, grasp and seed: a set can be split "
-                             "over processes, e.g. --limit 100 and --start 100 for random:200)")
+                             "over processes, e.g. --limit 100 and --start 100 for random:200; give each "
+                             "--policy-threads 1 when they share the cores, and do not time such runs)")
     parser.add_argument("--period", type=float, default=bp.TICK_PERIOD_S, help="tick period on the cell clock, s")
     parser.add_argument("--max-ticks", type=int, default=200_000, help="tick budget per trial")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -1090,6 +1090,10 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
 def add_policy_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoints", metavar="DIR", default=None,
                         help="folder with pi_tac.pt and pi_vis.pt (default models/checkpoints)")
+    parser.add_argument("--policy-threads", type=_positive_int, default=None, metavar="N",
+                        help="torch intra-op threads of the policies (default: the cores, at most 4); give 1 to each "
+                             "of several processes sharing the cores (two processes of 2 threads on 2 cores: pi_vis "
+                             "queries took 36-40 ms median, 140 ms p90, against 18 / 20 ms alone or at 1 thread each)")
     parser.add_argument("--policy", choices=("checkpoints", "standin"), default="checkpoints",
                         help="'standin': DRY RUN with image-blind stand-in policies (tests the tree, never the "
                              "method; its numbers are not policy results)")
@@ -1107,7 +1111,18 @@ def get_policies(args):
 
     if args.policy == "standin":
         return _policies.standin_policies()
-    return _policies.load_policies(args.checkpoints)
+    return _policies.load_policies(args.checkpoints, args.policy_threads)
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return n
 
 
 def warn_if_state_differs(args, state, print_fn=print) -> None:
