@@ -40,7 +40,8 @@ RETREAT_STIFFNESS = Stiffness(translational_n_per_m=300.0, rotational_nm_per_rad
 RETREAT_DISTANCE_M = 0.03
 #: project: safe_height_m is only pursued when -z of F_G has at least this upward (F_R z) component.
 RETREAT_MIN_UPWARD_COMPONENT = 0.1
-#: project: the safe retreat's guard; above the procedures' guards (it starts in contact).
+#: project: the safe retreat's guard. It starts in contact, after a guard trip of up to MAX_GUARD_LIMIT: it
+#: first waits for the wrench to fall within this (RETREAT_RELIEF_WAIT_S).
 RETREAT_LIMIT = WrenchLimit(force_n=25.0, torque_nm=2.5)
 #: project: speed scale of the retreat motion, in (0, 1].
 RETREAT_SPEED_SCALE = 0.2
