@@ -6,6 +6,7 @@ Weights are random (a temporary checkpoint); only the time is measured.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import tempfile
 import time
@@ -42,7 +43,7 @@ def query_latency_ms(cfg, kind_name, image_shape, queries, threads) -> np.ndarra
     meta, _ = _meta(cfg, kind, image_shape)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.pt"
-        save_checkpoint(path, kind_name, build_network(kind_name, cfg.backbone), meta)
+        save_checkpoint(path, kind_name, build_network(kind_name, cfg.backbone, dataclasses.asdict(cfg)), meta)
         policy = (TacPolicy if kind_name == "tac" else VisPolicy)(path, threads=threads)
     image = np.random.default_rng(0).integers(0, 255, image_shape, dtype=np.uint8)
     pose = () if kind_name == "tac" else (0.05, 1e-3, -1e-3)
@@ -62,7 +63,7 @@ def train_step_s(cfg, kind_name, steps) -> float:
     n = cfg.batch_size
     data = LoadedSet(torch.randint(0, 255, (n, 3, *cfg.input_hw), dtype=torch.uint8),
                      np.zeros((n, len(kind.pose_keys))), np.zeros((n, 3)), np.arange(n), np.zeros(n))
-    model = build_network(kind_name, cfg.backbone).train()
+    model = build_network(kind_name, cfg.backbone, dataclasses.asdict(cfg)).train()
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(0)
     times = []

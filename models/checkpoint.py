@@ -69,7 +69,7 @@ def load_checkpoint(path, kind: str) -> tuple:
     if ckpt["kind"] != kind:
         raise CheckpointError(f"{where}: a pi_{ckpt['kind']} checkpoint, expected pi_{kind}")
     backbone = ckpt["meta"]["config"]["backbone"]
-    model = build_network(kind, backbone)
+    model = build_network(kind, backbone, ckpt["meta"]["config"])
     expected = model.state_dict()
     state = ckpt["state_dict"]
     problems = [f"missing tensor {k!r}" for k in expected if k not in state]

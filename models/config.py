@@ -25,6 +25,13 @@ class ModelConfig:
     #: image changes only in rows 48-80, cols 30-78 (the fingertips, the plug, the receptacle's rim; the
     #: rest is the board): rows 40-88, cols 16-80 doubles them at the network's input.
     vis_crop: tuple = (0.3125, 0.125, 0.375, 0.5)
+    #: pi_vis only (project, not in the paper; the paper configuration keeps "avg"): how the backbone's
+    #: feature map becomes the image latent, "avg" (the RegNet's global average) or "keypoints" (spatial-softmax
+    #: keypoints, models.networks.SpatialSoftmax), on the output of the trunk's first ``vis_keypoint_stages``
+    #: stages (0: all four). The latent must say where the receptacle is in the image to the millimetre.
+    vis_pooling: str = "avg"
+    vis_keypoints: int = 32
+    vis_keypoint_stages: int = 0
     #: Image normalisation after scaling to [0, 1]: (x - mean) / std per RGB channel.
     image_mean: tuple = IMAGE_MEAN_RGB
     image_std: tuple = IMAGE_STD_RGB
@@ -83,6 +90,11 @@ class ModelConfig:
                      "eval_curve_max_samples", "eval_batch_size"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"config {name}: expected a positive value, got {getattr(self, name)}")
+        if self.vis_pooling not in ("avg", "keypoints"):
+            raise ValueError(f"config vis_pooling: expected 'avg' or 'keypoints', got {self.vis_pooling!r}")
+        if self.vis_keypoints < 1 or not 0 <= self.vis_keypoint_stages <= 4:
+            raise ValueError(f"config vis_keypoints / vis_keypoint_stages: expected >= 1 / 0..4, got "
+                             f"{self.vis_keypoints} / {self.vis_keypoint_stages}")
         c = self.vis_crop
         if c and (len(c) != 4 or min(c) < 0 or min(c[2:]) <= 0 or c[0] + c[2] > 1 or c[1] + c[3] > 1):
             raise ValueError(f"config vis_crop: expected () or (top, left, height, width) as fractions of the image "

@@ -5,15 +5,52 @@ import torch
 import torchvision
 from torch import nn
 
+#: How the backbone's last feature map becomes the latent: the RegNet's global average ("avg") or
+#: spatial-softmax keypoints ("keypoints", Levine et al. 2016), which keep where a feature fires.
+POOLINGS = ("avg", "keypoints")
 
-def build_backbone(name: str) -> tuple:
-    """(RegNet without its classifier, latent size) for a torchvision ``regnet_*`` name."""
+
+class SpatialSoftmax(nn.Module):
+    """Feature map (B, C, H, W) -> the expected image coordinates (x, y in [-1, 1]) of K learned keypoints,
+    (B, 2K): a 1x1 convolution makes K heat maps, a softmax with a learned temperature makes each a
+    distribution over the pixels. A global average discards where a feature is; this keeps it."""
+
+    def __init__(self, channels: int, keypoints: int, height: int, width: int):
+        super().__init__()
+        self.heat = nn.Conv2d(channels, keypoints, kernel_size=1)
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+        ys, xs = torch.meshgrid(torch.linspace(-1, 1, height), torch.linspace(-1, 1, width), indexing="ij")
+        self.register_buffer("grid", torch.stack([xs.reshape(-1), ys.reshape(-1)], dim=1), persistent=False)
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        heat = self.heat(features).flatten(2) / self.log_temperature.exp()
+        return (torch.softmax(heat, dim=2) @ self.grid).flatten(1)
+
+
+def build_backbone(name: str, pooling: str = "avg", keypoints: int = 32, stages: int = 0,
+                   input_hw: tuple = (96, 128)) -> tuple:
+    """(RegNet without its classifier, latent size) for a torchvision ``regnet_*`` name. ``pooling``
+    'keypoints' replaces the global average by ``keypoints`` spatial-softmax keypoints on the output of the
+    first ``stages`` of the trunk's four (0: all), whose map size follows from ``input_hw``."""
     if not name.startswith("regnet_") or not hasattr(torchvision.models, name):
         raise ValueError(f"backbone {name!r}: expected a torchvision RegNet such as regnet_y_400mf")
+    if pooling not in POOLINGS:
+        raise ValueError(f"pooling {pooling!r}: expected one of {POOLINGS}")
     net = getattr(torchvision.models, name)(weights=None)
     latent = net.fc.in_features
     net.fc = nn.Identity()
-    return net, latent
+    if pooling == "avg":
+        return net, latent
+    if stages:
+        if not 1 <= stages <= len(net.trunk_output):
+            raise ValueError(f"stages {stages}: expected 0 (all) or 1..{len(net.trunk_output)}")
+        net.trunk_output = net.trunk_output[:stages]
+    if keypoints < 1:
+        raise ValueError(f"keypoints {keypoints}: expected a positive number")
+    with torch.no_grad():
+        _, c, h, w = net.trunk_output(net.stem(torch.zeros(1, 3, *input_hw))).shape
+    net.avgpool = SpatialSoftmax(c, keypoints, h, w)
+    return net, 2 * keypoints
 
 
 class PiTac(nn.Module):
@@ -31,19 +68,23 @@ class PiTac(nn.Module):
 class PiVis(nn.Module):
     """Wrist image latent concatenated with the gripper's (beta, x, y) in F_h -> normalised action."""
 
-    def __init__(self, backbone: str, pose_dim: int = 3):
+    def __init__(self, backbone: str, pose_dim: int = 3, **pooling):
         super().__init__()
-        self.backbone, latent = build_backbone(backbone)
+        self.backbone, latent = build_backbone(backbone, **pooling)
         self.head = nn.Linear(latent + pose_dim, 3)
 
     def forward(self, image: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
         return self.head(torch.cat([self.backbone(image), pose], dim=1))
 
 
-def build_network(kind: str, backbone: str) -> nn.Module:
-    """The network of policy ``kind`` ('tac' or 'vis') on ``backbone``."""
+def build_network(kind: str, backbone: str, config: dict | None = None) -> nn.Module:
+    """The network of policy ``kind`` ('tac' or 'vis') on ``backbone``; pi_vis pools as ``config`` (a
+    ModelConfig as a dict: ``vis_pooling``, ``vis_keypoints``, ``vis_keypoint_stages``, ``input_hw``) says,
+    by global average when it does not (checkpoints made before the option)."""
     if kind == "tac":
         return PiTac(backbone)
     if kind == "vis":
-        return PiVis(backbone)
+        c = config or {}
+        return PiVis(backbone, pooling=c.get("vis_pooling", "avg"), keypoints=c.get("vis_keypoints", 32),
+                     stages=c.get("vis_keypoint_stages", 0), input_hw=tuple(c.get("input_hw", (96, 128))))
     raise ValueError(f"policy kind {kind!r}: expected 'tac' or 'vis'")

@@ -100,7 +100,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
     train_idx, val_idx = split_by_grasp(data.grasp_ids, cfg.val_fraction, seed)
     train_set, val_set = subset(data, train_idx), subset(data, val_idx)
     norm = fit_normalisation(train_set, kind, cfg, seed)
-    model = build_network(kind.name, cfg.backbone).train()
+    model = build_network(kind.name, cfg.backbone, dataclasses.asdict(cfg)).train()
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.lr_decay_every_steps,
                                                gamma=cfg.lr_decay_gamma)

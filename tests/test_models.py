@@ -405,3 +405,37 @@ def test_error_report_separates_a_shift_of_the_labels_from_the_scatter():
     assert r["bias"] == pytest.approx({"x_mm": 0.1, "z_mm": 0.0, "beta_rad": 0.0})
     assert r["overall_bias_removed"]["x_mm"]["mean"] == pytest.approx(0.01)
     assert r["overall_bias_removed"]["beta_rad"]["mean"] == pytest.approx(0.001)
+
+
+def test_spatial_softmax_keypoints_are_where_the_feature_fires():
+    """One channel hot at a pixel: its keypoint is at that pixel's (x, y) in [-1, 1], and a global average
+    of the same map would not say where."""
+    from models.networks import SpatialSoftmax
+    pool = SpatialSoftmax(channels=2, keypoints=1, height=5, width=9)
+    with torch.no_grad():
+        pool.heat.weight.zero_()
+        pool.heat.bias.zero_()
+        pool.heat.weight[0, 1] = 50.0  # the keypoint follows channel 1
+    maps = torch.zeros(2, 2, 5, 9)
+    maps[0, 1, 1, 2] = 1.0  # row 1 of 5, col 2 of 9
+    maps[1, 1, 4, 8] = 1.0
+    xy = pool(maps)
+    assert xy.shape == (2, 2)
+    assert torch.allclose(xy[0], torch.tensor([2 / 8 * 2 - 1, 1 / 4 * 2 - 1]), atol=1e-3)
+    assert torch.allclose(xy[1], torch.tensor([1.0, 1.0]), atol=1e-3)
+    assert torch.equal(maps[0].mean((1, 2)), maps[1].mean((1, 2)))
+
+
+def test_pi_vis_with_keypoints_trains_saves_and_loads(insert_store, tmp_path):
+    from models.networks import SpatialSoftmax
+    out = tmp_path / "kp.pt"
+    train_module.main(["vis", "--data", str(insert_store), "--out", str(out), *TINY, "--vis-pooling", "keypoints",
+                       "--vis-keypoints", "8", "--vis-keypoint-stages", "3"])
+    model, meta = load_checkpoint(out, "vis")
+    assert meta["config"]["vis_pooling"] == "keypoints" and isinstance(model.backbone.avgpool, SpatialSoftmax)
+    assert len(model.backbone.trunk_output) == 3 and model.head.in_features == 2 * 8 + 3
+    vis = VisPolicy(out, threads=1)
+    image = np.random.default_rng(0).integers(0, 255, (*HW, 3), dtype=np.uint8)
+    assert all(np.isfinite(vis.predict(image, 0.0, 1e-3, 0.0)))
+    with pytest.raises(ValueError, match="vis_pooling"):
+        get_config("default", vis_pooling="max")
