@@ -9,6 +9,8 @@ from dataclasses import dataclass
 #: the backbone is trained from scratch, these only centre the inputs).
 IMAGE_MEAN_RGB = (0.485, 0.456, 0.406)
 IMAGE_STD_RGB = (0.229, 0.224, 0.225)
+#: How pi_vis's backbone feature map becomes its latent (ModelConfig.vis_pooling, models.networks).
+POOLINGS = ("avg", "keypoints")
 
 
 @dataclass(frozen=True)
@@ -90,8 +92,8 @@ class ModelConfig:
                      "eval_curve_max_samples", "eval_batch_size"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"config {name}: expected a positive value, got {getattr(self, name)}")
-        if self.vis_pooling not in ("avg", "keypoints"):
-            raise ValueError(f"config vis_pooling: expected 'avg' or 'keypoints', got {self.vis_pooling!r}")
+        if self.vis_pooling not in POOLINGS:
+            raise ValueError(f"config vis_pooling: expected one of {POOLINGS}, got {self.vis_pooling!r}")
         if self.vis_keypoints < 1 or not 0 <= self.vis_keypoint_stages <= 4:
             raise ValueError(f"config vis_keypoints / vis_keypoint_stages: expected >= 1 / 0..4, got "
                              f"{self.vis_keypoints} / {self.vis_keypoint_stages}")

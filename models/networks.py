@@ -5,9 +5,7 @@ import torch
 import torchvision
 from torch import nn
 
-#: How the backbone's last feature map becomes the latent: the RegNet's global average ("avg") or
-#: spatial-softmax keypoints ("keypoints", Levine et al. 2016), which keep where a feature fires.
-POOLINGS = ("avg", "keypoints")
+from models.config import POOLINGS, ModelConfig
 
 
 class SpatialSoftmax(nn.Module):
@@ -27,11 +25,12 @@ class SpatialSoftmax(nn.Module):
         return (torch.softmax(heat, dim=2) @ self.grid).flatten(1)
 
 
-def build_backbone(name: str, pooling: str = "avg", keypoints: int = 32, stages: int = 0,
-                   input_hw: tuple = (96, 128)) -> tuple:
+def build_backbone(name: str, pooling: str = "avg", keypoints: int = ModelConfig.vis_keypoints,
+                   stages: int = ModelConfig.vis_keypoint_stages, input_hw: tuple = ModelConfig.input_hw) -> tuple:
     """(RegNet without its classifier, latent size) for a torchvision ``regnet_*`` name. ``pooling``
-    'keypoints' replaces the global average by ``keypoints`` spatial-softmax keypoints on the output of the
-    first ``stages`` of the trunk's four (0: all), whose map size follows from ``input_hw``."""
+    'avg' keeps the RegNet's global average; 'keypoints' (Levine et al. 2016, which keep where a feature
+    fires) replaces it by ``keypoints`` spatial-softmax keypoints on the output of the first ``stages`` of
+    the trunk's four (0: all), whose map size follows from ``input_hw``."""
     if not name.startswith("regnet_") or not hasattr(torchvision.models, name):
         raise ValueError(f"backbone {name!r}: expected a torchvision RegNet such as regnet_y_400mf")
     if pooling not in POOLINGS:
@@ -85,6 +84,8 @@ def build_network(kind: str, backbone: str, config: dict | None = None) -> nn.Mo
         return PiTac(backbone)
     if kind == "vis":
         c = config or {}
-        return PiVis(backbone, pooling=c.get("vis_pooling", "avg"), keypoints=c.get("vis_keypoints", 32),
-                     stages=c.get("vis_keypoint_stages", 0), input_hw=tuple(c.get("input_hw", (96, 128))))
+        if c.get("vis_pooling", "avg") == "avg":
+            return PiVis(backbone)
+        return PiVis(backbone, pooling=c["vis_pooling"], keypoints=c["vis_keypoints"],
+                     stages=c["vis_keypoint_stages"], input_hw=tuple(c["input_hw"]))
     raise ValueError(f"policy kind {kind!r}: expected 'tac' or 'vis'")
