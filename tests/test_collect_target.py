@@ -7,6 +7,7 @@ Run with -s to see the measured figures.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -376,6 +377,64 @@ def test_a_blocked_grid_pose_that_cannot_back_off_is_a_fault():
     assert not r.succeeded
     assert "WaitWrenchWithinLimit" in (r.failed_node or "") + r.message, str(r)
     assert cell.arm.motion_state().status.value != "running"
+
+
+def test_a_wedge_the_grasp_holds_is_relieved_by_releasing_and_regrasping_at_the_grid_centre():
+    """Tick level, fake cell: at one grid pose the part wedges and stays pressed beyond the limit while the
+    fingers hold it (the squeeze is between the walls and the pads), and lets go once they open: the tree
+    releases the part, moves the open fingers to the grid's centre, closes at 70 N there, and the grid
+    completes; that pose is recorded blocked and regrasped. With release_on_wedge off it is a fault."""
+    from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+    from drivers.protocol import Wrench
+
+    T0 = DEFAULT_START_POSE
+    p = refine_target.RefineParams()
+    limit = p.move_limit.force_n
+    wedged = {"on": False}
+
+    def cell_and_wrench():
+        cell = make_fake_cell(arm=dict(start_pose=T0, motion_ticks=2))
+
+        def wrench(arm):
+            e = frames.inv(T0) @ arm.pose()
+            if e[0, 3] > 0.9e-3 and e[1, 3] < -0.9e-3 and cell.gripper.is_holding():
+                wedged["on"] = True
+            if wedged["on"] and not cell.gripper.is_holding():
+                wedged["on"] = False
+            return Wrench([2 * limit if wedged["on"] else 4000.0 * (e[0, 3] - 0.5e-3), 0.0, 0.0], [0.0, 0.0, 0.0])
+
+        cell.arm.wrench_fn = wrench
+        cell.gripper.grasp(p.grasp_force_n)  # the part seated and held
+        for _ in range(cell.gripper.action_ticks):
+            cell.clock.advance(1e-3)
+        wedged["on"] = False
+        return cell
+
+    bb = py_trees.blackboard.Blackboard
+    cell = cell_and_wrench()
+    bb.clear()
+    bb.set(keys.TARGET_T_R_H, T0)
+    r = run(refine_target.build_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=400_000)
+    assert r.succeeded, str(r)
+    m = bb.get(refine_target.RefineKeys.with_prefix().measurements)
+    assert len(m) == p.n_grid
+    regrasped = [i for i, e in enumerate(m) if e["regrasped"]]
+    assert regrasped and all(m[i]["blocked"] and m[i]["dx_m"] > 0.9e-3 for i in regrasped)
+    g = cell.gripper.calls
+    assert g.count(("open", refine_target.bp.OPEN_WIDTH_M)) == len(regrasped)
+    assert g[-1] == ("grasp", p.grasp_force_n) and cell.gripper.is_holding()
+    # each release is followed by a move to the grid's centre (no grid pose is there: gamma is never 0)
+    centre = bb.get(refine_target.RefineKeys.with_prefix().aligned)
+    moves = [c[1] for c in cell.arm.calls if c[0] == "move_to"]
+    assert sum(np.allclose(T, centre, atol=1e-12) for T in moves) == len(regrasped)
+
+    cell = cell_and_wrench()
+    bb.clear()
+    bb.set(keys.TARGET_T_R_H, T0)
+    r = run(refine_target.build_tree(cell, dataclasses.replace(p, release_on_wedge=False)), cell.clock, arm=cell.arm,
+            max_ticks=400_000)
+    assert not r.succeeded and "WaitWrenchWithinLimit" in (r.failed_node or "") + r.message, str(r)
+    assert ("open", refine_target.bp.OPEN_WIDTH_M) not in cell.gripper.calls
 
 
 def test_a_blocked_grid_pose_backs_off_once_the_stop_wrench_has_decayed():

@@ -268,3 +268,38 @@ def test_a_held_seated_part_rests_in_its_contacts():
         assert np.ptp(true_f) < 1.0
     finally:
         cell.close()
+
+
+def test_a_part_let_go_of_is_not_felt_at_the_wrist_but_still_scored():
+    """The seated part pushed 1 mm sideways into the receptacle's wall, then let go of: while held, its wall
+    contact is in the wrist reading; once the fingers are clear it is not (the part still rests in the
+    receptacle), and the scoring's peak contact force still counts the part."""
+    import pybullet as pb
+
+    cell = make_sim_cell(seed=3, initial_grasp=(0.0, -0.005, 0.0))
+    try:
+        cell.arm.teach()
+        cell.arm.move_to(seated_pose(cell), LIMIT)
+        run(cell)
+        cell.arm.tare()
+        cell.arm.move_by(frames.translation(0.001, 0, 0), Frame.GRIPPER, WrenchLimit(30.0))
+        run(cell)
+        held_f, _ = settled_wrench(cell)
+        world, sensor = cell.info["world"], cell.arm.sensor
+        cell.gripper.open(0.04)
+        while cell.gripper.is_busy():
+            cell.clock.advance(PERIOD_S)
+        cell.clock.advance(0.2)
+        part_env = [c for env in world.environment for c in pb.getContactPoints(
+            bodyA=world.plug, bodyB=env, physicsClientId=world.client)]
+        finger = pb.getContactPoints(bodyA=world.plug, bodyB=world.robot, physicsClientId=world.client)
+        tool_env = [c for env in world.environment for c in pb.getContactPoints(
+            bodyA=world.robot, bodyB=env, physicsClientId=world.client)]
+        print(f"\n[release] held: f_x {held_f[0]:+.3f} N; let go of: true wrench {sensor.true_wrench[:3]} N, "
+              f"{len(part_env)} part contacts")
+        assert abs(held_f[0]) > ETA_N
+        assert part_env and not finger and not tool_env
+        assert np.all(sensor.true_wrench == 0.0)
+        assert cell.scoring.peak_contact_force_n() > ETA_N
+    finally:
+        cell.close()

@@ -1130,7 +1130,8 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
             Teach("Teach", arm, key=keys.TARGET_T_R_H),
             WrenchGuard("HoldGuard", hold, arm, p.teach_hold_limit),
             WaitWrenchSettled("WaitWrenchSettled", arm, clock, settle=p.calibration_refine.settle, key=keys.WRENCH),
-            refinement_subtree(cell, p.calibration_refine, rkeys=rk),
+            refinement_subtree(cell, dataclasses.replace(p.calibration_refine, grasp_force_n=p.grasp_force_n),
+                               rkeys=rk),
             zmin_subtree(cell, p.calibration_zmin, zkeys=zk),
             CalibrationFromBlackboard("CalibrationFromBlackboard", taught_key=keys.TARGET_T_R_H,
                                       refined_key=rk.result, zmin_key=zk.z_min),
@@ -1164,7 +1165,8 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
     if p.refine == "per-grasp":
         rk_g = RefineKeys.with_prefix(KEY_REFINE_PREFIX, start=f"{KEY_REFINE_PREFIX}/start")
         tool = GraspTool() if p.refine_grid_frame == "F_h" else None
-        refine = refinement_subtree(cell, p.refine_params, rkeys=rk_g, name="RefineTargetPerGrasp")
+        refine = refinement_subtree(cell, dataclasses.replace(p.refine_params, grasp_force_n=p.grasp_force_n),
+                                    rkeys=rk_g, name="RefineTargetPerGrasp")
         if tool is not None:
             attach_tool(refine, tool)
         target = py_trees.composites.Sequence("GraspTarget", memory=True, children=[
@@ -1255,6 +1257,9 @@ def _add_param_args(parser: argparse.ArgumentParser) -> None:
                    help=f"grid of the per-grasp refinement (paper {d.n_x} {d.n_y} {d.n_gamma})")
     g.add_argument("--calibration-grid", type=int, nargs=3, default=None, metavar=("NX", "NY", "NGAMMA"),
                    help=f"grid of the in-tree calibration's refinement (paper {d.n_x} {d.n_y} {d.n_gamma})")
+    g.add_argument("--no-release-on-wedge", action="store_true",
+                   help="in either refinement, a grid pose left wedged is a fault, not relieved by releasing and "
+                        "re-grasping the seated part (trees/refine_target.py; default: relieved)")
 
 
 def params_from_args(args: argparse.Namespace) -> InsertParams:
@@ -1266,6 +1271,9 @@ def params_from_args(args: argparse.Namespace) -> InsertParams:
     if args.calibration_grid is not None:
         nx, ny, ng = args.calibration_grid
         kw["calibration_refine"] = dataclasses.replace(RefineParams(), n_x=nx, n_y=ny, n_gamma=ng)
+    if args.no_release_on_wedge:
+        for name, default in (("refine_params", RefineParams(z_align=False)), ("calibration_refine", RefineParams())):
+            kw[name] = dataclasses.replace(kw.get(name, default), release_on_wedge=False)
     return InsertParams(**kw).validated()
 
 

@@ -23,9 +23,19 @@ Tree (every motion under a WrenchGuard; checked when built):
                   WaitWrenchSettled     (at the timeout the window mean is taken, marked unsettled)
                 Blocked (Sequence)      (project) the move was stopped on a force (the part wedged):
                   GridMoveStoppedByForce?   the stop wrench is this pose's measurement, marked blocked
-                  WaitWrenchWithinLimit     the wrench back within the guard's limit (else a fault)
-                  BackOffGuard -> MoveBackToLastGridPose   back to the last pose measured (guarded,
-                                                           compliant: RefineParams.backoff_stiffness)
+                  Relieve (Selector)
+                    BackOff (Sequence)
+                      WaitWrenchWithinLimit   the wrench back within the guard's limit
+                      BackOffGuard -> MoveBackToLastGridPose   back to the last pose measured (guarded,
+                                                               compliant: RefineParams.backoff_stiffness)
+                    ReleaseAndRegrasp (Sequence)   (RefineParams.release_on_wedge) the wrench stays beyond
+                                                   the limit: the part is squeezed between the walls and
+                                                   the pads; it stays seated when let go
+                      ReleaseSeatedPart           open the gripper
+                      WaitWrenchWithinLimitReleased   (else a fault)
+                      RegraspMoveGuard -> MoveOpenToGridCentre   fingers open, to the grid's centre
+                      RegraspAtGridCentre         close at the paper's 70 N: the grasp as it was seated
+                      NoteRegrasp                 this pose marked regrasped; backs off to the centre next
               RecordObjective           |f| + |tau| of the settled (or stop) wrench
           PickArgmin                    T~_R_h = the grid pose of least |f| + |tau|
         FitSeatedPose                   (project, default; --argmin: off) x and y of T~_R_h from the
@@ -57,6 +67,7 @@ from py_trees.common import Status
 
 from behaviours import keys, params as bp
 from behaviours.base import BadInput, Leaf, check_pose, check_wrench
+from behaviours.gripper import CloseGripper, OpenGripper
 from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard, stop_wrench
 from behaviours.motion import MoveTo
@@ -151,6 +162,16 @@ class RefineParams:
     #: ends where the contact lets it, and the next grid move starts from there. None: the stiff default
     #: (seed 3 of the sim refinement: a stiff back-off pressed the wedged part at 53 N and tripped its guard).
     backoff_stiffness: Optional[Stiffness] = bp.RETREAT_STIFFNESS
+    #: project: a blocked grid pose whose wrench stays beyond ``move_limit`` for ``backoff_wait_s`` is relieved by
+    #: letting go of the part, which is seated and stays in the receptacle, moving the open fingers to the grid's
+    #: centre and closing them there at ``grasp_force_n``: the grasp the part was seated with. False: such a pose
+    #: is a fault. Why: in the sim's per-grasp grid (ZAWFG, seed 12, grasp 3) a 1.4 mm grid offset turned the
+    #: part about 6 deg in the grasp within 50 ms and left it pressed into the walls at 400-500 N while the arm's
+    #: hold error was 0.5 mm (3 N): neither a wait nor a back-off ends a squeeze that the grasp itself holds.
+    #: Letting go ends it at the wrist; the part stays as the receptacle holds it, and is re-grasped so.
+    release_on_wedge: bool = True
+    #: paper: the grasp force (70 N), for the re-grasp.
+    grasp_force_n: float = bp.GRASP_FORCE_N
     #: project: speed scale of the grid moves (sub-mm moves, acceleration-limited). Re-checked with the sim
     #: arm's acceleration feed-forward: seed 0 refines to 0.067 mm / 0.145 deg (with the feed-forward and the
     #: sim's earlier contact slop, 0.5 struck the walls at 49 N in the ZAWFG test scenario).
@@ -184,6 +205,9 @@ class RefineParams:
                 raise ValueError(f"RefineParams.{k}: expected an integer >= 1, got {v!r}")
         if not (math.isfinite(self.backoff_wait_s) and self.backoff_wait_s > 0):
             raise ValueError(f"RefineParams.backoff_wait_s: expected a positive number of s, got {self.backoff_wait_s!r}")
+        if not (isinstance(self.grasp_force_n, (int, float)) and math.isfinite(self.grasp_force_n)
+                and self.grasp_force_n > 0):
+            raise ValueError(f"RefineParams.grasp_force_n: expected a positive number of N, got {self.grasp_force_n!r}")
         for k in ("xy_half_range_m", "gamma_half_range_rad", "fine_xy_half_range_m", "fine_gamma_half_range_rad",
                   "measure_lift_m"):
             v = getattr(self, k)
@@ -329,7 +353,7 @@ class NextGridPose(Leaf):
         super().__init__(name)
         self.k, self.lift_m = k, float(lift_m)
         self.reads(k.center, k.grid, k.index)
-        self.writes(k.goal, k.blocked)
+        self.writes(k.goal, k.blocked, k.regrasped)
 
     def step(self) -> Status:
         T = self.read_pose(self.k.center)
@@ -339,6 +363,7 @@ class NextGridPose(Leaf):
         dx, dy, dg = grid[i]
         self.write(self.k.goal, T @ offset_pose(dx, dy, dg) @ frames.translation(z_m=-self.lift_m))
         self.write(self.k.blocked, False)
+        self.write(self.k.regrasped, False)
         self.feedback_message = (f"grid pose {i + 1}/{len(grid)}: x {dx * 1e3:+.2f} mm, y {dy * 1e3:+.2f} mm, "
                                  f"gamma {math.degrees(dg):+.3f} deg")
         return Status.SUCCESS
@@ -365,6 +390,23 @@ class GridMoveStoppedByForce(Leaf):
         return Status.SUCCESS
 
 
+class NoteRegrasp(Leaf):
+    """After the release and re-grasp at the grid's centre: this pose marked regrasped, and the centre is
+    where the next blocked move backs off to (the arm is there, the part free of the walls)."""
+
+    def __init__(self, name: str, k: "RefineKeys"):
+        super().__init__(name)
+        self.k = k
+        self.reads(k.center)
+        self.writes(k.regrasped, k.last_pose)
+
+    def step(self) -> Status:
+        self.write(self.k.regrasped, True)
+        self.write(self.k.last_pose, self.read_pose(self.k.center).copy())
+        self.feedback_message = "part re-grasped at the grid's centre"
+        return Status.SUCCESS
+
+
 class RecordObjective(Leaf):
     """Append the grid pose (as an offset from T_R_h_aligned in F_h) and |f| + |tau| of the settled wrench;
     advance the index."""
@@ -372,7 +414,7 @@ class RecordObjective(Leaf):
     def __init__(self, name: str, k: "RefineKeys"):
         super().__init__(name)
         self.k = k
-        self.reads(k.wrench, k.settled, k.aligned, k.goal, k.grid, k.stage, k.blocked)
+        self.reads(k.wrench, k.settled, k.aligned, k.goal, k.grid, k.stage, k.blocked, k.regrasped)
         self.writes(k.index, k.measurements, k.last_pose)
 
     def step(self) -> Status:
@@ -385,7 +427,7 @@ class RecordObjective(Leaf):
         m.append({"dx_m": dx, "dy_m": dy, "dgamma_rad": dg, "value": float(value),
                   "force_n": [float(v) for v in w.force_n], "torque_nm": [float(v) for v in w.torque_nm],
                   "settled": bool(self.read(k.settled)), "stage": self.read(k.stage),
-                  "blocked": bool(self.read(k.blocked))})
+                  "blocked": bool(self.read(k.blocked)), "regrasped": bool(self.read(k.regrasped))})
         self.write(k.measurements, m)
         if not m[-1]["blocked"]:
             self.write(k.last_pose, self.read_pose(k.goal).copy())
@@ -506,6 +548,7 @@ class RefineKeys:
     wall_fit: str  # the fits of x, y and gamma (FitSeatedPose), when used
     blocked: str  # the current grid pose's move was stopped on a force
     last_pose: str  # the last grid pose reached and measured (where a blocked move backs off to)
+    regrasped: str  # the current grid pose's wedge was relieved by releasing and re-grasping the part
 
     @staticmethod
     def with_prefix(prefix: str = KEY_PREFIX, start: str = keys.TARGET_T_R_H,
@@ -515,7 +558,33 @@ class RefineKeys:
                           measurements=f"{prefix}/measurements", goal=f"{prefix}/T_R_G_goal",
                           wrench=f"{prefix}/wrench", settled=f"{prefix}/settled",
                           result=result or f"{prefix}/T_R_h_refined", best=f"{prefix}/best_index",
-                          wall_fit=f"{prefix}/wall_fit", blocked=f"{prefix}/blocked", last_pose=f"{prefix}/T_R_G_last_measured")
+                          wall_fit=f"{prefix}/wall_fit", blocked=f"{prefix}/blocked",
+                          last_pose=f"{prefix}/T_R_G_last_measured", regrasped=f"{prefix}/regrasped")
+
+
+def _relieve(cell, p: "RefineParams", k: RefineKeys, back: MoveTo) -> py_trees.behaviour.Behaviour:
+    """After a blocked grid move: wait for the wrench to fall within the limit and back off; when it does not
+    (and ``p.release_on_wedge``), release the seated part and re-grasp it at the grid's centre."""
+    arm, clock = cell.arm, cell.clock
+    back_off = py_trees.composites.Sequence("BackOff", memory=True, children=[
+        WaitWrenchWithin("WaitWrenchWithinLimit", arm, clock, limit=p.move_limit, timeout_s=p.backoff_wait_s),
+        WrenchGuard("BackOffGuard", back, arm, p.move_limit),
+    ])
+    if not p.release_on_wedge:
+        return back_off
+    to_centre = MoveTo("MoveOpenToGridCentre", arm, p.move_limit, target_key=k.center, speed_scale=p.speed_scale,
+                       stiffness=p.stiffness)
+    return py_trees.composites.Selector("Relieve", memory=True, children=[
+        back_off,
+        py_trees.composites.Sequence("ReleaseAndRegrasp", memory=True, children=[
+            OpenGripper("ReleaseSeatedPart", cell.gripper),
+            WaitWrenchWithin("WaitWrenchWithinLimitReleased", arm, clock, limit=p.move_limit,
+                             timeout_s=p.backoff_wait_s),
+            WrenchGuard("RegraspMoveGuard", to_centre, arm, p.move_limit),
+            CloseGripper("RegraspAtGridCentre", cell.gripper, force_n=p.grasp_force_n),
+            NoteRegrasp("NoteRegrasp", k),
+        ]),
+    ])
 
 
 def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, offsets: list, center_from: str,
@@ -536,8 +605,7 @@ def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, o
             ]),
             py_trees.composites.Sequence("Blocked", memory=True, children=[
                 GridMoveStoppedByForce("GridMoveStoppedByForce?", arm, guard, k),
-                WaitWrenchWithin("WaitWrenchWithinLimit", arm, clock, limit=p.move_limit, timeout_s=p.backoff_wait_s),
-                WrenchGuard("BackOffGuard", back, arm, p.move_limit),
+                _relieve(cell, p, k, back),
             ]),
         ]),
         RecordObjective("RecordObjective", k),
@@ -627,6 +695,11 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--backoff-stiffness", type=_stiffness_arg, default=k, metavar="N_PER_M,NM_PER_RAD|stiff",
                    help="impedance of the back-off after a blocked grid move (project; default "
                         f"{k.translational_n_per_m:g},{k.rotational_nm_per_rad:g}; 'stiff': the driver's default)")
+    g.add_argument("--no-release-on-wedge", action="store_true",
+                   help="a blocked grid pose whose wrench stays beyond the limit is a fault, not relieved by "
+                        "releasing and re-grasping the seated part (project; default: relieved)")
+    g.add_argument("--grasp-force-n", type=float, default=d.grasp_force_n,
+                   help=f"force of that re-grasp, N (paper {d.grasp_force_n:g})")
 
 
 def _stiffness_arg(text: str) -> Optional[Stiffness]:
@@ -649,6 +722,7 @@ def params_from_args(args: argparse.Namespace) -> RefineParams:
                    centre_tolerance=None if args.argmin else args.centre_tolerance, yaw_wall_axis=args.yaw_wall_axis,
                    yaw_wall_force_min_n=args.yaw_wall_force_min_n,
                    wall_fit_other_axis_max_n=args.wall_fit_other_axis_max_n, backoff_stiffness=args.backoff_stiffness,
+                   release_on_wedge=not args.no_release_on_wedge, grasp_force_n=args.grasp_force_n,
                    centre_estimate="argmin" if args.argmin else RefineParams().centre_estimate)
 
 

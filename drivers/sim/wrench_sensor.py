@@ -1,7 +1,7 @@
 """The wrist force-torque reading of the simulated cell.
 
 The true value is the wrench of every contact between the environment (the board and receptacle)
-and the gripper or the part it holds, moved to the TCP and expressed in F_G, with the sign of the
+and the gripper or the part it holds (touching the fingers), moved to the TCP and expressed in F_G, with the sign of the
 protocol (the tool acting on the environment). That is what a Franka's model-based external-wrench
 estimate (or a wrist F/T sensor after gravity compensation) measures in quasi-static contact; on this
 project's machines the joint F/T of ``panda_hand_joint`` matched summed contact forces to 1-2 %.
@@ -45,10 +45,15 @@ class ContactWrenchSensor:
         self._lowpass = 1.0 if bw is None else 1.0 - math.exp(-2.0 * math.pi * bw * dt)
 
     def _contact_wrench_on_tool_R(self, p_tcp: np.ndarray):
-        """Total force and torque (about the TCP) that the environment applies to gripper + part, in F_R."""
+        """Force and torque (about the TCP) that the environment applies to the gripper, and to the part while
+        it touches the gripper (a part let go of, e.g. left seated, is not felt at the wrist), in F_R; and for
+        the scoring, felt or not, the largest of the total contact force on both and of any one contact."""
         w = self.world
-        contacts = [c for body in (w.plug, w.robot) for env in w.environment
-                    for c in pb.getContactPoints(bodyA=body, bodyB=env, physicsClientId=w.client)]
+        part = [c for env in w.environment for c in pb.getContactPoints(bodyA=w.plug, bodyB=env,
+                                                                        physicsClientId=w.client)]
+        tool = [c for env in w.environment for c in pb.getContactPoints(bodyA=w.robot, bodyB=env,
+                                                                        physicsClientId=w.client)]
+        contacts = part + tool
         if not contacts:
             return np.zeros(3), np.zeros(3), 0.0
         # All contacts at once (a loop over contacts cost about 0.25 ms per 1 kHz step).
@@ -58,8 +63,11 @@ class ContactWrenchSensor:
         normal_n = field(9)
         f = (normal_n[:, None] * field(7)  # field 7: the normal on B pointing to A
              + field(10)[:, None] * field(11) + field(12)[:, None] * field(13))  # the two friction directions
-        torque = np.cross(field(5) - p_tcp, f)
-        return f.sum(axis=0), torque.sum(axis=0), float(normal_n.max(initial=0.0))
+        peak = max(float(np.linalg.norm(f.sum(axis=0))), float(normal_n.max()))
+        held = bool(part) and bool(pb.getContactPoints(bodyA=w.plug, bodyB=w.robot, physicsClientId=w.client))
+        felt = slice(0 if held else len(part), None)
+        torque = np.cross(field(5)[felt] - p_tcp, f[felt])
+        return f[felt].sum(axis=0), torque.sum(axis=0), peak
 
     def update(self) -> None:
         """Once per physics step: measure, drift, add noise."""
@@ -68,7 +76,7 @@ class ContactWrenchSensor:
         R_GR = T[:3, :3].T
         # The tool exerts the opposite of what the environment exerts on it.
         self.true_wrench = np.concatenate([-R_GR @ f_R, -R_GR @ t_R])
-        self.peak_contact_force_n = max(self.peak_contact_force_n, float(np.linalg.norm(f_R)), peak)
+        self.peak_contact_force_n = max(self.peak_contact_force_n, peak)
         self.bias = self._a * self.bias + self._b * self.rng.normal(0.0, self._drift_std)
         sample = self.true_wrench + self.bias + self.rng.normal(0.0, self._noise_std)
         self.raw = self.raw + self._lowpass * (sample - self.raw)
