@@ -89,15 +89,21 @@ def test_offset_jams_and_reflex_stops_in_the_crossing_cycle():
     assert forces[crossing - 1] <= LIMIT.force_n < forces[crossing]
 
 
-def test_zmin_signal_lateral_force_seated_vs_clear():
-    cell = make_sim_cell(seed=3, initial_grasp=(0.0, -0.005, 0.0))
-    cell.arm.teach()  # the simulated operator seats the part, the gripper holds it
+def pushed_sideways_seated(cell) -> np.ndarray:
+    """Seat the part (the simulated operator's teach, the gripper holding it), tare, move 1 mm along x of F_G
+    into the receptacle's wall; the settled force (N, F_G)."""
+    cell.arm.teach()
     cell.arm.move_to(seated_pose(cell), LIMIT)
     run(cell)
     cell.arm.tare()
     cell.arm.move_by(frames.translation(0.001, 0, 0), Frame.GRIPPER, WrenchLimit(30.0))
     run(cell)
-    f_seated, _ = settled_wrench(cell)
+    return settled_wrench(cell)[0]
+
+
+def test_zmin_signal_lateral_force_seated_vs_clear():
+    cell = make_sim_cell(seed=3, initial_grasp=(0.0, -0.005, 0.0))
+    f_seated = pushed_sideways_seated(cell)
     cell.arm.move_by(frames.translation(-0.001, 0, 0), Frame.GRIPPER, WrenchLimit(30.0))
     run(cell)
     shell_z = cell.info["world"].part.shell_size_m[2]
@@ -278,13 +284,7 @@ def test_a_part_let_go_of_is_not_felt_at_the_wrist_but_still_scored():
 
     cell = make_sim_cell(seed=3, initial_grasp=(0.0, -0.005, 0.0))
     try:
-        cell.arm.teach()
-        cell.arm.move_to(seated_pose(cell), LIMIT)
-        run(cell)
-        cell.arm.tare()
-        cell.arm.move_by(frames.translation(0.001, 0, 0), Frame.GRIPPER, WrenchLimit(30.0))
-        run(cell)
-        held_f, _ = settled_wrench(cell)
+        held_f = pushed_sideways_seated(cell)
         world, sensor = cell.info["world"], cell.arm.sensor
         cell.gripper.open(0.04)
         while cell.gripper.is_busy():
