@@ -4,10 +4,10 @@ The true value is the wrench of every contact between the environment (the board
 and the gripper or the part it holds (while it touches the fingers), moved to the TCP and expressed
 in F_G, with the sign of the protocol (the tool acting on the environment). That is what a Franka's
 model-based external-wrench estimate (or a wrist F/T sensor after gravity compensation) measures in
-quasi-static contact; on this project's machines the joint F/T of ``panda_hand_joint`` matched summed contact forces to 1-2 %.
-On top: a slow Ornstein-Uhlenbeck bias drift and white noise, both seeded, a tare offset, and the
-sensor's bandwidth (a first-order low-pass of the reading; the reflex and every guard see the filtered
-value; the scoring's peak contact force stays the unfiltered contact force).
+quasi-static contact; on this project's machines the joint F/T of ``panda_hand_joint`` matched summed
+contact forces to 1-2 %. On top: a slow Ornstein-Uhlenbeck bias drift and white noise, both seeded, a
+tare offset, and the sensor's bandwidth (a first-order low-pass of the reading; the reflex and every
+guard see the filtered value; the scoring's peak contact force stays the unfiltered contact force).
 """
 from __future__ import annotations
 
