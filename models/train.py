@@ -2,12 +2,18 @@
 
 python models/train.py tac|vis --data recordings/NAME --out FILE [--config default|paper] [--steps N]
 [--seed S] [--FIELD VALUE ...]
+
+SIGTERM or Ctrl-C stops the training after the current step and still saves, refits and evaluates the
+network as it is then; its metadata records the steps done (``steps``) beside those asked for, and the
+exit status is 128 + the signal's number, so that a pipeline does not take it for a finished training.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import contextlib
 import datetime
+import signal
 import sys
 import time
 from pathlib import Path
@@ -91,6 +97,24 @@ def image_crop(kind, cfg: ModelConfig) -> tuple:
     return tuple(cfg.vis_crop) if kind.name == "vis" else ()
 
 
+@contextlib.contextmanager
+def stop_requests():
+    """While training: SIGTERM and SIGINT set ``stop["signal"]`` instead of killing the run; restored on exit."""
+    stop = {"signal": None}
+    previous = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+
+    def request(signum, _frame):
+        stop["signal"] = signal.Signals(signum).name
+
+    for s in previous:
+        signal.signal(s, request)
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
 def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_name: str, seed: int) -> dict:
     """Train, save the checkpoint, its learning curve and its evaluation; return the evaluation report."""
     kind = get_kind(kind_name)
@@ -109,20 +133,35 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
     curve = {"step": [], "train_loss": [], "val_step": [], "val_loss": []}
     start = time.monotonic()
     bar = tqdm(range(1, cfg.steps + 1), desc=f"pi_{kind.name}", unit="step")
-    for step in bar:
-        index = torch.randint(len(train_set), (cfg.batch_size,), generator=generator).numpy()
-        loss = batch_loss(model, norm, train_set, index, cfg, generator, kind.pose_keys, pad_hw_m)
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-        schedule.step()
-        curve["step"].append(step)
-        curve["train_loss"].append(loss.item())
-        if step % cfg.eval_every_steps == 0 or step == cfg.steps:
-            curve["val_step"].append(step)
+    steps_done = 0
+    with stop_requests() as stop:
+        for step in bar:
+            if stop["signal"]:
+                break
+            index = torch.randint(len(train_set), (cfg.batch_size,), generator=generator).numpy()
+            loss = batch_loss(model, norm, train_set, index, cfg, generator, kind.pose_keys, pad_hw_m)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            schedule.step()
+            steps_done = step
+            curve["step"].append(step)
+            curve["train_loss"].append(loss.item())
+            if step % cfg.eval_every_steps == 0 or step == cfg.steps:
+                curve["val_step"].append(step)
+                curve["val_loss"].append(validation_loss(model, norm, val_set, cfg))
+            bar.set_postfix(loss=f"{loss.item():.4f}",
+                            val=f"{curve['val_loss'][-1]:.4f}" if curve["val_loss"] else "-",
+                            lr=f"{schedule.get_last_lr()[0]:.2e}")
+    bar.close()
+    if stop["signal"]:
+        if steps_done == 0:
+            raise KeyboardInterrupt(f"training stopped by {stop['signal']} before its first step; nothing saved")
+        print(f"{stop['signal']}: stopped after step {steps_done} of {cfg.steps}; saving the network as it is",
+              file=sys.stderr)
+        if not curve["val_step"] or curve["val_step"][-1] != steps_done:
+            curve["val_step"].append(steps_done)
             curve["val_loss"].append(validation_loss(model, norm, val_set, cfg))
-        bar.set_postfix(loss=f"{loss.item():.4f}", val=f"{curve['val_loss'][-1]:.4f}" if curve["val_loss"] else "-",
-                        lr=f"{schedule.get_last_lr()[0]:.2e}")
     wall_s = time.monotonic() - start
     model.eval()
     if cfg.checkpoint_float16:
@@ -145,13 +184,15 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
                     "n_train": len(train_set), "n_val": len(val_set),
                     "n_grasps_train": int(len(np.unique(train_set.grasp_ids))),
                     "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids))},
-        "tactile_pad_hw_m": list(pad_hw_m) or None, "head_refit": refit, "steps": cfg.steps, "seed": seed, "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
+        "tactile_pad_hw_m": list(pad_hw_m) or None, "head_refit": refit, "steps": steps_done, "steps_planned": cfg.steps,
+        "stopped_by": stop["signal"], "seed": seed, "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
         "evaluation": report["overall"], "software": software_versions(), "checkpoint_format_version": FORMAT_VERSION,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
     save_checkpoint(out, kind.name, model, meta, float16_params=cfg.checkpoint_float16)
     plot_learning_curve(curve, out.with_name(out.stem + ".curve.png"), f"pi_{kind.name} ({cfg.backbone})")
     report["checkpoint"], report["dataset"], report["train_wall_s"] = str(out), str(data_path), wall_s
+    report["steps"], report["stopped_by"] = steps_done, stop["signal"]
     write_report(report, out.with_name(out.stem + ".eval"))
     return report
 
@@ -165,9 +206,11 @@ def main(argv=None):
     add_config_args(p)
     args = p.parse_args(argv)
     try:
-        train(args.kind, args.data, args.out, config_from_args(args), args.config, args.seed)
+        report = train(args.kind, args.data, args.out, config_from_args(args), args.config, args.seed)
     except (ValueError, FileNotFoundError) as e:
         p.error(str(e))
+    if report["stopped_by"]:  # saved, but not the training asked for: 128 + the signal, as a shell reports it
+        sys.exit(128 + signal.Signals[report["stopped_by"]].value)
 
 
 if __name__ == "__main__":

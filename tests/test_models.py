@@ -439,3 +439,26 @@ def test_pi_vis_with_keypoints_trains_saves_and_loads(insert_store, tmp_path):
     assert all(np.isfinite(vis.predict(image, 0.0, 1e-3, 0.0)))
     with pytest.raises(ValueError, match="vis_pooling"):
         get_config("default", vis_pooling="max")
+
+
+def test_a_sigterm_stops_training_and_still_saves_the_network_with_its_steps(insert_store, tmp_path, monkeypatch):
+    import os
+    import signal
+    real_loss, calls = train_module.batch_loss, []
+
+    def loss_then_sigterm(*args, **kwargs):
+        calls.append(args[5] is not None)  # a training batch (jitter generator), not a validation one
+        if sum(calls) == 2 and calls[-1]:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real_loss(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "batch_loss", loss_then_sigterm)
+    before = signal.getsignal(signal.SIGTERM)
+    out = tmp_path / "stopped.pt"
+    with pytest.raises(SystemExit) as stopped:
+        train_module.main(["vis", "--data", str(insert_store), "--out", str(out), *TINY[:1], "50", *TINY[2:]])
+    assert stopped.value.code == 128 + signal.SIGTERM  # not a finished training, for a pipeline
+    assert sum(calls) == 2 and signal.getsignal(signal.SIGTERM) is before
+    _, meta = load_checkpoint(out, "vis")
+    assert meta["steps"] == 2 and meta["steps_planned"] == 50 and meta["stopped_by"] == "SIGTERM"
+    assert json.loads(out.with_name("stopped.eval.json").read_text())["stopped_by"] == "SIGTERM"
