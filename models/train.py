@@ -185,7 +185,8 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
                     "n_grasps_train": int(len(np.unique(train_set.grasp_ids))),
                     "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids))},
         "tactile_pad_hw_m": list(pad_hw_m) or None, "head_refit": refit,
-        "steps": steps_done, "steps_planned": cfg.steps, "stopped_by": stop["signal"], "seed": seed, "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
+        "steps": steps_done, "steps_planned": cfg.steps, "stopped_by": stop["signal"], "seed": seed,
+        "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
         "evaluation": report["overall"], "software": software_versions(), "checkpoint_format_version": FORMAT_VERSION,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
