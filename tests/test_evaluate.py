@@ -126,3 +126,15 @@ def test_merge_joins_the_parts_of_a_split_set_in_index_order(tmp_path):
     assert [t["grasp"] for t in m["trials"]] == [t["grasp"] for t in whole["trials"]]
     assert m["summary"]["trials"] == 4 and m["summary"]["successes"] == whole["summary"]["successes"]
     assert ev.main(["--merge", str(tmp_path / "dup.json"), str(parts["a"]), str(parts["a"])]) == 2
+
+
+def test_a_pi_vis_trained_on_another_camera_size_is_a_usage_error_before_anything_runs(tmp_path, capsys):
+    pytest.importorskip("torch")
+    from trees import _policies
+
+    if not _policies.has_checkpoints():
+        pytest.skip("no shipped checkpoints")
+    out = tmp_path / "r.json"
+    assert ev.main(["--grasps", "random:1", "--sim-camera-px", "256", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "trained on 128x128 px camera images" in err and "--sim-camera-px 128,128" in err and not out.exists()

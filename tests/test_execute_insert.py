@@ -268,6 +268,15 @@ def test_cli_without_checkpoints_exits_2_with_a_clear_message(tmp_path, capsys):
     assert "no checkpoint folder" in err and "models/train.py" in err
 
 
+def test_cli_refuses_a_sim_camera_that_pi_vis_was_not_trained_on(capsys):
+    from trees import _policies
+
+    if not _policies.has_checkpoints():
+        pytest.skip("no shipped checkpoints")
+    assert ei.main(["--seed", "1", "--grasp", "0,-4,0", "--sim-camera-px", "64,48"]) == 2
+    assert "the sim camera renders 64x48: pass --sim-camera-px 128,128" in capsys.readouterr().err
+
+
 def test_cli_bad_grasp_is_usage_error():
     with pytest.raises(SystemExit) as e:
         ei.main(["--driver", "fake", "--grasp", "1,2"])

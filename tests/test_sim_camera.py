@@ -37,3 +37,26 @@ def test_domain_randomisation_is_seeded():
     assert np.array_equal(a, b)
     assert np.abs(a - c).mean() > 3.0
     assert np.abs(a - plain).mean() > 3.0
+
+
+def test_sim_camera_px_renders_that_size_with_the_same_view():
+    import argparse
+
+    import cv2
+
+    from trees import cli
+
+    parser = cli.add_common_args(argparse.ArgumentParser())
+    args = parser.parse_args(["--sim-camera-px", "256"])
+    assert cli.sim_camera_shape(args) == (256, 256, 3) and cli.sim_camera_shape(parser.parse_args([]))[:2] == (128, 128)
+    for bad in ("0", "256,x", "1,2,3"):
+        with pytest.raises(SystemExit):
+            parser.parse_args(["--sim-camera-px", bad])
+    fine, coarse = (cli.make_cell(parser.parse_args(a)) for a in (["--sim-camera-px", "256"], []))
+    try:
+        big, small = fine.camera.read(), coarse.camera.read()
+    finally:
+        fine.close(), coarse.close()
+    assert big.shape == (256, 256, 3) and fine.camera.intrinsics.width == 256
+    # the same scene through the same field of view: the fine image, shrunk, is the coarse one (up to noise and edges)
+    assert np.abs(cv2.resize(big, (128, 128), interpolation=cv2.INTER_AREA).astype(float) - small).mean() < 6.0

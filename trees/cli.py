@@ -10,7 +10,8 @@ from behaviours.runner import RunResult, run
 
 
 def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """--driver, --cell (alias --cell-file), --seed, --gui, --show-tree [N], --render-tree FILE.svg, --period, --max-ticks."""
+    """--driver, --cell (alias --cell-file), --seed, --gui, --show-tree [N], --render-tree FILE.svg, --period, --max-ticks,
+    --sim-camera-px."""
     parser.add_argument("--driver", choices=("sim", "hardware", "fake"), default="sim",
                         help="which cell: pybullet sim (default), the real cell, or the fake cell (dry run)")
     parser.add_argument("--cell", "--cell-file", dest="cell_file", default=None, metavar="CELL.toml",
@@ -24,7 +25,50 @@ def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--period", type=float, default=params.TICK_PERIOD_S,
                         help=f"tick period on the cell clock, s (default {params.TICK_PERIOD_S})")
     parser.add_argument("--max-ticks", type=int, default=100_000, help="tick budget")
+    return add_sim_camera_arg(parser)
+
+
+def _camera_px(text: str) -> tuple:
+    """argparse type: 'W,H' or 'N' (square), pixels >= 16."""
+    try:
+        px = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        px = ()
+    if len(px) == 1:
+        px = px * 2
+    if len(px) != 2 or min(px) < 16:
+        raise argparse.ArgumentTypeError(f"expected W,H or N in pixels (each >= 16), got {text!r}")
+    return px
+
+
+def add_sim_camera_arg(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """--sim-camera-px W,H: the sim's wrist camera resolution (drivers/sim/config.py CameraConfig)."""
+    from drivers.sim.config import CameraConfig
+
+    d = CameraConfig()
+    parser.add_argument("--sim-camera-px", type=_camera_px, default=None, metavar="W,H",
+                        help=f"sim only: the wrist camera's resolution, same field of view (default "
+                             f"{d.width_px},{d.height_px}); pi_vis must be trained on images of that size")
     return parser
+
+
+def sim_camera_shape(args: argparse.Namespace) -> tuple:
+    """(H, W, 3) of the images the sim's wrist camera renders with ``args``."""
+    from drivers.sim.config import CameraConfig
+
+    w, h = getattr(args, "sim_camera_px", None) or (CameraConfig().width_px, CameraConfig().height_px)
+    return (h, w, 3)
+
+
+def sim_config(args: argparse.Namespace):
+    """The SimConfig of ``args`` (the defaults, with --sim-camera-px applied)."""
+    import dataclasses
+
+    from drivers.sim.config import SimConfig
+
+    config = SimConfig()
+    h, w, _ = sim_camera_shape(args)
+    return dataclasses.replace(config, camera=dataclasses.replace(config.camera, width_px=w, height_px=h))
 
 
 def _usage_error(message: str) -> None:
@@ -38,7 +82,7 @@ def make_cell(args: argparse.Namespace, fake_factory: Optional[Callable[[], obje
     if args.driver == "sim":
         from drivers.sim import make_sim_cell  # lazy: pybullet only when asked for
 
-        return make_sim_cell(seed=args.seed, gui=args.gui, **sim_overrides)
+        return make_sim_cell(seed=args.seed, gui=args.gui, config=sim_config(args), **sim_overrides)
     if args.driver == "hardware":
         cell_file = getattr(args, "cell_file", None)
         if not cell_file:

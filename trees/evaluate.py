@@ -48,6 +48,7 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 
 import numpy as np
 
+from trees import cli
 from trees import execute_insert as ei
 from trees._sampling import draw_uniform
 
@@ -297,6 +298,7 @@ def main(argv=None) -> int:
     parser.add_argument("--period", type=float, default=bp.TICK_PERIOD_S, help="tick period on the cell clock, s")
     parser.add_argument("--max-ticks", type=int, default=200_000, help="tick budget per trial")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cli.add_sim_camera_arg(parser)
     ei.add_policy_args(parser)
     ei.add_params_args(parser)
     parser.add_argument("--merge", nargs="+", metavar=("OUT.json", "PART"), default=None,
@@ -325,6 +327,10 @@ def main(argv=None) -> int:
         pi_tac, pi_vis, policy_desc = ei.get_policies(args)
     except NoCheckpoints as e:
         print(f"evaluate: {e}", file=sys.stderr)
+        return 2
+    mismatch = ei.sim_camera_mismatch(args, pi_vis)
+    if mismatch:
+        print(f"evaluate: {mismatch}", file=sys.stderr)
         return 2
     standin = args.policy == "standin"
     if standin:
@@ -374,7 +380,8 @@ def main(argv=None) -> int:
             from drivers.sim import make_sim_cell
 
             try:
-                cell = make_sim_cell(seed=seed_i, gui=args.gui, initial_grasp=ei.sim_grasp(g, teach_g),
+                cell = make_sim_cell(seed=seed_i, gui=args.gui, config=cli.sim_config(args),
+                                     initial_grasp=ei.sim_grasp(g, teach_g),
                                      start_height_m=p.start_height_factor * z_min)
             except ValueError as e:
                 print(f"evaluate: trial {i}: cannot set up grasp {g} on the sim: {e}", file=sys.stderr)

@@ -1114,6 +1114,18 @@ def get_policies(args):
     return _policies.load_policies(args.checkpoints, args.policy_threads)
 
 
+def sim_camera_mismatch(args, pi_vis) -> Optional[str]:
+    """Why pi_vis cannot read the sim camera's images (its training images had another size), or None."""
+    from trees import cli
+
+    trained = getattr(getattr(pi_vis, "policy", None), "image_shape", None)
+    rendered = cli.sim_camera_shape(args)
+    if args.driver != "sim" or trained is None or tuple(trained) == rendered:
+        return None
+    return (f"pi_vis was trained on {trained[1]}x{trained[0]} px camera images; the sim camera renders "
+            f"{rendered[1]}x{rendered[0]}: pass --sim-camera-px {trained[1]},{trained[0]}")
+
+
 def _positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
     try:
@@ -1179,6 +1191,10 @@ def main(argv=None) -> int:
         pi_tac, pi_vis, policy_desc = get_policies(args)
     except NoCheckpoints as e:
         print(f"execute_insert: {e}", file=sys.stderr)
+        return 2
+    mismatch = sim_camera_mismatch(args, pi_vis)
+    if mismatch:
+        print(f"execute_insert: {mismatch}", file=sys.stderr)
         return 2
     print(f"[insert] policies: {policy_desc}")
     from recordings import cell_state as cs
