@@ -171,3 +171,50 @@ def test_metadata_differences_name_each_changed_field():
     diff = metadata_differences(stored, {"params": {"samples": 10, "force_n": 60.0}, "seed": 2, "new": True})
     assert diff == ["new (stored None, now True)", "params.force_n (stored 70.0, now 60.0)",
                     "seed (stored 1, now 2)"]
+
+
+def test_merge_copies_every_sample_in_order_with_each_sources_grasps_kept_apart(tmp_path, capsys):
+    from recordings import merge
+
+    meta = {"cell": "sim", "calibration": {"z_min_m": 0.012}}
+    with DatasetWriter(tmp_path / "a", align_spec(HW), {**meta, "seeds": {"run": 1}}, kind="align") as w:
+        for i in range(3):
+            w.append(sample(i))
+        w.reject("part not held", {"x_m": 0.0})
+    with DatasetWriter(tmp_path / "b", align_spec(HW), {**meta, "seeds": {"run": 2}}, kind="align") as w:
+        for i in range(2):
+            w.append(sample(10 + i))
+    assert merge.main([str(tmp_path / "m"), str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    assert "5 samples of 2 stores" in capsys.readouterr().out
+    m, a, b = (open_dataset(tmp_path / n) for n in "mab")
+    assert len(m) == 5 and m.kind == "align"
+    assert list(m.read("grasp_id")) == [0, 1, 2, 13, 14]  # b's grasps 10, 11 shifted past a's 0..2
+    assert np.array_equal(m.read("tactile_rgb"), np.concatenate([a.read("tactile_rgb"), b.read("tactile_rgb")]))
+    assert np.array_equal(m.read("x_m")[3:], b.read("x_m"))
+    assert m.metadata["calibration"] == meta["calibration"] and "seeds" not in m.metadata
+    src = m.metadata["merged_from"]
+    assert [s["dataset_id"] for s in src] == [a.dataset_id, b.dataset_id]
+    assert [s["grasp_id_offset"] for s in src] == [0, 3] and [s["n_rejected"] for s in src] == [1, 0]
+    assert [s["metadata"] for s in src] == [{"seeds": {"run": 1}}, {"seeds": {"run": 2}}]
+
+
+def test_merge_refuses_other_kinds_other_arrays_a_repeated_source_and_an_existing_output(tmp_path):
+    from recordings.merge import merge
+
+    with DatasetWriter(tmp_path / "a", align_spec(HW), {}, kind="align") as w:
+        w.append(sample(0))
+    with DatasetWriter(tmp_path / "wide", align_spec((6, 10)), {}, kind="align") as w:
+        w.append({**sample(0), "tactile_rgb": np.zeros((6, 10, 3), np.uint8)})
+    with DatasetWriter(tmp_path / "other", align_spec(HW), {}, kind="calibration") as w:
+        w.append(sample(0))
+    with pytest.raises(ValueError, match="'calibration' dataset"):
+        merge(tmp_path / "m1", [tmp_path / "a", tmp_path / "other"])
+    with pytest.raises(ValueError, match=r"arrays \['tactile_rgb'\] differ"):
+        merge(tmp_path / "m2", [tmp_path / "a", tmp_path / "wide"])
+    with pytest.raises(ValueError, match="more than once"):
+        merge(tmp_path / "m3", [tmp_path / "a", tmp_path / "a"])
+    with pytest.raises(FileExistsError):
+        merge(tmp_path / "a", [tmp_path / "wide"])
+    with pytest.raises(FileNotFoundError):
+        merge(tmp_path / "m4", [tmp_path / "missing"])
+    assert not any((tmp_path / f"m{i}" / "zarr.json").exists() for i in range(1, 5))

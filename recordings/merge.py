@@ -1,0 +1,100 @@
+"""Merge dataset stores of one kind into a new store, e.g. collections run in parallel or over several sessions.
+
+python recordings/merge.py OUT SRC [SRC ...]
+
+The sources must have the same kind and the same arrays (names, shapes, dtypes, units, frames). Samples are
+copied in source order; each source's ``grasp_id`` values are shifted past those of the sources before it, so
+that no two sources share a grasp (training splits by grasp). The merged metadata holds every metadata field
+the sources agree on, as it stands, and ``merged_from``: per source its path, dataset id, sample count,
+rejected count, grasp-id offset and the metadata fields in which it differs from the others. Rejected logs
+stay in the sources.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+if __package__ in (None, ""):  # run as a script: python recordings/merge.py
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+
+from recordings.dataset import open_dataset
+from recordings.writer import DatasetWriter
+
+#: Samples read per array and source at a time.
+CHUNK_SAMPLES = 256
+GRASP_KEY = "grasp_id"
+
+
+def _check_compatible(sources: list) -> None:
+    first = sources[0]
+    for ds in sources[1:]:
+        if ds.kind != first.kind:
+            raise ValueError(f"{ds.path}: a {ds.kind!r} dataset, {first.path} is {first.kind!r}")
+        mine = {k: s.to_json() for k, s in ds.specs.items()}
+        theirs = {k: s.to_json() for k, s in first.specs.items()}
+        if mine != theirs:
+            differ = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+            raise ValueError(f"{ds.path}: arrays {differ} differ from those of {first.path}")
+    ids = [ds.dataset_id for ds in sources]
+    repeated = sorted({i for i in ids if ids.count(i) > 1})
+    if repeated:
+        raise ValueError(f"sources: dataset {repeated} given more than once")
+
+
+def merged_metadata(sources: list, offsets: list) -> dict:
+    """The fields all sources agree on, and ``merged_from`` with each source's own fields."""
+    keys = set().union(*(ds.metadata for ds in sources))
+    common = {k: sources[0].metadata[k] for k in sorted(keys)
+              if all(k in ds.metadata and ds.metadata[k] == sources[0].metadata[k] for ds in sources)}
+    merged_from = [{"path": str(ds.path), "dataset_id": ds.dataset_id, "n_samples": len(ds),
+                    "n_rejected": len(ds.rejected), "grasp_id_offset": off,
+                    "metadata": {k: v for k, v in ds.metadata.items() if k not in common}}
+                   for ds, off in zip(sources, offsets)]
+    return {**common, "merged_from": merged_from}
+
+
+def merge(out, sources) -> int:
+    """Write the store ``out`` from the stores at ``sources``; the number of samples written."""
+    datasets = [open_dataset(p) for p in sources]
+    if not datasets:
+        raise ValueError("sources: at least one dataset store is needed")
+    _check_compatible(datasets)
+    if any(len(ds) == 0 for ds in datasets):
+        raise ValueError(f"sources: {[str(ds.path) for ds in datasets if len(ds) == 0]} hold no samples")
+    offsets, next_id = [], 0
+    for ds in datasets:
+        offsets.append(next_id if GRASP_KEY in ds.specs else 0)
+        if GRASP_KEY in ds.specs:
+            next_id += int(ds.read(GRASP_KEY).max()) + 1
+    spec = datasets[0].specs
+    n = 0
+    with DatasetWriter(out, spec, merged_metadata(datasets, offsets), kind=datasets[0].kind) as w:
+        for ds, off in zip(datasets, offsets):
+            for start in range(0, len(ds), CHUNK_SAMPLES):
+                block = {k: ds.read(k, start, start + CHUNK_SAMPLES) for k in spec}
+                if GRASP_KEY in block:
+                    block[GRASP_KEY] = block[GRASP_KEY] + np.asarray(off, dtype=block[GRASP_KEY].dtype)
+                for i in range(len(block[next(iter(spec))])):
+                    w.append({k: v[i] for k, v in block.items()})
+                    n += 1
+    return n
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("out", type=Path, help="the new store (must not exist)")
+    p.add_argument("sources", type=Path, nargs="+", help="the stores to merge, in this order")
+    args = p.parse_args(argv)
+    try:
+        n = merge(args.out, args.sources)
+    except (ValueError, FileNotFoundError, FileExistsError) as e:
+        p.error(str(e))
+    print(f"merge: {n} samples of {len(args.sources)} stores -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
