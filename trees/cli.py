@@ -10,8 +10,8 @@ from behaviours.runner import RunResult, run
 
 
 def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """--driver, --cell (alias --cell-file), --seed, --gui, --show-tree [N], --render-tree FILE.svg, --period, --max-ticks,
-    --sim-camera-px."""
+    """--driver, --cell (alias --cell-file), --seed, --gui, --show-tree [N], --render-tree FILE.svg, --period,
+    --max-ticks, --sim-camera-px."""
     parser.add_argument("--driver", choices=("sim", "hardware", "fake"), default="sim",
                         help="which cell: pybullet sim (default), the real cell, or the fake cell (dry run)")
     parser.add_argument("--cell", "--cell-file", dest="cell_file", default=None, metavar="CELL.toml",
