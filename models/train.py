@@ -10,11 +10,12 @@ exit status is 128 + the signal's number, so that a pipeline does not take it fo
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import contextlib
+import dataclasses
 import datetime
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -99,9 +100,11 @@ def image_crop(kind, cfg: ModelConfig) -> tuple:
 
 @contextlib.contextmanager
 def stop_requests():
-    """While training: SIGTERM and SIGINT set ``stop["signal"]`` instead of killing the run; restored on exit."""
+    """While training: SIGTERM and SIGINT set ``stop["signal"]`` instead of killing the run; restored on exit.
+    Only Python's main thread may handle signals: elsewhere (a worker thread) they keep their handlers."""
     stop = {"signal": None}
-    previous = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)} if in_main else {}
 
     def request(signum, _frame):
         stop["signal"] = signal.Signals(signum).name

@@ -462,3 +462,21 @@ def test_a_sigterm_stops_training_and_still_saves_the_network_with_its_steps(ins
     _, meta = load_checkpoint(out, "vis")
     assert meta["steps"] == 2 and meta["steps_planned"] == 50 and meta["stopped_by"] == "SIGTERM"
     assert json.loads(out.with_name("stopped.eval.json").read_text())["stopped_by"] == "SIGTERM"
+
+
+def test_training_in_a_worker_thread_keeps_the_signal_handlers(insert_store, tmp_path):
+    import signal
+    import threading
+
+    before, errors = signal.getsignal(signal.SIGTERM), []
+
+    def work():
+        try:
+            train_module.main(["vis", "--data", str(insert_store), "--out", str(tmp_path / "t.pt"), *TINY])
+        except BaseException as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    assert not errors and (tmp_path / "t.pt").exists() and signal.getsignal(signal.SIGTERM) is before
