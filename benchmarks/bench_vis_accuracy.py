@@ -31,14 +31,9 @@ def truth_wrap(sigma_m: float, rng: np.random.Generator):
     def wrap(log, pi_vis):
         def answered(image, gripper_pose):
             out = np.asarray(pi_vis(image, gripper_pose), dtype=float).reshape(-1).copy()
-            T_seated, T = log.cell.scoring.T_R_G_seated(), log.cell.arm.pose()
-            true = (T_seated[:3, 3] - T[:3, 3])[:2]
+            true, _ = log.true_correction()
             out[:2] = true + rng.normal(0.0, sigma_m, 2)
-            log.queries.append({"t_s": log.cell.clock.now() - log.t0,
-                                "height_mm": float(T[2, 3] - T_seated[2, 3]) * 1e3,
-                                "pred_mm": [float(v) * 1e3 for v in out[:2]],
-                                "true_mm": [float(v) * 1e3 for v in true],
-                                "error_mm": float(np.linalg.norm(out[:2] - true)) * 1e3})
+            log.record(out)
             return tuple(float(v) for v in out)
         return answered
     return wrap

@@ -64,22 +64,23 @@ def merge(out, sources) -> int:
     _check_compatible(datasets)
     if any(len(ds) == 0 for ds in datasets):
         raise ValueError(f"sources: {[str(ds.path) for ds in datasets if len(ds) == 0]} hold no samples")
+    spec = datasets[0].specs  # the same for all (checked above)
     offsets, next_id = [], 0
     for ds in datasets:
-        offsets.append(next_id if GRASP_KEY in ds.specs else 0)
-        if GRASP_KEY in ds.specs:
+        offsets.append(next_id)
+        if GRASP_KEY in spec:
             next_id += int(ds.read(GRASP_KEY).max()) + 1
-    spec = datasets[0].specs
     n = 0
     with DatasetWriter(out, spec, merged_metadata(datasets, offsets), kind=datasets[0].kind) as w:
         for ds, off in zip(datasets, offsets):
             for start in range(0, len(ds), CHUNK_SAMPLES):
-                block = {k: ds.read(k, start, start + CHUNK_SAMPLES) for k in spec}
+                stop = min(start + CHUNK_SAMPLES, len(ds))
+                block = {k: ds.read(k, start, stop) for k in spec}
                 if GRASP_KEY in block:
                     block[GRASP_KEY] = block[GRASP_KEY] + np.asarray(off, dtype=block[GRASP_KEY].dtype)
-                for i in range(len(block[next(iter(spec))])):
+                for i in range(stop - start):
                     w.append({k: v[i] for k, v in block.items()})
-                    n += 1
+                n += stop - start
     return n
 
 

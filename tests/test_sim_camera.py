@@ -56,7 +56,8 @@ def test_sim_camera_px_renders_that_size_with_the_same_view():
     try:
         big, small = fine.camera.read(), coarse.camera.read()
     finally:
-        fine.close(), coarse.close()
+        fine.close()
+        coarse.close()
     assert big.shape == (256, 256, 3) and fine.camera.intrinsics.width == 256
     # the same scene through the same field of view: the fine image, shrunk, is the coarse one (up to noise and edges)
     assert np.abs(cv2.resize(big, (128, 128), interpolation=cv2.INTER_AREA).astype(float) - small).mean() < 6.0

@@ -775,19 +775,25 @@ class PiVisTruthLog:
         self.cell, self.t0 = cell, cell.clock.now()
         self.queries: List[dict] = []
 
+    def true_correction(self) -> tuple:
+        """(true (dx, dy) in F_R, TCP height above the seating pose), both m, from the sim's scoring."""
+        T_seated, T = self.cell.scoring.T_R_G_seated(), self.cell.arm.pose()
+        return (T_seated[:3, 3] - T[:3, 3])[:2], float(T[2, 3] - T_seated[2, 3])
+
+    def record(self, out) -> None:
+        """Log the answer ``out`` (dx, dy, ...) of a query made now against the true correction."""
+        true, height_m = self.true_correction()
+        pred = np.asarray(out, dtype=float).reshape(-1)[:2]
+        self.queries.append({
+            "t_s": self.cell.clock.now() - self.t0, "height_mm": height_m * 1e3,
+            "pred_mm": [float(v) * 1e3 for v in pred], "true_mm": [float(v) * 1e3 for v in true],
+            "error_mm": float(np.linalg.norm(pred - true)) * 1e3})
+
     def wrap(self, pi_vis):
         def observed(image, g):
             out = pi_vis(image, g)
-            sc = self.cell.scoring
-            if sc is not None:
-                T_seated = sc.T_R_G_seated()
-                T = self.cell.arm.pose()
-                pred = np.asarray(out, dtype=float).reshape(-1)[:2]
-                true = (T_seated[:3, 3] - T[:3, 3])[:2]
-                self.queries.append({
-                    "t_s": self.cell.clock.now() - self.t0, "height_mm": float(T[2, 3] - T_seated[2, 3]) * 1e3,
-                    "pred_mm": [float(v) * 1e3 for v in pred], "true_mm": [float(v) * 1e3 for v in true],
-                    "error_mm": float(np.linalg.norm(pred - true)) * 1e3})
+            if self.cell.scoring is not None:
+                self.record(out)
             return out
 
         return observed
