@@ -1,6 +1,7 @@
 """trees/execute_insert.py: the tree follows Algorithm 1 step for step (tick level, fake cell, scripted pi_vis),
 faults end in the safe state, the CLI's checkpoint path fails clearly, and (when shipped checkpoints exist)
 one full insertion on the sim succeeds."""
+import argparse
 import json
 import math
 
@@ -277,6 +278,23 @@ def test_cli_refuses_a_sim_camera_that_pi_vis_was_not_trained_on(capsys):
     assert "the sim camera renders 64x48: pass --sim-camera-px 128,128" in capsys.readouterr().err
 
 
+def test_the_sim_camera_follows_pi_vis_unless_the_option_names_a_size():
+    from types import SimpleNamespace
+
+    from trees import cli
+
+    pi_vis = SimpleNamespace(policy=SimpleNamespace(image_shape=(200, 256, 3)))
+    parser = cli.add_sim_camera_arg(argparse.ArgumentParser())
+    parser.add_argument("--driver", default="sim")
+    args = parser.parse_args([])
+    assert ei.sim_camera_mismatch(args, pi_vis) is None and args.sim_camera_px == (256, 200)
+    assert cli.sim_config(args).camera.width_px == 256 and cli.sim_config(args).camera.height_px == 200
+    args = parser.parse_args(["--sim-camera-px", "128"])
+    assert "pass --sim-camera-px 256,200" in ei.sim_camera_mismatch(args, pi_vis)
+    args = parser.parse_args(["--driver", "hardware"])
+    assert ei.sim_camera_mismatch(args, pi_vis) is None and args.sim_camera_px is None
+
+
 def test_cli_bad_grasp_is_usage_error():
     with pytest.raises(SystemExit) as e:
         ei.main(["--driver", "fake", "--grasp", "1,2"])
@@ -429,21 +447,22 @@ def _servo_heights(cell):
     return out, descents
 
 
-@pytest.mark.parametrize("margin_m", [1e-3, None])
-def test_no_servo_once_the_part_is_inside_the_receptacle(margin_m):
+@pytest.mark.parametrize("margin_m, servo_heights_mm", [(1e-3, [6.0, 4.5, 3.0]), (-1e-3, [6.0, 4.5]), (None, None)])
+def test_no_servo_once_the_part_is_inside_the_receptacle(margin_m, servo_heights_mm):
     # the plane (the receptacle's bottom) 1.5 mm below the seated goal: descents go on to F_z > 15 N there
     cell = contact_cell(2 * Z_MIN + 0.0015, stiffness=5000.0)
     p = ei.InsertParams(servo_engaged_margin_m=margin_m)
     root, result = run_tree(cell, ServoOncePerHeight(cell), p)
     assert result.status == Status.SUCCESS, result
     heights, descents = _servo_heights(cell)
-    # project rule: servo while the TCP is more than z_min - margin (3 - 1 = 2 mm) above T~_R_h T_p_G;
-    # the paper's loop (None) servoes at every height, once per outer iteration, until the force stops it
+    # project rule: servo while the TCP is more than z_min - margin (3 - 1 = 2 mm; 3 + 1 = 4 mm for a margin
+    # of -1 mm) above T~_R_h T_p_G; the paper's loop (None) servoes at every height, once per outer
+    # iteration, until the force stops it
     assert descents >= 6
     if margin_m is None:
         assert len(heights) == descents and heights[:5] == [6.0, 4.5, 3.0, 1.5, 0.0]
     else:
-        assert heights == [6.0, 4.5, 3.0]
+        assert heights == servo_heights_mm
     below = ei.find_node(root, "L7 PartAboveReceptacle?") if margin_m is not None else None
     if below is not None:
         assert "inside the receptacle" in below.feedback_message
@@ -455,14 +474,16 @@ def test_part_above_receptacle_reads_the_measured_height():
     seated = T_R_H @ frames.grasp_offset(*GRASP)
     bb = py_trees.blackboard.Blackboard
     bb.set(ei.KEY_SEATED_GOAL, seated)
-    leaf = ei.PartAboveReceptacle("above?", cell.arm, margin_m=0.001)
-    for height_m, status in [(0.0021, Status.SUCCESS), (0.0019, Status.FAILURE)]:
-        cell.arm._pose = frames.translation(z_m=height_m) @ seated
-        leaf.stop(Status.INVALID)
-        leaf.tick_once()
-        assert leaf.status == status, (height_m, leaf.feedback_message)
+    # z_min is 3 mm: a margin of 1 mm servoes above 2 mm, one of -1 mm only above 4 mm
+    for margin_m, floor_m in [(0.001, 0.002), (-0.001, 0.004)]:
+        leaf = ei.PartAboveReceptacle("above?", cell.arm, margin_m=margin_m)
+        for height_m, status in [(floor_m + 1e-4, Status.SUCCESS), (floor_m - 1e-4, Status.FAILURE)]:
+            cell.arm._pose = frames.translation(z_m=height_m) @ seated
+            leaf.stop(Status.INVALID)
+            leaf.tick_once()
+            assert leaf.status == status, (margin_m, height_m, leaf.feedback_message)
     with pytest.raises(ValueError, match="margin_m"):
-        ei.PartAboveReceptacle("bad", cell.arm, margin_m=-1.0)
+        ei.PartAboveReceptacle("bad", cell.arm, margin_m=float("nan"))
 
 
 def test_first_use_calibration_refines_as_the_shipped_cell_state_was(tmp_path):

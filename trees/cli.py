@@ -48,7 +48,8 @@ def add_sim_camera_arg(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     d = CameraConfig()
     parser.add_argument("--sim-camera-px", type=_camera_px, default=None, metavar="W,H",
                         help=f"sim only: the wrist camera's resolution, same field of view (default "
-                             f"{d.width_px},{d.height_px}); pi_vis must be trained on images of that size")
+                             f"{d.width_px},{d.height_px}; trees that run pi_vis: the size it was trained on); "
+                             "pi_vis must be trained on images of that size")
     return parser
 
 

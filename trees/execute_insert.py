@@ -147,7 +147,8 @@ class InsertParams:
     #: above T~_R_h T_p_G along the insertion axis (L7 PartAboveReceptacle?). Below, the part's tip is inside
     #: the receptacle (z_min is where it leaves the walls, Sec. IV-B), the walls guide it, and a lateral move
     #: of a stiff arm only presses them (the sim's servo reflex tripped there, issue 6). One z_min step (1 mm)
-    #: of margin. None: the paper's loop, servo at every height.
+    #: of margin. A negative margin stops the servo above z_min (-1 mm: once the TCP is within z_min + 1 mm,
+    #: T_unplug's height, where the insertion set's images end). None: the paper's loop, servo at every height.
     servo_engaged_margin_m: Optional[float] = 1e-3
     #: paper (15 N): guard and reflex of the alignment move and of every servo move.
     move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
@@ -197,8 +198,8 @@ class InsertParams:
             raise ValueError(f"InsertParams.descent_limit ({self.descent_limit}) must stay below the safe retreat's "
                              f"guard ({self.safety.retreat.limit}), or a retreat from a stopped descent trips at once")
         m = self.servo_engaged_margin_m
-        if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
-            raise ValueError(f"InsertParams.servo_engaged_margin_m: expected None or a number >= 0 (m), got {m!r}")
+        if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m)):
+            raise ValueError(f"InsertParams.servo_engaged_margin_m: expected None or a finite number (m), got {m!r}")
         for k in ("descent_contact_force_n", "descent_bottom_margin_m", "descent_face_margin_m"):
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -420,6 +421,7 @@ class PartAboveReceptacle(Leaf):
     """L7 (project): SUCCESS while the TCP stands more than z_min - margin above T~_R_h T_p_G along the
     insertion axis (z of T~_R_h, pointing into the receptacle): the part's tip is still above the opening,
     where a lateral move can place it. FAILURE below: the tip is inside, the walls guide it; servo no more.
+    A negative margin ends the servo that far above z_min.
 
     The height is measured (the arm's pose), so a part resting on the face (a blocked descent) is still
     above the opening and keeps its servo.
@@ -428,8 +430,8 @@ class PartAboveReceptacle(Leaf):
     def __init__(self, name: str, arm, *, margin_m: float, seated_key: str = KEY_SEATED_GOAL,
                  target_key: str = keys.TARGET_T_R_H, z_min_key: str = KEY_Z_MIN):
         super().__init__(name)
-        if not (math.isfinite(margin_m) and margin_m >= 0):
-            raise ValueError(f"{name}: margin_m must be a number >= 0 (m), got {margin_m!r}")
+        if not math.isfinite(margin_m):
+            raise ValueError(f"{name}: margin_m must be a finite number (m), got {margin_m!r}")
         self.arm, self.margin_m = arm, float(margin_m)
         self.seated_key, self.target_key, self.z_min_key = seated_key, target_key, z_min_key
         self.reads(seated_key, target_key, z_min_key)
@@ -1072,8 +1074,8 @@ def add_params_args(parser: argparse.ArgumentParser) -> None:
                         f"(project {d.descent_contact_speed_scale:g})")
     g.add_argument("--budget-s", type=float, default=d.budget_s, help=f"cell-time budget, s (project {d.budget_s:g})")
     g.add_argument("--servo-engaged-margin-m", type=float, default=d.servo_engaged_margin_m,
-                   help="servo only while the TCP is more than z_min minus this above the seated goal, m "
-                        f"(project {d.servo_engaged_margin_m})")
+                   help="servo only while the TCP is more than z_min minus this above the seated goal, m; "
+                        f"negative: stop the servo above z_min (project {d.servo_engaged_margin_m})")
     g.add_argument("--servo-at-every-height", action="store_true",
                    help="the paper's loop: servo at every height, also with the part inside the receptacle")
 
@@ -1121,12 +1123,17 @@ def get_policies(args):
 
 
 def sim_camera_mismatch(args, pi_vis) -> Optional[str]:
-    """Why pi_vis cannot read the sim camera's images (its training images had another size), or None."""
+    """Why pi_vis cannot read the sim camera's images (its training images had another size), or None.
+    Without --sim-camera-px, the sim camera is set to render the size pi_vis was trained on."""
     from trees import cli
 
     trained = getattr(getattr(pi_vis, "policy", None), "image_shape", None)
+    if args.driver != "sim" or trained is None:
+        return None
+    if getattr(args, "sim_camera_px", None) is None:
+        args.sim_camera_px = (int(trained[1]), int(trained[0]))
     rendered = cli.sim_camera_shape(args)
-    if args.driver != "sim" or trained is None or tuple(trained) == rendered:
+    if tuple(trained) == rendered:
         return None
     return (f"pi_vis was trained on {trained[1]}x{trained[0]} px camera images; the sim camera renders "
             f"{rendered[1]}x{rendered[0]}: pass --sim-camera-px {trained[1]},{trained[0]}")
