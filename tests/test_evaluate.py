@@ -134,7 +134,8 @@ def test_a_pi_vis_trained_on_another_camera_size_is_a_usage_error_before_anythin
 
     if not _policies.has_checkpoints():
         pytest.skip("no shipped checkpoints")
+    h, w, _ = _policies.load_policies()[1].policy.image_shape
     out = tmp_path / "r.json"
-    assert ev.main(["--grasps", "random:1", "--sim-camera-px", "256", "--out", str(out), "--no-progress"]) == 2
+    assert ev.main(["--grasps", "random:1", "--sim-camera-px", "64,48", "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert "trained on 128x128 px camera images" in err and "--sim-camera-px 128,128" in err and not out.exists()
+    assert f"trained on {w}x{h} px camera images" in err and f"--sim-camera-px {w},{h}" in err and not out.exists()

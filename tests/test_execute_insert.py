@@ -274,8 +274,9 @@ def test_cli_refuses_a_sim_camera_that_pi_vis_was_not_trained_on(capsys):
 
     if not _policies.has_checkpoints():
         pytest.skip("no shipped checkpoints")
+    h, w, _ = _policies.load_policies()[1].policy.image_shape
     assert ei.main(["--seed", "1", "--grasp", "0,-4,0", "--sim-camera-px", "64,48"]) == 2
-    assert "the sim camera renders 64x48: pass --sim-camera-px 128,128" in capsys.readouterr().err
+    assert f"the sim camera renders 64x48: pass --sim-camera-px {w},{h}" in capsys.readouterr().err
 
 
 def test_the_sim_camera_follows_pi_vis_unless_the_option_names_a_size():
