@@ -20,6 +20,11 @@ class CheckpointError(ValueError):
     """A checkpoint that is unreadable, of another kind or version, tampered, or of the wrong shape."""
 
 
+def file_sha256(path) -> str:
+    """SHA-256 of a file's bytes (what the ship manifest and a continued training record)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def _digest(kind: str, meta: dict, state_dict: dict) -> str:
     """SHA-256 over the format, kind, metadata (canonical JSON) and every tensor's name, dtype, shape, bytes."""
     h = hashlib.sha256(json.dumps([FORMAT, FORMAT_VERSION, kind, meta], sort_keys=True).encode())

@@ -15,7 +15,6 @@ manifest); ``--execution`` adds the summaries of ``trees/evaluate.py`` result fi
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import shutil
 import sys
@@ -40,7 +39,9 @@ STATE_TOLERANCE_RAD = 2e-3
 
 
 def sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    from models.checkpoint import file_sha256  # torch only when a checkpoint is hashed
+
+    return file_sha256(path)
 
 
 def checkpoint_entry(path: Path, kind: str) -> dict:

@@ -6,6 +6,11 @@ python models/train.py tac|vis --data recordings/NAME --out FILE [--config defau
 SIGTERM or Ctrl-C stops the training after the current step and still saves, refits and evaluates the
 network as it is then; its metadata records the steps done (``steps``) beside those asked for, and the
 exit status is 128 + the signal's number, so that a pipeline does not take it for a finished training.
+
+``--init-from CKPT`` continues a training: the network starts from that checkpoint's weights and
+normalisation (same policy kind, network, dataset and seed, hence the same held-out grasps); Adam and the
+learning-rate schedule start afresh from ``--lr``, and the batches are drawn anew. ``steps_total`` in the
+metadata counts the steps of every run in the chain.
 """
 from __future__ import annotations
 
@@ -27,7 +32,7 @@ import torch
 from tqdm import tqdm
 
 from models.augment import jitter, noisy_pose_columns, pose_noise, shift_grasp
-from models.checkpoint import FORMAT_VERSION, round_to_float16, save_checkpoint
+from models.checkpoint import FORMAT_VERSION, file_sha256, load_checkpoint, round_to_float16, save_checkpoint
 from models.config import ModelConfig, add_config_args, config_from_args
 from models.curve import plot_learning_curve
 from models.data import LoadedSet, Standardiser, load_set, split_by_grasp, subset, to_unit
@@ -98,6 +103,26 @@ def image_crop(kind, cfg: ModelConfig) -> tuple:
     return tuple(cfg.vis_crop) if kind.name == "vis" else ()
 
 
+#: The config fields that shape the network or its input: a continued training must keep them.
+NETWORK_FIELDS = ("backbone", "input_hw", "vis_crop", "vis_pooling", "vis_keypoints", "vis_keypoint_stages")
+
+
+def initial_network(path: Path, kind_name: str, cfg: ModelConfig, dataset_id: str, seed: int) -> tuple:
+    """(network, normalisation, its metadata) of checkpoint ``path`` to continue training from; ValueError
+    when it was trained for another kind, network, input, dataset or seed (another split of the grasps)."""
+    model, meta = load_checkpoint(path, kind_name)
+    old = meta["config"]
+    changed = [f"{k} {old.get(k)!r} -> {getattr(cfg, k)!r}" for k in NETWORK_FIELDS
+               if tuple(np.atleast_1d(old.get(k, ()))) != tuple(np.atleast_1d(getattr(cfg, k)))]
+    if meta["dataset"]["id"] != dataset_id:
+        changed.append(f"dataset {meta['dataset']['id']} -> {dataset_id}")
+    if meta["seed"] != seed:
+        changed.append(f"seed {meta['seed']} -> {seed} (the held-out grasps would change)")
+    if changed:
+        raise ValueError(f"--init-from {path}: trained with another setting, cannot continue it: " + "; ".join(changed))
+    return model.train(), Normalisation.from_json(meta["normalisation"]), meta
+
+
 @contextlib.contextmanager
 def stop_requests():
     """While training: SIGTERM and SIGINT set ``stop["signal"]`` instead of killing the run; restored on exit.
@@ -118,21 +143,29 @@ def stop_requests():
             signal.signal(s, handler)
 
 
-def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_name: str, seed: int) -> dict:
-    """Train, save the checkpoint, its learning curve and its evaluation; return the evaluation report."""
+def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_name: str, seed: int,
+          init_from: Path | None = None) -> dict:
+    """Train (from scratch, or on from checkpoint ``init_from``), save the checkpoint, its learning curve and
+    its evaluation; return the evaluation report."""
     kind = get_kind(kind_name)
     torch.manual_seed(seed)
     ds = open_dataset(data_path)
     data = load_set(ds, kind, cfg.input_hw, image_crop(kind, cfg))
     train_idx, val_idx = split_by_grasp(data.grasp_ids, cfg.val_fraction, seed)
     train_set, val_set = subset(data, train_idx), subset(data, val_idx)
-    norm = fit_normalisation(train_set, kind, cfg, seed)
-    model = build_network(kind.name, cfg.backbone, dataclasses.asdict(cfg)).train()
+    steps_before, init = 0, None
+    if init_from is None:
+        norm = fit_normalisation(train_set, kind, cfg, seed)
+        model = build_network(kind.name, cfg.backbone, dataclasses.asdict(cfg)).train()
+    else:
+        model, norm, old = initial_network(init_from, kind.name, cfg, ds.dataset_id, seed)
+        steps_before = int(old.get("steps_total", old["steps"]))
+        init = {"path": str(init_from), "sha256": file_sha256(init_from), "steps_total": steps_before}
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.lr_decay_every_steps,
                                                gamma=cfg.lr_decay_gamma)
     pad_hw_m = tactile_pad_hw_m(ds, cfg) if kind.name == "tac" and cfg.tactile_shift_m > 0 else ()
-    generator = torch.Generator().manual_seed(seed)
+    generator = torch.Generator().manual_seed(seed + steps_before)  # a continuation draws new batches
     curve = {"step": [], "train_loss": [], "val_step": [], "val_loss": []}
     start = time.monotonic()
     bar = tqdm(range(1, cfg.steps + 1), desc=f"pi_{kind.name}", unit="step")
@@ -189,6 +222,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
                     "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids))},
         "tactile_pad_hw_m": list(pad_hw_m) or None, "head_refit": refit,
         "steps": steps_done, "steps_planned": cfg.steps, "stopped_by": stop["signal"], "seed": seed,
+        "init_from": init, "steps_total": steps_before + steps_done,
         "train_wall_s": wall_s, "final_train_loss": curve["train_loss"][-1],
         "evaluation": report["overall"], "software": software_versions(), "checkpoint_format_version": FORMAT_VERSION,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -208,10 +242,13 @@ def main(argv=None):
     p.add_argument("--out", required=True, type=Path, help="checkpoint file (.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the split, the initialisation and the jitter")
     add_config_args(p)
+    p.add_argument("--init-from", type=Path, default=None, metavar="CKPT",
+                   help="continue from this checkpoint (same kind, network, dataset and seed); Adam restarts at --lr")
     args = p.parse_args(argv)
     try:
-        report = train(args.kind, args.data, args.out, config_from_args(args), args.config, args.seed)
-    except (ValueError, FileNotFoundError) as e:
+        report = train(args.kind, args.data, args.out, config_from_args(args), args.config, args.seed,
+                       args.init_from)
+    except (ValueError, FileNotFoundError) as e:  # a CheckpointError is a ValueError
         p.error(str(e))
     if report["stopped_by"]:  # saved, but not the training asked for: 128 + the signal, as a shell reports it
         sys.exit(128 + signal.Signals[report["stopped_by"]].value)

@@ -480,3 +480,31 @@ def test_training_in_a_worker_thread_keeps_the_signal_handlers(insert_store, tmp
     t.start()
     t.join()
     assert not errors and (tmp_path / "t.pt").exists() and signal.getsignal(signal.SIGTERM) is before
+
+
+def test_a_training_continues_from_a_checkpoint_and_refuses_another_setting(vis_ckpt, insert_store, tmp_path,
+                                                                             monkeypatch):
+    first, first_meta = load_checkpoint(vis_ckpt, "vis")
+    starts = []
+    real_loss = train_module.batch_loss
+
+    def record_start(model, *args, **kwargs):
+        if not starts:
+            starts.append({k: v.detach().clone() for k, v in model.state_dict().items()})
+        return real_loss(model, *args, **kwargs)
+
+    monkeypatch.setattr(train_module, "batch_loss", record_start)
+    out = tmp_path / "more.pt"
+    train_module.main(["vis", "--data", str(insert_store), "--out", str(out), *TINY, "--init-from", str(vis_ckpt)])
+    # the first step starts from the checkpoint's weights, not a fresh initialisation
+    assert all(torch.equal(starts[0][k].float(), v.float()) for k, v in first.state_dict().items())
+    _, meta = load_checkpoint(out, "vis")
+    assert meta["init_from"]["path"] == str(vis_ckpt) and meta["init_from"]["steps_total"] == first_meta["steps"]
+    assert meta["steps"] == 2 and meta["steps_total"] == first_meta["steps"] + 2
+    assert meta["normalisation"] == first_meta["normalisation"]
+    assert meta["dataset"]["val_grasp_ids"] == first_meta["dataset"]["val_grasp_ids"]
+    for change, named in [(["--seed", "5"], "seed"), (["--input-hw", "24,32"], "input_hw")]:
+        with pytest.raises(SystemExit) as refused:
+            train_module.main(["vis", "--data", str(insert_store), "--out", str(tmp_path / "no.pt"), *TINY, *change,
+                               "--init-from", str(vis_ckpt)])
+        assert refused.value.code == 2 and not (tmp_path / "no.pt").exists(), named
