@@ -84,7 +84,7 @@ def main(argv=None) -> int:
         for sigma in sigmas:
             s = run_level(sigma, root / f"sigma_{sigma:g}mm" / "results.json", evaluate_args, args.error_seed)
             err = s["pi_vis_error_mm"]["above_z_min"]
-            rows.append((sigma, err["mean"], s["successes"], s["trials"], s["peak_force_before_final_descent_n_max"],
+            rows.append((sigma, err["mean"], s["successes"], s["trials"], s["peak_force_outside_seating_check_n_max"],
                          s["slip_mm_max"], s["median_wall_s"]))
     print("DIAGNOSTIC: pi_vis answered by ground truth + error (not a policy result); evaluate.py args:",
           " ".join(evaluate_args) or "(defaults)")

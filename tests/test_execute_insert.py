@@ -228,6 +228,41 @@ def test_wrench_spike_mid_servo_ends_in_the_safe_state_with_the_arm_stopped():
     assert py_trees.blackboard.Blackboard.get(keys.ATTEMPTS) == 1
 
 
+def _trial(cell, vis):
+    """run_trial's record for one trial on ``cell`` with the scripted pi_tac and ``vis``."""
+    setup = ei.TrialSetup(T_R_h=T_R_H, z_min_m=Z_MIN, grasp_h=GRASP, seed=0)
+    record, _ = ei.run_trial(cell, setup, ei.InsertParams(), ConstantTactilePolicy(*GRASP), vis,
+                             print_fn=lambda *_: None, print_tree=False)
+    return record
+
+
+def test_the_force_bar_counts_a_servo_move_after_the_last_descent():
+    """Noise-set trial 37 (session 13): a servo move after the last d_z descent tripped its guard at 19 N, but
+    the record said 11 N 'before the final descent'. Only the descent whose F_z ended the loop is left out."""
+    cell = contact_cell(0.5)  # no contact: descent 1 meets nothing, the servo move after it spikes
+    spike_n = 17.0
+
+    def spike(a):  # motions: alignment, descent 1, the servo move of 1 mm that meets a wall, the retreat off it
+        if a.motions_started == 4 or a.motions_started == 3 and (a._motion is None or a._motion[4] >= 1):
+            return Wrench([spike_n, 0.0, 0.0], np.zeros(3))
+        return Wrench.zero()
+
+    cell.arm.wrench_fn = spike
+    rec = _trial(cell, ScriptedVis([(0.0, 0.0, 0.0), (0.001, 0.0, 0.0), (0.0, 0.0, 0.0)]))
+    assert rec["outcome"] == "fault" and "L8" in rec["failure_reason"], rec["failure_reason"]
+    assert rec["descents"] == 1
+    assert rec["peak_force_outside_seating_check_n"] == pytest.approx(spike_n)
+
+
+def test_the_force_bar_leaves_out_only_the_final_seating_check():
+    """A descent that ends on F_z > 15 N is the seating check: its force is not held to the bar, the others are."""
+    cell = contact_cell(0.004)  # the contact plane 4 mm below the alignment pose: the 3rd descent presses
+    rec = _trial(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
+    assert rec["outcome"] == "seating_force" and rec["final_fz_n"] > 15.0
+    assert rec["peak_force_n"] > 15.0
+    assert rec["peak_force_outside_seating_check_n"] < 15.0
+
+
 def test_bad_policy_output_is_a_fault_not_an_exception():
     cell = contact_cell(0.5)
     vis = ScriptedVis([(float("nan"), 0.0, 0.0)])
@@ -345,7 +380,7 @@ def test_full_insertion_on_the_sim_with_shipped_checkpoints(tmp_path):
     rc = ei.main(["--seed", "0", "--grasp", "1.5,-4,0.1", "--state", str(state), "--out", str(out)])
     rec = json.loads(out.read_text())
     assert rc == 0 and rec["success"], rec["failure_reason"]
-    assert rec["peak_force_before_final_descent_n"] <= 15.0
+    assert rec["peak_force_outside_seating_check_n"] <= 15.0
 
 
 def test_a_fault_after_a_go_on_is_reported_at_its_own_node():

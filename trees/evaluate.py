@@ -123,7 +123,7 @@ def summarise(trials: list, policy_results: bool) -> dict:
         "tactile_error_mean": {k: mean_abs(k) for k in ("x_mm", "z_mm", "beta_rad")},
         "tactile_error_mean_is": "mean absolute error of pi_tac's prediction against the commanded grasp",
         "peak_force_n_max": mx("peak_force_n"),
-        "peak_force_before_final_descent_n_max": mx("peak_force_before_final_descent_n"),
+        "peak_force_outside_seating_check_n_max": mx("peak_force_outside_seating_check_n"),
         "slip_mm_max": mx("slip_mm"),
         "median_wall_s": med("wall_s"),
         "median_robot_s": med("robot_s"),
@@ -178,7 +178,8 @@ def write_report(md_path: Path, results: dict, traces: dict) -> List[Path]:
               f"{_fmt(s['tactile_error_mean']['z_mm'], '{:.3f}')} mm |",
               f"| pi_tac mean abs. error beta | {_fmt(s['tactile_error_mean']['beta_rad'], '{:.4f}')} rad |",
               f"| peak measured force (incl. the final seating check) | {_fmt(s['peak_force_n_max'])} N |",
-              f"| peak measured force before the final descent | {_fmt(s['peak_force_before_final_descent_n_max'])} N |",
+              "| peak measured force outside the final seating check | "
+              f"{_fmt(s['peak_force_outside_seating_check_n_max'])} N |",
               f"| max slip of the part in the grasp | {_fmt(s['slip_mm_max'], '{:.3f}')} mm |",
               f"| median wall time per insertion | {_fmt(s['median_wall_s'])} s |",
               f"| median robot (cell) time per insertion | {_fmt(s['median_robot_s'])} s |"]
@@ -425,7 +426,8 @@ def main(argv=None) -> int:
     s = results["summary"]
     print(f"evaluate: {s['successes']}/{s['trials']} inserted (paper criterion {s['paper_criterion_successes']}/"
           f"{s['trials']}); median wall {_fmt(s['median_wall_s'])} s, robot {_fmt(s['median_robot_s'])} s; peak "
-          f"{_fmt(s['peak_force_n_max'])} N ({_fmt(s['peak_force_before_final_descent_n_max'])} N before the final descent)"
+          f"{_fmt(s['peak_force_n_max'])} N ({_fmt(s['peak_force_outside_seating_check_n_max'])} N outside the final "
+          "seating check)"
           + (" [DRY RUN, stand-in policies]" if standin else ""))
     print(f"evaluate: wrote {out} and " + ", ".join(str(f) for f in files))
     return 0 if s["successes"] == s["trials"] else 1

@@ -866,6 +866,10 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
         else:
             failure = (f"tree terminated on the seating force but the part is not seated (depth "
                        f"{end.get('depth_mm', float('nan')):.2f} mm, lateral {end.get('lateral_error_mm', float('nan')):.3f} mm)")
+    peak_f_n = max(probe.peak_f_n, wrench.force_norm_n if wrench is not None else 0.0)  # incl. a stop wrench
+    # The 15 N bar holds for every motion but the final seating check: the descent whose F_z ended the loop.
+    # A trial that a fault or the horizon ended had no seating check, so all of its motions count.
+    seating_check = outcome == "seating_force"
     true_g = None
     if cell.scoring is not None:
         true_g = grasp_in_h(cell.scoring.true_grasp(), setup.teach_grasp)
@@ -885,11 +889,12 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
         "iterations": attempts,
         "descents": descents,
         "final_fz_n": float(wrench.force_n[2]) if wrench is not None else None,
-        "peak_force_n": max(probe.peak_f_n, wrench.force_norm_n if wrench is not None else 0.0),  # incl. a stop wrench
-        "peak_force_before_final_descent_n": probe.peak_f_before_last_descent_n,
+        "peak_force_n": peak_f_n,
+        "peak_force_outside_seating_check_n": probe.peak_f_before_last_descent_n if seating_check else peak_f_n,
         "peak_contact_force_n": end.get("peak_contact_force_n"),
-        "peak_contact_force_before_final_descent_n": (probe.peak_contact_before_last_descent_n
-                                                      if cell.scoring is not None else None),
+        "peak_contact_force_outside_seating_check_n": (
+            (probe.peak_contact_before_last_descent_n if seating_check else end.get("peak_contact_force_n"))
+            if cell.scoring is not None else None),
         "slip_mm": end.get("slip_mm"),
         "pi_vis_queries": vis_log.queries,
         "wall_s": wall,
@@ -1280,8 +1285,8 @@ def _print_phases(r: dict) -> None:
     if r["depth_mm"] is not None:
         print(f"[insert] ground truth (scoring): depth {r['depth_mm']:.2f} mm, lateral {r['lateral_error_mm']:.3f} mm, "
               f"slip {r['slip_mm']:.3f} mm, peak contact {r['peak_contact_force_n']:.2f} N")
-    print(f"[insert] peak |f| {r['peak_force_n']:.2f} N ({r['peak_force_before_final_descent_n']:.2f} N before the "
-          f"final descent); wall {r['wall_s']:.2f} s, robot {r['robot_s']:.2f} s")
+    print(f"[insert] peak |f| {r['peak_force_n']:.2f} N ({r['peak_force_outside_seating_check_n']:.2f} N outside the "
+          f"final seating check); wall {r['wall_s']:.2f} s, robot {r['robot_s']:.2f} s")
     print(f"[insert] outcome: {'INSERTED' if r['success'] else 'FAILED'}; paper criterion: {r['paper_criterion']}"
           + (f"; failure: {r['failure_reason']}" if r["failure_reason"] else ""))
 
