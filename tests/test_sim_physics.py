@@ -74,6 +74,7 @@ def test_offset_jams_and_reflex_stops_in_the_crossing_cycle():
     world = cell.info["world"]
     log = []
     world.add_monitor(lambda: log.append((cell.arm.wrench(), cell.arm.motion_state().status)))
+    cell.scoring.reset_peak()
     cell.arm.move_to(frames.translation(0, 0, -0.004) @ T_off, LIMIT, speed_scale=0.1)
     state = run(cell)
     crossing = next(i for i, (w, _) in enumerate(log) if LIMIT.exceeded_by(w))
@@ -87,6 +88,9 @@ def test_offset_jams_and_reflex_stops_in_the_crossing_cycle():
     assert not cell.scoring.is_seated()
     assert stopped == crossing
     assert forces[crossing - 1] <= LIMIT.force_n < forces[crossing]
+    # the scoring's peak of the reading is the largest of every physics step's, the crossing one included
+    assert cell.scoring.peak_measured_force_n() == pytest.approx(max(forces), abs=1e-9)
+    assert cell.scoring.peak_measured_force_n() > LIMIT.force_n
 
 
 def pushed_sideways_seated(cell) -> np.ndarray:

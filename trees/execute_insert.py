@@ -753,7 +753,8 @@ class TrialProbe:
         if running and not self._descend_was_running:
             self.peak_f_before_last_descent_n = self.peak_f_n  # before this descent's own force
             sc = self.cell.scoring
-            if sc is not None:
+            if sc is not None:  # the sim: also the peaks between ticks
+                self.peak_f_before_last_descent_n = max(self.peak_f_n, sc.peak_measured_force_n())
                 self.peak_contact_before_last_descent_n = sc.peak_contact_force_n()
         self._descend_was_running = running
         self.peak_f_n = max(self.peak_f_n, w.force_norm_n)
@@ -867,6 +868,8 @@ def run_trial(cell, setup: TrialSetup, params: InsertParams, pi_tac, pi_vis, *, 
             failure = (f"tree terminated on the seating force but the part is not seated (depth "
                        f"{end.get('depth_mm', float('nan')):.2f} mm, lateral {end.get('lateral_error_mm', float('nan')):.3f} mm)")
     peak_f_n = max(probe.peak_f_n, wrench.force_norm_n if wrench is not None else 0.0)  # incl. a stop wrench
+    if cell.scoring is not None:  # the sim: the reading at every physics step, not only at the ticks
+        peak_f_n = max(peak_f_n, cell.scoring.peak_measured_force_n())
     # The 15 N bar holds for every motion but the final seating check: the descent whose F_z ended the loop.
     # A trial that a fault or the horizon ended had no seating check, so all of its motions count.
     seating_check = outcome == "seating_force"

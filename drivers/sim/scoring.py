@@ -80,5 +80,10 @@ class SimScoring:
     def peak_contact_force_n(self) -> float:
         return self.sensor.peak_contact_force_n
 
+    def peak_measured_force_n(self) -> float:
+        """Largest |f| the wrist reading showed at any physics step since the last reset_peak (N)."""
+        return self.sensor.peak_measured_force_n
+
     def reset_peak(self) -> None:
         self.sensor.peak_contact_force_n = 0.0
+        self.sensor.peak_measured_force_n = 0.0

@@ -33,6 +33,9 @@ class ContactWrenchSensor:
         self.raw = np.zeros(6)
         #: Largest part-or-gripper vs environment contact force since the last reset (scoring only).
         self.peak_contact_force_n = 0.0
+        #: Largest |f| of the reading (filtered and tared: what the reflex and the guards see) at any physics
+        #: step since the last reset (scoring only): a tree reads the wrench once per tick and can miss a peak.
+        self.peak_measured_force_n = 0.0
         self._drift_std = np.array([config.force_drift_std_n] * 3 + [config.torque_drift_std_nm] * 3)
         self._noise_std = np.array([config.force_noise_std_n] * 3 + [config.torque_noise_std_nm] * 3)
         dt = world.config.physics.time_step_s
@@ -80,6 +83,8 @@ class ContactWrenchSensor:
         self.bias = self._a * self.bias + self._b * self.rng.normal(0.0, self._drift_std)
         sample = self.true_wrench + self.bias + self.rng.normal(0.0, self._noise_std)
         self.raw = self.raw + self._lowpass * (sample - self.raw)
+        measured_n = float(np.linalg.norm(self.raw[:3] - self.offset[:3]))
+        self.peak_measured_force_n = max(self.peak_measured_force_n, measured_n)
 
     def reading(self) -> Wrench:
         w = self.raw - self.offset
