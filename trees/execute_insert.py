@@ -751,10 +751,10 @@ class TrialProbe:
         self.trace.append((t, float(w.force_n[2]), w.force_norm_n))
         running = self.descend.status == Status.RUNNING
         if running and not self._descend_was_running:
-            self.peak_f_before_last_descent_n = self.peak_f_n  # before this descent's own force
             sc = self.cell.scoring
-            if sc is not None:  # the sim: also the peaks between ticks
-                self.peak_f_before_last_descent_n = max(self.peak_f_n, sc.peak_measured_force_n())
+            between_ticks_n = sc.peak_measured_force_n() if sc is not None else 0.0  # the sim: every physics step
+            self.peak_f_before_last_descent_n = max(self.peak_f_n, between_ticks_n)  # before this descent's force
+            if sc is not None:
                 self.peak_contact_before_last_descent_n = sc.peak_contact_force_n()
         self._descend_was_running = running
         self.peak_f_n = max(self.peak_f_n, w.force_norm_n)
