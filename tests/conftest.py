@@ -1,27 +1,16 @@
-"""Shared fixtures for the tick-level behaviour tests: a clean blackboard and a tick helper."""
-import py_trees
+"""Shared fixtures for the tick-level behaviour tests, over the integrators' helpers in behaviours/testing.py."""
 import pytest
 
-TEST_PERIOD_S = 0.01
+from behaviours.testing import clean_blackboard as _clean_blackboard, tick_n
 
 
 @pytest.fixture(autouse=True)
 def clean_blackboard():
-    py_trees.blackboard.Blackboard.clear()
-    yield
-    py_trees.blackboard.Blackboard.clear()
+    with _clean_blackboard():
+        yield
 
 
 @pytest.fixture
 def tick():
     """tick(node, clock, n) -> statuses of n ticks, advancing the cell clock one period after each."""
-
-    def _tick(node, clock, n=1):
-        out = []
-        for _ in range(n):
-            node.tick_once()
-            out.append(node.status)
-            clock.advance(TEST_PERIOD_S)
-        return out
-
-    return _tick
+    return tick_n

@@ -8,7 +8,7 @@ from behaviours import keys, params
 from behaviours.sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench, WaitWrenchSettled, WaitWrenchWithin
 from drivers.fake import make_fake_cell, pattern_frame
 from drivers.protocol import Wrench, WrenchLimit
-from tests.conftest import TEST_PERIOD_S
+from behaviours.testing import TEST_PERIOD_S
 
 R, S, F = Status.RUNNING, Status.SUCCESS, Status.FAILURE
 

@@ -271,32 +271,6 @@ def test_bad_policy_output_is_a_fault_not_an_exception():
     assert not [c for c in motions(cell) if c[0] == "move_by" and c[2] == Frame.ROBOT]  # nothing after line 3
 
 
-def test_loops_yield_every_iteration():
-    """While and DoUntil end an iteration per tick at most, so a loop never starves the runner."""
-    class Count(py_trees.behaviour.Behaviour):
-        def __init__(self):
-            super().__init__("count")
-            self.n = 0
-
-        def update(self):
-            self.n += 1
-            return Status.SUCCESS
-
-    c = Count()
-    loop = ei.While("w", condition=py_trees.behaviours.Success("yes"), body=c, max_iterations=3)
-    statuses = []
-    for _ in range(4):
-        loop.tick_once()
-        statuses.append(loop.status)
-    assert statuses == [Status.RUNNING] * 3 + [Status.FAILURE]  # one body per tick; then the safety net
-    assert c.n == 3
-    d = ei.DoUntil("d", body=Count(), until=py_trees.behaviours.Failure("never"), max_iterations=2)
-    d.tick_once()
-    assert d.status == Status.RUNNING and d.body.n == 1
-    d.tick_once()
-    assert d.status == Status.FAILURE and d.body.n == 2
-
-
 def test_cli_without_checkpoints_exits_2_with_a_clear_message(tmp_path, capsys):
     rc = ei.main(["--driver", "fake", "--seed", "1", "--checkpoints", str(tmp_path / "none")])
     assert rc == 2

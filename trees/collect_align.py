@@ -73,6 +73,7 @@ from py_trees.common import Status
 from behaviours import keys, params as bp
 from behaviours.base import BadInput, Leaf, check_pose
 from behaviours.gripper import CloseGripper, OpenGripper
+from behaviours.composites import RepeatUntilDone
 from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard
 from behaviours.motion import MoveBy, MoveTo, StopArm
@@ -553,37 +554,6 @@ class StoreSample(Leaf):
         return Status.SUCCESS
 
 
-class SampleLoop(py_trees.decorators.Decorator):
-    """Tick the per-sample subtree again after each SUCCESS until ``done()``; FAILURE when it fails."""
-
-    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, done: Callable[[], bool]):
-        super().__init__(name=name, child=child)
-        self.done = done
-
-    def tick(self):
-        if self.status != Status.RUNNING:
-            self.initialise()
-            if self.done():  # e.g. a resumed collection that was already complete
-                self.feedback_message = "nothing left to collect"
-                self.status = Status.SUCCESS
-                yield self
-                return
-        yield from self.decorated.tick()
-        s = self.decorated.status
-        if s == Status.SUCCESS and not self.done():
-            new = Status.RUNNING
-        else:
-            new = s
-        self.feedback_message = self.decorated.feedback_message
-        if new != Status.RUNNING:
-            self.stop(new)
-        self.status = new
-        yield self
-
-    def update(self) -> Status:  # not used by tick()
-        return self.decorated.status
-
-
 # --- the tree ----------------------------------------------------------------------------------------
 def load_refined_target(cell, state_dir=None) -> np.ndarray:
     """The refined target T~_R_h from the cell state file (``recordings.cell_state``, refine_target.py).
@@ -696,7 +666,8 @@ def build_tree(cell, params: Optional[AlignParams] = None, *, store=None, seed: 
     procedure = py_trees.composites.Sequence("AlignCollection", memory=True, children=[
         *prepare,
         OpenStore("OpenStore", store, metadata_fn),
-        SampleLoop("SampleLoop", sample, done=lambda: len(store) >= int(p.samples)),
+        RepeatUntilDone("SampleLoop", sample, done=lambda: len(store) >= int(p.samples),
+                        idle_message="nothing left to collect"),
         OpenGripper("OpenAtEnd", gripper, width_m=p.open_width_m),
         WrenchGuard("LeaveGuard", MoveBy("LeaveSeatedPart", arm, free, offset=back, frame=Frame.GRIPPER,
                                          speed_scale=p.move_speed_scale), arm, free),

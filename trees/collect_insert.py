@@ -130,6 +130,7 @@ from py_trees.common import Status
 from behaviours import keys, params as bp
 from behaviours.base import BadInput, Leaf, check_image, check_pose
 from behaviours.gripper import CloseGripper, OpenGripper
+from behaviours.composites import RepeatUntilDone
 from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard
 from behaviours.motion import MoveBy, MoveTo
@@ -1061,34 +1062,6 @@ class RecordReinsertion(Leaf):
         return Status.SUCCESS
 
 
-class Loop(py_trees.decorators.Decorator):
-    """Tick the child again after each SUCCESS until ``done()``; FAILURE when it fails."""
-
-    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, done: Callable[[], bool]):
-        super().__init__(name=name, child=child)
-        self.done = done
-
-    def tick(self):
-        if self.status != Status.RUNNING:
-            self.initialise()
-            if self.done():
-                self.feedback_message = "nothing left to do"
-                self.status = Status.SUCCESS
-                yield self
-                return
-        yield from self.decorated.tick()
-        s = self.decorated.status
-        new = Status.RUNNING if s == Status.SUCCESS and not self.done() else s
-        self.feedback_message = self.decorated.feedback_message
-        if new != Status.RUNNING:
-            self.stop(new)
-        self.status = new
-        yield self
-
-    def update(self) -> Status:  # not used by tick()
-        return self.decorated.status
-
-
 # --- the tree ---------------------------------------------------------------------------------------------
 def _grasp_done(store, p: InsertParams) -> bool:
     try:
@@ -1199,7 +1172,7 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
         WrenchGuard("UnplugGuard", MoveTo("Unplug", arm, unplug, target_key=KEY_GRASP,
                                           convert=lambda g: unplug_pose(arm.pose(), g.T_unplug, top),
                                           speed_scale=p.approach_speed_scale), arm, unplug),
-        Loop("PoseLoop", pose, done=lambda: _poses_done(store, p)),
+        RepeatUntilDone("PoseLoop", pose, done=lambda: _poses_done(store, p)),
         WrenchGuard("AboveGuard", MoveTo("MoveOverUnplug", arm, free, target_key=KEY_GRASP,
                                          convert=lambda g: via_at_height(g.T_unplug, arm.pose()),
                                          speed_scale=p.move_speed_scale), arm, free),
@@ -1219,7 +1192,7 @@ def build_tree(cell, params: Optional[InsertParams] = None, *, store=None, seed:
         WrenchGuard("StartGuard", MoveTo("MoveToRefinedTarget", arm, unplug, target_key=KEY_CALIBRATION,
                                          convert=lambda c: c.T_R_h_refined, speed_scale=p.approach_speed_scale),
                     arm, unplug),
-        Loop("GraspLoop", grasp, done=lambda: _grasp_done(store, p)),
+        RepeatUntilDone("GraspLoop", grasp, done=lambda: _grasp_done(store, p)),
         OpenGripper("OpenAtEnd", gripper, width_m=p.open_width_m),
         WrenchGuard("LeaveGuard", MoveBy("LeaveSeatedPart", arm, free, offset=back, frame=Frame.GRIPPER,
                                          speed_scale=p.move_speed_scale), arm, free),

@@ -1,0 +1,198 @@
+"""Loops as composites: ``While`` (test, then body), ``DoUntil`` (body, then exit test), ``RepeatUntilDone``.
+
+py_trees has no loop with an exit test; these are the three the procedures need (Algorithm 1's
+outer and servo loops, the collections' per-sample and per-grasp loops). Each ends at most one
+iteration per tick, so a loop that never exits still yields to the runner, the guards and the budget.
+"""
+from __future__ import annotations
+
+from typing import Callable, Iterator
+
+import py_trees
+from py_trees.common import Status
+
+from behaviours.introspect import deepest_failure
+
+
+class While(py_trees.composites.Composite):
+    """``while condition: body``. Children: [condition, body].
+
+    Each iteration ticks the condition: FAILURE ends the loop with SUCCESS; SUCCESS ticks the body.
+    The body's FAILURE is the loop's FAILURE (a fault, never a normal exit); its SUCCESS ends the
+    iteration, and the next one starts on the next tick (one iteration per tick at most, so a loop
+    that never exits still yields to the runner, the guards and the budget). ``max_iterations`` is a
+    safety net: FAILURE when exceeded.
+    """
+
+    def __init__(self, name: str, condition: py_trees.behaviour.Behaviour, body: py_trees.behaviour.Behaviour,
+                 max_iterations: int = 10_000):
+        super().__init__(name, children=[condition, body])
+        self.max_iterations = int(max_iterations)
+        self.iterations = 0
+        self._in_body = False
+
+    @property
+    def condition(self):
+        return self.children[0]
+
+    @property
+    def body(self):
+        return self.children[1]
+
+    def initialise(self) -> None:
+        self.iterations = 0
+        self._in_body = False
+        self.feedback_message = ""
+
+    def _finish(self, status: Status, msg: str) -> None:
+        self.feedback_message = msg
+        self.stop(status)
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        if self.status != Status.RUNNING:
+            for c in self.children:
+                if c.status != Status.INVALID:
+                    c.stop(Status.INVALID)
+            self.initialise()
+        if not self._in_body:
+            for node in self.condition.tick():
+                yield node
+            st = self.condition.status
+            if st == Status.RUNNING:
+                self.status = Status.RUNNING
+                yield self
+                return
+            if st == Status.FAILURE:
+                found = deepest_failure(self.condition)
+                self._finish(Status.SUCCESS, f"exit after {self.iterations} iterations: "
+                                             f"{found[1] if found else self.condition.feedback_message}")
+                yield self
+                return
+            if self.iterations >= self.max_iterations:
+                self._finish(Status.FAILURE, f"safety net: more than {self.max_iterations} iterations")
+                yield self
+                return
+            self._in_body = True
+            self.current_child = self.body
+        for node in self.body.tick():
+            yield node
+        st = self.body.status
+        if st == Status.FAILURE:
+            self._finish(Status.FAILURE, f"body failed in iteration {self.iterations + 1}")
+        elif st == Status.SUCCESS:
+            self.iterations += 1
+            self._in_body = False
+            self.current_child = self.condition
+            self.feedback_message = f"{self.iterations} iterations"
+            self.status = Status.RUNNING
+        else:
+            self.status = Status.RUNNING
+        yield self
+
+
+class DoUntil(py_trees.composites.Composite):
+    """``while True: body; if until: terminate``. Children: [body, until].
+
+    After each successful body the exit test ``until`` is ticked: SUCCESS ends the loop with SUCCESS,
+    FAILURE starts the next iteration on the next tick. The body's FAILURE is the loop's FAILURE.
+    ``max_iterations`` is a safety net (FAILURE when exceeded).
+    """
+
+    def __init__(self, name: str, body: py_trees.behaviour.Behaviour, until: py_trees.behaviour.Behaviour,
+                 max_iterations: int = 10_000):
+        super().__init__(name, children=[body, until])
+        self.max_iterations = int(max_iterations)
+        self.iterations = 0
+        self._testing = False
+
+    @property
+    def body(self):
+        return self.children[0]
+
+    @property
+    def until(self):
+        return self.children[1]
+
+    def initialise(self) -> None:
+        self.iterations = 0
+        self._testing = False
+        self.feedback_message = ""
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        if self.status != Status.RUNNING:
+            for c in self.children:
+                if c.status != Status.INVALID:
+                    c.stop(Status.INVALID)
+            self.initialise()
+        if not self._testing:
+            self.current_child = self.body
+            for node in self.body.tick():
+                yield node
+            st = self.body.status
+            if st == Status.FAILURE:
+                self.feedback_message = f"body failed in iteration {self.iterations + 1}"
+                self.stop(Status.FAILURE)
+                yield self
+                return
+            if st == Status.RUNNING:
+                self.status = Status.RUNNING
+                yield self
+                return
+            self._testing = True
+        self.current_child = self.until
+        for node in self.until.tick():
+            yield node
+        st = self.until.status
+        self.iterations += 1
+        if st == Status.SUCCESS:
+            self.feedback_message = f"terminated after {self.iterations} iterations: {self.until.feedback_message}"
+            self.stop(Status.SUCCESS)
+        elif st == Status.FAILURE:
+            self._testing = False
+            # "go on" is the exit test's normal answer, not a fault: clear it, so a later failure of the
+            # body is the one failure-cause reports find (behaviours.introspect.deepest_failure)
+            self.until.stop(Status.INVALID)
+            if self.iterations >= self.max_iterations:
+                self.feedback_message = f"safety net: more than {self.max_iterations} iterations"
+                self.stop(Status.FAILURE)
+            else:
+                self.feedback_message = f"{self.iterations} iterations; {self.until.feedback_message}"
+                self.status = Status.RUNNING
+        else:
+            self.iterations -= 1
+            self.status = Status.RUNNING
+        yield self
+
+
+class RepeatUntilDone(py_trees.decorators.Decorator):
+    """Tick the child again after each SUCCESS until ``done()``; FAILURE when it fails.
+
+    ``done()`` is asked before the first tick too, so a resumed collection that is already complete
+    ends at once with SUCCESS and ``idle_message``.
+    """
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, done: Callable[[], bool],
+                 idle_message: str = "nothing left to do"):
+        super().__init__(name=name, child=child)
+        self.done = done
+        self.idle_message = idle_message
+
+    def tick(self):
+        if self.status != Status.RUNNING:
+            self.initialise()
+            if self.done():
+                self.feedback_message = self.idle_message
+                self.status = Status.SUCCESS
+                yield self
+                return
+        yield from self.decorated.tick()
+        s = self.decorated.status
+        new = Status.RUNNING if s == Status.SUCCESS and not self.done() else s
+        self.feedback_message = self.decorated.feedback_message
+        if new != Status.RUNNING:
+            self.stop(new)
+        self.status = new
+        yield self
+
+    def update(self) -> Status:  # not used by tick()
+        return self.decorated.status
