@@ -20,7 +20,7 @@ from drivers import frames
 from drivers.fake import make_fake_cell
 from recordings import open_dataset
 from trees import collect_align as ca
-from trees._sampling import draw_uniform
+from behaviours.sampling import draw_uniform
 
 REPO = Path(__file__).resolve().parents[1]
 #: Label error bounds against the sim's ground truth (the grasp actually made, after the close).

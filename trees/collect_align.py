@@ -10,7 +10,7 @@ open. The last 2 mm of the motion in are slow: at the corner of the range (z = -
 the tilted fingertips pass just above the receptacle's rim, and the fast approach's overshoot touched
 it. A motion in that still meets the environment, or that the driver refuses, is rejected too
 ("approach blocked"): the arm backs out, guarded and compliant, and the next sample follows.
-The offsets of sample ``i`` come from ``numpy.random.default_rng([seed, i])`` (``trees._sampling``),
+The offsets of sample ``i`` come from ``numpy.random.default_rng([seed, i])`` (``behaviours.sampling``),
 ``i`` counting stored plus rejected samples, so ``--resume`` continues the same sequence.
 
 Labels are the commanded offsets (as in the paper). On the sim the part drifts inside the receptacle's
@@ -84,7 +84,7 @@ from drivers import frames
 from drivers.protocol import Frame, Wrench, WrenchLimit
 from trees._collection import (Monitor, add_param_args, add_run_args, add_store_args, make_cell, param_values,
                                parse, print_summary, refuse_other_settings, run_monitored)
-from trees._sampling import check_range, draw_uniform
+from behaviours.sampling import check_range, draw_uniform
 
 #: Default store location (relative to the working directory).
 DEFAULT_OUT = "recordings/align"

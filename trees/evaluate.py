@@ -50,7 +50,7 @@ import numpy as np
 
 from trees import cli
 from trees import execute_insert as ei
-from trees._sampling import draw_uniform
+from behaviours.sampling import draw_uniform
 
 #: paper: the grid of the test set (Sec. V-A).
 PAPER45_BETAS = tuple(np.linspace(-math.pi / 20, math.pi / 20, 5))

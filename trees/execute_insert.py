@@ -84,7 +84,7 @@ from behaviours.retreat import guarded
 from behaviours.sensing import ReadCamera, ReadTactile, TareWrench
 from drivers import frames
 from drivers.protocol import Frame, WrenchLimit
-from trees._sampling import draw_uniform
+from behaviours.sampling import draw_uniform
 
 PROCEDURE = "trees/execute_insert.py"
 

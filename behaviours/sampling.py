@@ -1,4 +1,4 @@
-"""Seeded, index-addressable draws of grasp offsets (a leaf module of the collection trees).
+"""Seeded, index-addressable draws of grasp offsets (the collections, the test sets).
 
 Draw ``i`` of a collection depends only on ``(seed, i)``: ``numpy.random.default_rng([seed, i])``.
 A resumed collection therefore continues the very sequence the interrupted one was drawing, whatever
