@@ -20,7 +20,7 @@ class Inner:
 
 @dataclass(frozen=True)
 class Demo:
-    #: the step (m). More words.
+    #: the step (m), as in Eq. 1 (e.g. 1.5 mm). More words.
     step_m: float = 0.0015
     horizon: int = 200
     tare_first: bool = True
@@ -30,6 +30,7 @@ class Demo:
     margin_m: Optional[float] = 1e-3
     maybe_levels: Optional[tuple] = None
     stiffness: Optional[Stiffness] = None
+    #: guard of every move. Its reflex too.
     limit: WrenchLimit = WrenchLimit(force_n=20.0, torque_nm=2.0)
     inner: Inner = field(default_factory=Inner)
     safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
@@ -72,7 +73,8 @@ def test_the_help_is_the_fields_comment_and_default(capsys):
     with pytest.raises(SystemExit):
         parse(["--help"])
     out = capsys.readouterr().out
-    assert "the step (m); default 0.0015" in out and "--inner-depth-m" in out
+    assert "the step (m), as in Eq. 1 (e.g. 1.5 mm); default 0.0015" in " ".join(out.split())
+    assert "guard of every move: force_n; default 20" in " ".join(out.split()) and "--inner-depth-m" in out
 
 
 def test_print_params_then_params_round_trips(tmp_path, capsys):

@@ -14,6 +14,7 @@ import ast
 import dataclasses
 import inspect
 import logging
+import re
 import sys
 import textwrap
 import types
@@ -84,8 +85,9 @@ def _unoptional(t) -> tuple:
     return t, False
 
 
-def fields_of(cls, value=None, prefix: tuple = ()) -> Iterator[_Field]:
-    """Every settable value of ``cls`` (defaults from ``value``, or from the class), nested ones flattened."""
+def fields_of(cls, value=None, prefix: tuple = (), parent_doc: str = "") -> Iterator[_Field]:
+    """Every settable value of ``cls`` (defaults from ``value``, or from the class), nested ones flattened; a
+    nested field without a comment of its own is described by its parent's (``parent_doc``) and its name."""
     value = cls() if value is None else value
     hints, docs = typing.get_type_hints(cls), field_docs(cls)
     for f in dataclasses.fields(cls):
@@ -93,14 +95,16 @@ def fields_of(cls, value=None, prefix: tuple = ()) -> Iterator[_Field]:
             continue
         v = getattr(value, f.name)
         kind, optional = _unoptional(hints.get(f.name, Any))
+        doc = docs.get(f.name) or (f"{first_sentence(parent_doc)}: {f.name}" if parent_doc else "")
         if dataclasses.is_dataclass(v) and not optional:
-            yield from fields_of(type(v), v, prefix + (f.name,))
+            yield from fields_of(type(v), v, prefix + (f.name,), doc)
         else:
-            yield _Field(prefix + (f.name,), kind, optional, v, docs.get(f.name, ""))
+            yield _Field(prefix + (f.name,), kind, optional, v, doc)
 
 
-def _first_sentence(doc: str) -> str:
-    return doc.split(". ")[0].rstrip(".")
+def first_sentence(doc: str) -> str:
+    """The text up to the first full stop that a capital letter follows ("Eq. 1", "e.g. x" do not end it)."""
+    return re.split(r"\.\s+(?=[A-Z])", doc, maxsplit=1)[0].rstrip(".")
 
 
 def add_params_options(parser: argparse.ArgumentParser, params_cls, skip: Sequence[str] = (), *,
@@ -118,7 +122,7 @@ def add_params_options(parser: argparse.ArgumentParser, params_cls, skip: Sequen
     for f in fields_of(params_cls):
         if _skipped(f.key, skip):
             continue
-        help_ = (_first_sentence(f.doc) + "; " if f.doc else "") + f"default {_show(f.default)}"
+        help_ = (first_sentence(f.doc) + "; " if f.doc else "") + f"default {_show(f.default)}"
         kw = dict(dest=f.dest, default=None, help=help_.replace("%", "%%"))
         if isinstance(f.default, tuple) or f.kind is tuple:
             n = len(f.default) if isinstance(f.default, tuple) and not f.optional else "+"
