@@ -66,6 +66,9 @@ class RobotSettings:
     done_tolerance_m: float  # a compliant (impedance) motion is done within this distance ...
     done_tolerance_rad: float  # ... and this angle of its target
     desk_user: str  # Franka Desk user for pilot-button confirmation in teach ("" = Enter on stdin)
+    #: The Desk API of the robot: "system5" (an FR3 on System 5 or later) or "legacy" (a Panda, or an FR3
+    #: before System 5); used only when ``desk_user`` is set.
+    desk_api: str = "system5"
 
 
 @dataclass(frozen=True)
@@ -167,6 +170,12 @@ class _Reader:
             raise self.fail(field, f"must be {what}, got {v!r}")
         return v
 
+    def choice(self, field: str, allowed: tuple, default: str) -> str:
+        v = self.raw(field, default)
+        if v not in allowed:
+            raise self.fail(field, f"must be one of {', '.join(repr(a) for a in allowed)}, got {v!r}")
+        return v
+
     def flag(self, field: str, default: bool) -> bool:
         v = self.raw(field, default)
         if not isinstance(v, bool):
@@ -212,6 +221,8 @@ CEILING_FORCE_N = 100.0
 CEILING_TORQUE_NM = 100.0
 CEILING_STIFFNESS_N_PER_M = 3000.0
 CEILING_STIFFNESS_NM_PER_RAD = 300.0
+#: ``robot.desk_api``: the Franka Desk API the pilot-button session speaks (drivers/franka.py, DESK_CLASSES).
+DESK_APIS = ("system5", "legacy")
 
 
 def load_cell_file(path: str | Path) -> CellSettings:
@@ -269,6 +280,7 @@ def _robot(r: _Reader) -> RobotSettings:
         done_tolerance_m=r.number("robot.done_tolerance_m", 0.0, 0.01, lo_open=True),
         done_tolerance_rad=r.number("robot.done_tolerance_rad", 0.0, 0.1, lo_open=True),
         desk_user=r.text("robot.desk_user", ""),
+        desk_api=r.choice("robot.desk_api", DESK_APIS, "system5"),
     )
 
 

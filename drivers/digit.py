@@ -7,6 +7,11 @@ BGR to RGB, and mirrors it as the cell file's ``digit.flip_rows`` / ``digit.flip
 the frame is the protocol's (and the sim's): 240 rows running along +z of F_G (toward the fingertip),
 320 columns along +x of F_G, seen from inside the gel. The flips depend on the mount; check them with
 ``trees/check_cell.py`` (press near the fingertip: the imprint must appear in the bottom rows).
+
+LED intensity: digit-interface 0.2.1 divides the intensity by 17 on firmware revisions below 200
+(digit_interface/digit.py:104-119), so the cell file's 0..15 would become 0 and every frame dark; the
+driver scales it up by 17 there, so that every firmware lights at the cell file's intensity, and checks
+the value the library reports back.
 """
 from __future__ import annotations
 
@@ -18,6 +23,10 @@ from drivers.cell_file import DigitSettings
 FRAME_SHAPE = (240, 320, 3)
 #: The QVGA frame rate the driver sets, frames/s.
 RATE_HZ = 60.0
+#: The first DIGIT firmware revision whose LED intensity digit-interface passes on unscaled (digit.py:111) ...
+RGB_FIRMWARE_REVISION = 200
+#: ... and what it divides the intensity by below it (``Digit.__LIGHTING_SCALER``, digit.py:34).
+LEGACY_LIGHTING_SCALER = 17
 
 
 def protocol_frame(raw_bgr: np.ndarray, flip_rows: bool, flip_cols: bool) -> np.ndarray:
@@ -52,17 +61,38 @@ class DigitTactile:
         self._digit.disconnect()
 
 
+def led_register(intensity: int) -> int:
+    """The LED register digit-interface writes for one intensity on all three LEDs (digit.py:136)."""
+    return (intensity << 8) | (intensity << 4) | intensity
+
+
+def set_led_intensity(digit, intensity: int) -> None:
+    """Light every LED of a connected Digit at ``intensity`` (0..15), on any firmware revision."""
+    revision = int(digit.revision)
+    value = intensity * LEGACY_LIGHTING_SCALER if revision < RGB_FIRMWARE_REVISION else intensity
+    got = digit.set_intensity(value)
+    if got != led_register(intensity):
+        raise RuntimeError(f"LED intensity {intensity} on firmware revision {revision}: digit-interface set the "
+                           f"register to {got!r}, expected {led_register(intensity)}")
+
+
 def open_digit(settings: DigitSettings) -> DigitTactile:
     """Find the DIGIT by serial, connect, set QVGA at 60 fps and the LED intensity."""
     from digit_interface import Digit
 
+    digit = None
     try:
         digit = Digit(settings.serial)
         digit.connect()
         digit.set_resolution(Digit.STREAMS["QVGA"])
         digit.set_fps(Digit.STREAMS["QVGA"]["fps"]["60fps"])
-        digit.set_intensity(settings.intensity)
+        set_led_intensity(digit, settings.intensity)
     except Exception as e:  # digit-interface raises bare Exception for a missing or busy device
+        if digit is not None:
+            try:
+                digit.disconnect()
+            except Exception:  # noqa: BLE001 - never connected (no capture to release), or gone already
+                pass
         raise ConnectionError(
             f"DIGIT digit.serial = {settings.serial!r}: cannot open ({e}). Is it plugged in, is the udev "
             f"rule installed (README.md, 'Running on a real cell'), and does DigitHandler.list_digits() list it?") from e

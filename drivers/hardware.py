@@ -32,22 +32,30 @@ def require(module: str) -> None:
 
 
 def open_arm_and_gripper(settings: CellSettings, clock: RealTimeClock):
-    """(FrankaArm, FrankaGripper) connected to the cell's robot."""
+    """(FrankaArm, FrankaGripper) connected to the cell's robot.
+
+    With ``robot.desk_user`` set, a franky Desk session (the cell's ``robot.desk_api``) is opened first for
+    the pilot's check button; it is closed again if the robot or the hand then fails to connect, and the
+    arm's ``close`` closes it otherwise.
+    """
     require("franky")
     from drivers import franka
 
     confirm = franka.confirm_by_enter
+    desk = None
     if settings.robot.desk_user:
-        import franky
-
         if DESK_PASSWORD_ENV not in os.environ:
             raise ConnectionError(f"robot.desk_user is set: put the Desk password in ${DESK_PASSWORD_ENV}")
-        desk = franky.Desk(settings.robot.host, settings.robot.desk_user, os.environ[DESK_PASSWORD_ENV])
-        desk.open()
+        desk = franka.open_desk(settings.robot, os.environ[DESK_PASSWORD_ENV])
         confirm = franka.confirm_by_pilot(desk)
-    robot = franka.connect_robot(settings.robot)
-    arm = franka.FrankaArm(robot, settings.robot, settings.workspace, clock, confirm)
-    return arm, franka.FrankaGripper(franka.connect_gripper(settings.robot), settings.gripper)
+    try:
+        robot = franka.connect_robot(settings.robot)
+        gripper = franka.FrankaGripper(franka.connect_gripper(settings.robot), settings.gripper)
+    except BaseException:
+        franka.close_desk(desk)
+        raise
+    arm = franka.FrankaArm(robot, settings.robot, settings.workspace, clock, confirm, desk=desk)
+    return arm, gripper
 
 
 def open_tactile(settings: CellSettings):

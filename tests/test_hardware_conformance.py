@@ -22,7 +22,7 @@ def hardware_cell_on_fakes() -> Cell:
     intrinsics = CameraIntrinsics(640, 480, 615.0, 615.0, 320.0, 240.0)
     return Cell(arm=FrankaArm(FakeRobot(T_R_G_HOME, s.robot.T_flange_tcp), s.robot, s.workspace, clock),
                 gripper=FrankaGripper(FakeGripper(), s.gripper),
-                tactile=DigitTactile(FakeDigit(raw_digit_frame()), s.digit.flip_rows, s.digit.flip_cols),
+                tactile=DigitTactile(FakeDigit(raw_bgr=raw_digit_frame()), s.digit.flip_rows, s.digit.flip_cols),
                 camera=RealSenseCamera(FakePipeline(np.zeros((480, 640, 3), np.uint8)), intrinsics, s.T_G_C,
                                        s.camera.serial, s.camera.frame_timeout_s),
                 clock=clock, name=s.name)

@@ -12,7 +12,7 @@ from drivers.franka import FrankaArm, FrankaGripper  # noqa: E402
 from drivers.hw_clock import RealTimeClock  # noqa: E402
 from drivers.protocol import Frame, MotionStatus, Stiffness, WrenchLimit  # noqa: E402
 from tests.test_hardware_fakes import (EXAMPLE_CELL, T_R_G_HOME, FakeFuture, FakeGripper,  # noqa: E402
-                                       FakeRobot)
+                                       FakeRobot, trip_reflex)
 
 LIMIT = WrenchLimit(force_n=10.0, torque_nm=1.0)
 
@@ -93,8 +93,7 @@ def test_motion_in_the_box_carries_a_force_reaction_and_targets_the_tcp(arm, rob
 
 def test_reflex_reports_the_wrench_at_the_moment_it_fired(arm, robot):
     arm.move_by(frames.translation(0.0, 0.0, 0.01), Frame.GRIPPER, LIMIT)
-    robot.O_F_ext_hat_K = np.array([0.0, 0.0, -12.0, 0.0, 0.0, 0.0])
-    arm._on_reflex(robot.state, 0.0, 0.0)  # what franky's reaction callback does when the condition fires
+    trip_reflex(arm, robot, [0.0, 0.0, -12.0, 0.0, 0.0, 0.0])
     robot.O_F_ext_hat_K = np.zeros(6)
     robot.finish()
     state = arm.motion_state()
@@ -148,7 +147,7 @@ def test_switching_from_impedance_to_pose_control_stops_the_torque_loop_first(ar
 
 def test_controller_error_fails_the_motion(arm, robot):
     arm.move_to(T_R_G_HOME, LIMIT)
-    robot.poll_error = fk.ControlException("cartesian_reflex")
+    robot.fail(fk.ControlException("cartesian_reflex"))
     state = arm.motion_state()
     assert state.status == MotionStatus.FAILED and "cartesian_reflex" in state.reason
 
@@ -198,3 +197,248 @@ def test_gripper_grasp_and_open(cell):
         g.open(0.2)
     with pytest.raises(ValueError, match="force_n"):
         g.grasp(200.0)
+
+
+# --- the motion poll against franky's join_motion: True once finished (issue 29, item 1) -------------------
+TARGET = frames.translation(0.5, 0.0, 0.12) @ frames.rot_x(np.pi)
+
+
+@pytest.mark.parametrize("ending, expected, polls_at_end", [
+    ("finishes", MotionStatus.DONE, 4),
+    ("reflex", MotionStatus.STOPPED_BY_REFLEX, 3),  # the reflex callback is read before franky is polled
+    ("raises", MotionStatus.FAILED, 4),
+])
+def test_each_poll_reports_running_until_the_motion_ends(arm, robot, ending, expected, polls_at_end):
+    arm.move_to(TARGET, LIMIT)
+    polls_before = robot.polls
+    assert [arm.motion_state().status for _ in range(3)] == [MotionStatus.RUNNING] * 3  # three polls, moving
+    assert robot.polls - polls_before == 3 and robot.is_in_control
+    if ending == "finishes":
+        robot.set_tcp_pose(TARGET)
+        robot.finish()
+    elif ending == "reflex":
+        trip_reflex(arm, robot, [0.0, 0.0, -12.0, 0.0, 0.0, 0.0])
+        assert isinstance(robot.motion, fk.CartesianStopMotion)  # franky switched to the reaction's motion
+    else:
+        robot.fail(fk.ControlException("libfranka: Move command aborted: motion aborted by reflex! "
+                                       "[cartesian_reflex]"))
+    state = arm.motion_state()  # the fourth poll
+    assert state.status == expected, state
+    assert state.ended_at_s is not None and robot.polls - polls_before == polls_at_end
+    if ending == "reflex":
+        np.testing.assert_allclose(state.wrench_at_stop.force_n, [0.0, 0.0, 12.0], atol=1e-9)
+    if ending == "raises":
+        assert "cartesian_reflex" in state.reason
+    assert arm.motion_state() == state  # terminal: later polls repeat it and do not ask franky again
+    assert robot.polls - polls_before == polls_at_end
+
+
+def test_the_next_motion_starts_after_a_failed_one(arm, robot):
+    arm.move_to(TARGET, LIMIT)
+    robot.fail(fk.ControlException("cartesian_reflex"))
+    assert arm.motion_state().status == MotionStatus.FAILED  # the poll took the error from franky
+    arm.move_to(T_R_G_HOME, LIMIT)
+    assert arm.motion_state().status == MotionStatus.RUNNING and len(robot.moves) == 2
+
+
+def test_reflex_whose_callback_comes_after_the_stop_motion_ended(arm, robot):
+    from drivers.vendor_fakes import deliver_later
+
+    arm.move_to(TARGET, LIMIT)
+    assert arm.motion_state().status == MotionStatus.RUNNING
+    robot.O_F_ext_hat_K = np.array([0.0, 0.0, -12.0, 0.0, 0.0, 0.0])
+    robot.react(arm._reaction_motion)
+    robot.finish()  # the stop motion ended short of the target; franky's callback thread is late
+    deliver_later(arm._on_reflex, robot.state, 0.0, 0.0, delay_s=0.01)
+    assert arm.motion_state().status == MotionStatus.STOPPED_BY_REFLEX
+
+
+def test_a_late_callback_of_a_replaced_motion_is_ignored(arm, robot):
+    arm.move_to(TARGET, LIMIT)
+    first = arm._generation
+    arm.move_to(T_R_G_HOME, LIMIT)  # takes over the first (same control type)
+    arm._on_reflex(robot.state, 0.0, 0.0, generation=first)  # the first motion's callback, delivered late
+    assert arm.motion_state().status == MotionStatus.RUNNING
+
+
+# --- compliant motions hold after a stop instead of zero-stiffness damping (item 2) ------------------------
+def _is_hold(motion, k_t, k_r) -> bool:
+    return (isinstance(motion, fk.CartesianImpedanceMotion)
+            and motion.params.target_type == fk.ReferenceType.Relative
+            and np.allclose(np.array(motion.target.matrix), np.eye(4))
+            and np.allclose(np.diag(np.array(motion.params.stiffness)), [k_t] * 3 + [k_r] * 3))
+
+
+def test_reflex_in_a_compliant_motion_holds_at_the_stop_pose(arm, robot):
+    arm.move_to(TARGET, LIMIT, stiffness=Stiffness(1000.0, 100.0))
+    assert arm.motion_state().status == MotionStatus.RUNNING
+    assert _is_hold(arm._reaction_motion, 300.0, 30.0)  # HOLD_STIFFNESS, below the motion's own
+    trip_reflex(arm, robot, [0.0, 0.0, -12.0, 0.0, 0.0, 0.0])
+    state = arm.motion_state()
+    assert state.status == MotionStatus.STOPPED_BY_REFLEX and "hold" in state.reason
+    assert robot.is_in_control and robot.motion is arm._reaction_motion  # it keeps holding: no damping phase
+    assert not any(isinstance(m, fk.TorqueStopMotion) for m in robot.moves)
+
+
+def test_hold_is_no_stiffer_than_the_compliant_motion(arm):
+    arm.move_to(TARGET, LIMIT, stiffness=Stiffness(120.0, 10.0))
+    assert _is_hold(arm._reaction_motion, 120.0, 10.0)
+
+
+def test_stop_of_a_compliant_motion_holds_where_it_is(arm, robot):
+    arm.move_to(TARGET, LIMIT, stiffness=Stiffness(800.0, 60.0))
+    arm.stop()
+    assert _is_hold(robot.moves[-1], 300.0, 30.0) and robot.is_in_control
+    assert arm.motion_state().status == MotionStatus.STOPPED
+
+
+def test_torque_check_in_a_compliant_motion_holds(arm, robot):
+    arm.move_to(TARGET, LIMIT, stiffness=Stiffness(800.0, 60.0))
+    robot.O_F_ext_hat_K = np.array([0.0, 0.0, 0.0, 2.0, 0.0, 0.0])
+    assert arm.motion_state().status == MotionStatus.STOPPED_BY_REFLEX
+    assert _is_hold(robot.moves[-1], 300.0, 30.0)
+
+
+def test_pose_motion_after_a_hold_ends_the_torque_loop_first(arm, robot):
+    arm.move_to(TARGET, LIMIT, stiffness=Stiffness(800.0, 60.0))
+    trip_reflex(arm, robot, [0.0, 0.0, -12.0, 0.0, 0.0, 0.0])
+    arm.move_to(T_R_G_HOME, LIMIT)
+    assert [type(m) for m in robot.moves] == [fk.CartesianImpedanceMotion, fk.TorqueStopMotion, fk.CartesianMotion]
+    assert arm.motion_state().status == MotionStatus.RUNNING
+
+
+# --- franky's errors end the motion FAILED instead of escaping (item 3) ------------------------------------
+def franky_errors():
+    return [ValueError("target must have an orthonormal rotation block"),  # std::invalid_argument
+            RuntimeError("Value 1.5 is out of bounds (0, 1] for parameter velocity."),  # std::runtime_error
+            fk.MotionReuseException("This motion object has already been started before."),
+            fk.ReactionRecursionException("Reaction recursion reached depth limit 8."),
+            fk.InvalidMotionTypeException("The type of motion cannot change during runtime."),
+            fk.ControlException("communication_constraints_violation")]
+
+
+@pytest.mark.parametrize("error", franky_errors(), ids=lambda e: type(e).__name__)
+def test_an_error_from_move_fails_the_motion(arm, robot, monkeypatch, error):
+    def move(motion, asynchronous=False, limit_rate=False, cutoff_frequency=100.0):
+        raise error
+
+    monkeypatch.setattr(robot, "move", move)
+    arm.move_to(TARGET, LIMIT)  # must not raise
+    state = arm.motion_state()
+    assert state.status == MotionStatus.FAILED and str(error) in state.reason
+
+
+@pytest.mark.parametrize("error", franky_errors(), ids=lambda e: type(e).__name__)
+def test_an_error_the_control_loop_ended_with_fails_the_motion_at_the_poll(arm, robot, error):
+    arm.move_to(TARGET, LIMIT)
+    robot.fail(error)
+    state = arm.motion_state()  # must not raise
+    assert state.status == MotionStatus.FAILED and str(error) in state.reason
+
+
+def test_stop_while_the_loop_dies_does_not_raise(arm, robot, monkeypatch):
+    arm.move_to(TARGET, LIMIT)
+
+    def move(motion, asynchronous=False, limit_rate=False, cutoff_frequency=100.0):
+        raise fk.ControlException("cartesian_reflex")  # franky re-raises the error of a loop that just ended
+
+    monkeypatch.setattr(robot, "move", move)
+    arm.stop()
+    state = arm.motion_state()
+    assert state.status == MotionStatus.FAILED and "cartesian_reflex" in state.reason
+
+
+def test_teach_survives_a_stop_motion_that_ends_in_an_error(robot, cell, monkeypatch):
+    taught = frames.translation(0.49, 0.01, 0.1) @ frames.rot_x(np.pi)
+    arm = FrankaArm(robot, cell.robot, cell.workspace, RealTimeClock(), confirm=lambda: robot.set_tcp_pose(taught))
+    arm.move_to(TARGET, LIMIT)
+    real_move = robot.move
+
+    def move(motion, asynchronous=False, limit_rate=False, cutoff_frequency=100.0):
+        real_move(motion, asynchronous, limit_rate, cutoff_frequency)
+        if isinstance(motion, fk.CartesianStopMotion):
+            robot.has_errors = True
+            robot.fail(fk.ControlException("joint_velocity_violation"))  # the stop ends in a reflex error
+
+    monkeypatch.setattr(robot, "move", move)
+    np.testing.assert_allclose(arm.teach(), taught, atol=1e-12)
+    assert robot.guiding == ([True] * 6, True) and robot.recoveries == 1
+    state = arm.motion_state()
+    assert state.status == MotionStatus.FAILED and "joint_velocity_violation" in state.reason
+
+
+def test_teach_while_the_loop_dies_does_not_raise(robot, cell, monkeypatch):
+    arm = FrankaArm(robot, cell.robot, cell.workspace, RealTimeClock(), confirm=lambda: None)
+    arm.move_to(TARGET, LIMIT)
+
+    def move(motion, asynchronous=False, limit_rate=False, cutoff_frequency=100.0):
+        robot.fail(fk.ControlException("cartesian_reflex"))
+        robot.join_motion(0.0)  # raises it, as franky's move does for a loop that has just ended
+
+    monkeypatch.setattr(robot, "move", move)
+    arm.teach()
+    assert robot.guiding == ([True] * 6, True)
+
+
+def test_an_unwatched_error_does_not_fail_the_next_motion(arm, robot):
+    arm.move_to(TARGET, LIMIT)
+    arm.stop()  # preempted; the stop motion then ends in an error nobody polls for
+    robot.fail(fk.ControlException("cartesian_reflex"))
+    arm.move_to(T_R_G_HOME, LIMIT)
+    assert arm.motion_state().status == MotionStatus.RUNNING
+
+
+# --- the tare is kept in base axes (item 6) ------------------------------------------------------------------
+#: A bias of O_F_ext_hat_K that is fixed in the base frame (an unmodelled payload), at K in base axes.
+BIAS_R = np.array([0.8, -0.5, -3.0, 0.05, -0.02, 0.01])
+
+
+def _turned(yaw_rad: float) -> np.ndarray:
+    return frames.translation(0.51, 0.01, 0.14) @ frames.rot_z(yaw_rad) @ frames.rot_x(np.pi)
+
+
+def test_tare_stays_zero_when_the_gripper_turns(arm, robot):
+    robot.O_F_ext_hat_K = BIAS_R.copy()
+    arm.tare()
+    np.testing.assert_allclose(arm.wrench().as_array(), 0.0, atol=1e-12)
+    for yaw in (0.5, np.pi / 2, -1.2):
+        robot.set_tcp_pose(_turned(yaw))  # the bias stays as it is in base axes
+        np.testing.assert_allclose(arm.wrench().as_array(), 0.0, atol=1e-9)
+    robot.O_F_ext_hat_K = BIAS_R + np.array([0.0, 0.0, -5.0, 0.0, 0.0, 0.0])  # then a 5 N push down
+    np.testing.assert_allclose(arm.wrench().force_n, [0.0, 0.0, 5.0], atol=1e-9)
+
+
+def test_reaction_offset_is_the_tare_in_base_axes_after_the_gripper_turned(arm, robot, monkeypatch):
+    import drivers.franka as franka
+
+    offsets = []
+    real = franka.force_limit_condition
+
+    def recording(force_n, offset_R_n):
+        offsets.append(np.array(offset_R_n, dtype=float))
+        return real(force_n, offset_R_n)
+
+    monkeypatch.setattr(franka, "force_limit_condition", recording)
+    robot.O_F_ext_hat_K = BIAS_R.copy()
+    arm.tare()
+    robot.set_tcp_pose(_turned(np.pi / 2))
+    arm.move_to(_turned(np.pi / 2) @ frames.translation(0.0, 0.0, 0.005), LIMIT)
+    (offset,) = offsets
+    np.testing.assert_allclose(offset, BIAS_R[:3], atol=1e-12)
+
+
+def test_fake_robot_can_run_motions_on_its_own_for_a_dry_run(cell):
+    robot = FakeRobot(T_R_G_HOME, cell.robot.T_flange_tcp, polls_per_motion=2)
+    arm = FrankaArm(robot, cell.robot, cell.workspace, RealTimeClock(), confirm=lambda: None)
+    arm.move_to(TARGET, LIMIT)
+    assert [arm.motion_state().status for _ in range(3)] == [MotionStatus.RUNNING] * 2 + [MotionStatus.DONE]
+    np.testing.assert_allclose(arm.pose(), TARGET, atol=1e-9)
+    arm.move_to(T_R_G_HOME, LIMIT, stiffness=Stiffness(500.0, 50.0))
+    assert [arm.motion_state().status for _ in range(3)] == [MotionStatus.RUNNING] * 2 + [MotionStatus.DONE]
+    np.testing.assert_allclose(arm.pose(), T_R_G_HOME, atol=1e-9)
+    assert robot.is_in_control  # the impedance motion keeps holding
+    arm.move_by(frames.translation(0.0, 0.0, 0.01), Frame.GRIPPER, LIMIT)  # back to pose control
+    assert isinstance(robot.moves[-2], fk.TorqueStopMotion)
+    while arm.motion_state().status == MotionStatus.RUNNING:
+        pass
+    np.testing.assert_allclose(arm.pose()[:3, 3], [0.5, 0.0, 0.14], atol=1e-9)

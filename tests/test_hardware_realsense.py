@@ -1,4 +1,5 @@
-"""The RealSense driver: RGB frames, intrinsics conversion, and a clear error when no frame comes."""
+"""The RealSense driver: RGB frames, intrinsics conversion, lens distortion, and a clear error when no frame comes."""
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -54,3 +55,105 @@ def _rs_intrinsics():
 
 def test_intrinsics_from_pyrealsense2():
     assert intrinsics_from_rs(_rs_intrinsics()) == INTRINSICS
+
+
+# --- lens distortion: ignored only where negligible, else undistorted or refused (issue 29, item 7) ---------
+D455_LIKE = [-0.0553, 0.0658, -0.00071, 0.00052, -0.0212]  # brown_conrady colour coefficients of the size a D455 has
+K = np.array([[615.0, 0.0, 321.0], [0.0, 615.5, 238.5], [0.0, 0.0, 1.0]])
+
+
+def open_with(monkeypatch, model, coeffs, frame=None):
+    """open_realsense against the fakes (pyrealsense2 replaced, installed or not); (camera, pipeline)."""
+    import types
+
+    from drivers.cell_file import load_cell_file
+    from drivers.realsense import open_realsense
+    from tests.test_hardware_fakes import EXAMPLE_CELL, FakeConfig, FakeIntrinsics
+
+    built = []
+
+    class Pipeline(FakePipeline):
+        INTRINSICS = FakeIntrinsics(640, 480, 615.0, 615.5, 321.0, 238.5, model, coeffs)
+        FRAME = frame
+
+        def __init__(self):
+            super().__init__()
+            built.append(self)
+
+    rs = types.SimpleNamespace(pipeline=Pipeline, config=FakeConfig, stream=types.SimpleNamespace(color="color"),
+                               format=types.SimpleNamespace(bgr8="bgr8"))
+    monkeypatch.setitem(sys.modules, "pyrealsense2", rs)
+    s = load_cell_file(EXAMPLE_CELL)
+    camera = open_realsense(s.camera, s.T_G_C)
+    return camera, built[0]
+
+
+def dots(points_C, coeffs) -> tuple:
+    """A bgr8 frame with a bright dot where each camera-frame point images through the distorted lens, and
+    where the pinhole puts them (px)."""
+    import cv2
+
+    distorted, _ = cv2.projectPoints(points_C, np.zeros(3), np.zeros(3), K, np.array(coeffs))
+    img = np.zeros((480, 640, 3), np.uint8)
+    for u, v in distorted.reshape(-1, 2):
+        cv2.circle(img, (int(round(u * 16)), int(round(v * 16))), 3 * 16, (255, 255, 255), -1,
+                   lineType=cv2.LINE_AA, shift=4)  # sub-pixel centre
+    pinhole = (K @ (points_C / points_C[:, 2:3]).T).T[:, :2]
+    return img, distorted.reshape(-1, 2), pinhole
+
+
+def centroid(rgb, near, radius=12):
+    u0, v0 = (int(round(c)) for c in near)
+    patch = rgb[v0 - radius:v0 + radius + 1, u0 - radius:u0 + radius + 1, 0].astype(float)
+    vv, uu = np.mgrid[v0 - radius:v0 + radius + 1, u0 - radius:u0 + radius + 1]
+    return np.array([(uu * patch).sum(), (vv * patch).sum()]) / patch.sum()
+
+
+@pytest.mark.parametrize("model, coeffs", [("none", [0.0] * 5), ("inverse_brown_conrady", [0.0] * 5),
+                                           ("brown_conrady", [1e-5, 0.0, 0.0, 0.0, 0.0])])
+def test_negligible_distortion_is_used_as_the_pinhole(monkeypatch, model, coeffs):
+    bgr = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    camera, _ = open_with(monkeypatch, model, coeffs, bgr)
+    np.testing.assert_array_equal(camera.read(), bgr[..., ::-1])  # untouched
+    assert camera.intrinsics == INTRINSICS
+
+
+def test_brown_conrady_frames_are_undistorted_onto_the_pinhole(monkeypatch):
+    pixels = np.array([[590.0, 440.0], [50.0, 430.0], [321.0, 238.5], [60.0, 45.0], [600.0, 40.0]])
+    points = 0.3 * (np.linalg.inv(K) @ np.c_[pixels, np.ones(len(pixels))].T).T  # 0.3 m in front of the lens
+    img, distorted, pinhole = dots(points, D455_LIKE)
+    assert np.max(np.linalg.norm(distorted - pinhole, axis=1)) > 4.0  # the lens moves the corner dots by pixels
+    camera, _ = open_with(monkeypatch, "brown_conrady", D455_LIKE, img)
+    rgb = camera.read()
+    assert camera.intrinsics == INTRINSICS and rgb.shape == (480, 640, 3)
+    for expected in pinhole:
+        np.testing.assert_allclose(centroid(rgb, expected), expected, atol=0.3)
+
+
+@pytest.mark.parametrize("model", ["inverse_brown_conrady", "modified_brown_conrady", "kannala_brandt4"])
+def test_a_large_distortion_the_driver_cannot_undo_is_refused(monkeypatch, model):
+    with pytest.raises(ConnectionError, match=rf"123456789012.*{model}"):
+        open_with(monkeypatch, model, D455_LIKE)
+
+
+def test_a_refused_camera_is_stopped(monkeypatch):
+    import drivers.realsense as realsense
+
+    stopped = []
+    monkeypatch.setattr(FakePipeline, "stop", lambda self: stopped.append(self))
+    with pytest.raises(ConnectionError):
+        open_with(monkeypatch, "inverse_brown_conrady", D455_LIKE)
+    assert len(stopped) == 1
+    assert realsense.MAX_IGNORED_DISTORTION_PX == 0.5
+
+
+def test_distortion_model_names_of_pyrealsense2():
+    rs = pytest.importorskip("pyrealsense2", reason="pyrealsense2 (or its libusb-1.0) is not available",
+                             exc_type=ImportError)
+    from drivers.realsense import distortion_model, undistorter
+
+    i = _rs_intrinsics()
+    i.model, i.coeffs = rs.distortion.brown_conrady, D455_LIKE
+    assert distortion_model(i) == "brown_conrady" and undistorter(i) is not None
+    i.model, i.coeffs = rs.distortion.inverse_brown_conrady, [0.0] * 5
+    assert distortion_model(i) == "inverse_brown_conrady" and undistorter(i) is None
