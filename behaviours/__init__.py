@@ -4,24 +4,25 @@ Import the classes from here; the key table is ``behaviours.keys``, the named de
 ``behaviours.params``.
 """
 from .base import BadInput, Leaf, MotionLeaf
-from .conditions import ActionNormBelow, AttemptsBelow, IncrementAttempts, ResetAttempts, WrenchBelow
+from .conditions import ActionNormAbove, AttemptsBelow, IncrementAttempts, ResetAttempts, WrenchBelow
 from .gripper import CloseGripper, OpenGripper
 from .guard_check import GuardCheckError, check_guards, checked
 from .guards import CellTimeout, WrenchGuard
-from .motion import Descend, MoveBy, MoveTo, StopArm, action_to_offset
+from .insertion import InsertionDescent
+from .motion import MoveBy, MoveTo, StopArm, action_to_offset
 from .policies import (ConstantTactilePolicy, ProportionalVisualPolicy, QueryPiTac, QueryPiVis, TactilePolicy,
                        VisualPolicy)
-from .recording import DatasetWriter, InMemoryWriter, RecordSample
+from .recording import StoreSample
 from .retreat import guarded, safe_retreat
 from .runner import RunResult, render_tree, run
-from .sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench, WaitWrenchSettled
+from .sensing import ReadCamera, ReadTactile, ReadWrench, SettleOrTimeout, TareWrench, WaitWrenchSettled
 from .teach import Teach
 
 __all__ = [
-    "BadInput", "Leaf", "MotionLeaf", "ActionNormBelow", "AttemptsBelow", "IncrementAttempts", "ResetAttempts",
+    "BadInput", "Leaf", "MotionLeaf", "ActionNormAbove", "AttemptsBelow", "IncrementAttempts", "ResetAttempts",
     "WrenchBelow", "CloseGripper", "OpenGripper", "GuardCheckError", "check_guards", "checked", "CellTimeout",
-    "WrenchGuard", "Descend", "MoveBy", "MoveTo", "StopArm", "action_to_offset", "ConstantTactilePolicy",
-    "ProportionalVisualPolicy", "QueryPiTac", "QueryPiVis", "TactilePolicy", "VisualPolicy", "DatasetWriter",
-    "InMemoryWriter", "RecordSample", "guarded", "safe_retreat", "RunResult", "render_tree", "run",
-    "ReadCamera", "ReadTactile", "ReadWrench", "TareWrench", "WaitWrenchSettled", "Teach",
+    "WrenchGuard", "InsertionDescent", "MoveBy", "MoveTo", "StopArm", "action_to_offset", "ConstantTactilePolicy",
+    "ProportionalVisualPolicy", "QueryPiTac", "QueryPiVis", "TactilePolicy", "VisualPolicy", "StoreSample",
+    "guarded", "safe_retreat", "RunResult", "render_tree", "run",
+    "ReadCamera", "ReadTactile", "ReadWrench", "SettleOrTimeout", "TareWrench", "WaitWrenchSettled", "Teach",
 ]

@@ -14,7 +14,35 @@ from py_trees.common import Status
 from behaviours.introspect import deepest_failure
 
 
-class While(py_trees.composites.Composite):
+class _TwoChildLoop(py_trees.composites.Composite):
+    """What While and DoUntil share: two children ticked in turn, an iteration count and its safety net."""
+
+    def __init__(self, name: str, first: py_trees.behaviour.Behaviour, second: py_trees.behaviour.Behaviour,
+                 max_iterations: int):
+        super().__init__(name, children=[first, second])
+        self.max_iterations = int(max_iterations)
+        self.iterations = 0
+        self._at_second = False
+
+    def initialise(self) -> None:
+        self.iterations = 0
+        self._at_second = False
+        self.feedback_message = ""
+
+    def _start_if_new(self) -> None:
+        """A loop ticked anew (not RUNNING) starts from iteration 0 with both children reset."""
+        if self.status != Status.RUNNING:
+            for c in self.children:
+                if c.status != Status.INVALID:
+                    c.stop(Status.INVALID)
+            self.initialise()
+
+    def _finish(self, status: Status, msg: str) -> None:
+        self.feedback_message = msg
+        self.stop(status)
+
+
+class While(_TwoChildLoop):
     """``while condition: body``. Children: [condition, body].
 
     Each iteration ticks the condition: FAILURE ends the loop with SUCCESS; SUCCESS ticks the body.
@@ -26,35 +54,14 @@ class While(py_trees.composites.Composite):
 
     def __init__(self, name: str, condition: py_trees.behaviour.Behaviour, body: py_trees.behaviour.Behaviour,
                  max_iterations: int = 10_000):
-        super().__init__(name, children=[condition, body])
-        self.max_iterations = int(max_iterations)
-        self.iterations = 0
-        self._in_body = False
+        super().__init__(name, condition, body, max_iterations)
 
-    @property
-    def condition(self):
-        return self.children[0]
-
-    @property
-    def body(self):
-        return self.children[1]
-
-    def initialise(self) -> None:
-        self.iterations = 0
-        self._in_body = False
-        self.feedback_message = ""
-
-    def _finish(self, status: Status, msg: str) -> None:
-        self.feedback_message = msg
-        self.stop(status)
+    condition = property(lambda self: self.children[0], doc="the loop's test, ticked first")
+    body = property(lambda self: self.children[1], doc="the loop's body, ticked while the test succeeds")
 
     def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
-        if self.status != Status.RUNNING:
-            for c in self.children:
-                if c.status != Status.INVALID:
-                    c.stop(Status.INVALID)
-            self.initialise()
-        if not self._in_body:
+        self._start_if_new()
+        if not self._at_second:
             for node in self.condition.tick():
                 yield node
             st = self.condition.status
@@ -72,7 +79,7 @@ class While(py_trees.composites.Composite):
                 self._finish(Status.FAILURE, f"safety net: more than {self.max_iterations} iterations")
                 yield self
                 return
-            self._in_body = True
+            self._at_second = True
             self.current_child = self.body
         for node in self.body.tick():
             yield node
@@ -81,7 +88,7 @@ class While(py_trees.composites.Composite):
             self._finish(Status.FAILURE, f"body failed in iteration {self.iterations + 1}")
         elif st == Status.SUCCESS:
             self.iterations += 1
-            self._in_body = False
+            self._at_second = False
             self.current_child = self.condition
             self.feedback_message = f"{self.iterations} iterations"
             self.status = Status.RUNNING
@@ -90,7 +97,7 @@ class While(py_trees.composites.Composite):
         yield self
 
 
-class DoUntil(py_trees.composites.Composite):
+class DoUntil(_TwoChildLoop):
     """``while True: body; if until: terminate``. Children: [body, until].
 
     After each successful body the exit test ``until`` is ticked: SUCCESS ends the loop with SUCCESS,
@@ -100,61 +107,41 @@ class DoUntil(py_trees.composites.Composite):
 
     def __init__(self, name: str, body: py_trees.behaviour.Behaviour, until: py_trees.behaviour.Behaviour,
                  max_iterations: int = 10_000):
-        super().__init__(name, children=[body, until])
-        self.max_iterations = int(max_iterations)
-        self.iterations = 0
-        self._testing = False
+        super().__init__(name, body, until, max_iterations)
 
-    @property
-    def body(self):
-        return self.children[0]
-
-    @property
-    def until(self):
-        return self.children[1]
-
-    def initialise(self) -> None:
-        self.iterations = 0
-        self._testing = False
-        self.feedback_message = ""
+    body = property(lambda self: self.children[0], doc="the loop's body, ticked first")
+    until = property(lambda self: self.children[1], doc="the exit test, ticked after each successful body")
 
     def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
-        if self.status != Status.RUNNING:
-            for c in self.children:
-                if c.status != Status.INVALID:
-                    c.stop(Status.INVALID)
-            self.initialise()
-        if not self._testing:
+        self._start_if_new()
+        if not self._at_second:
             self.current_child = self.body
             for node in self.body.tick():
                 yield node
             st = self.body.status
             if st == Status.FAILURE:
-                self.feedback_message = f"body failed in iteration {self.iterations + 1}"
-                self.stop(Status.FAILURE)
+                self._finish(Status.FAILURE, f"body failed in iteration {self.iterations + 1}")
                 yield self
                 return
             if st == Status.RUNNING:
                 self.status = Status.RUNNING
                 yield self
                 return
-            self._testing = True
+            self._at_second = True
         self.current_child = self.until
         for node in self.until.tick():
             yield node
         st = self.until.status
         self.iterations += 1
         if st == Status.SUCCESS:
-            self.feedback_message = f"terminated after {self.iterations} iterations: {self.until.feedback_message}"
-            self.stop(Status.SUCCESS)
+            self._finish(Status.SUCCESS, f"terminated after {self.iterations} iterations: {self.until.feedback_message}")
         elif st == Status.FAILURE:
-            self._testing = False
+            self._at_second = False
             # "go on" is the exit test's normal answer, not a fault: clear it, so a later failure of the
             # body is the one failure-cause reports find (behaviours.introspect.deepest_failure)
             self.until.stop(Status.INVALID)
             if self.iterations >= self.max_iterations:
-                self.feedback_message = f"safety net: more than {self.max_iterations} iterations"
-                self.stop(Status.FAILURE)
+                self._finish(Status.FAILURE, f"safety net: more than {self.max_iterations} iterations")
             else:
                 self.feedback_message = f"{self.iterations} iterations; {self.until.feedback_message}"
                 self.status = Status.RUNNING

@@ -1,4 +1,4 @@
-"""Condition leaves of Algorithm 1 (WrenchBelow, ActionNormBelow, AttemptsBelow) and the attempt counter."""
+"""Condition leaves of Algorithm 1 (WrenchBelow, ActionNormAbove, AttemptsBelow) and the attempt counter."""
 from __future__ import annotations
 
 import math
@@ -51,8 +51,9 @@ class WrenchBelow(Leaf):
         return Status.SUCCESS
 
 
-class ActionNormBelow(Leaf):
-    """SUCCESS when ||(dx, dy)|| of the pi_vis action is below epsilon (m): the servo has converged."""
+class ActionNormAbove(Leaf):
+    """Line 7, first half: SUCCESS while ||(dx, dy)|| of the pi_vis action is above epsilon (m), the servo not yet
+    converged; FAILURE at or below it (a strict bound: the loop moves only while the norm exceeds epsilon)."""
 
     def __init__(self, name: str, *, epsilon_m: float = params.ACTION_EPSILON_M, key: str = keys.PI_VIS_ACTION):
         super().__init__(name)
@@ -63,10 +64,10 @@ class ActionNormBelow(Leaf):
 
     def step(self) -> Status:
         a = check_finite_vector(self.read(self.key), 3, f"blackboard key {self.key}")
-        n = float(np.linalg.norm(a[:2]))
-        ok = n < self.epsilon_m
-        self.feedback_message = f"||(dx, dy)|| = {n:.6f} m {'<' if ok else '>='} epsilon {self.epsilon_m:g} m"
-        return Status.SUCCESS if ok else Status.FAILURE
+        n = float(np.hypot(a[0], a[1]))
+        above = n > self.epsilon_m
+        self.feedback_message = f"||(dx, dy)|| = {n * 1e3:.4f} mm {'>' if above else '<='} eps {self.epsilon_m * 1e3:g} mm"
+        return Status.SUCCESS if above else Status.FAILURE
 
 
 def _read_count(leaf: Leaf, key: str) -> int:

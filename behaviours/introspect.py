@@ -1,4 +1,5 @@
-"""Tree introspection shared by the runner, the guard check and the retreat: paths and failure causes."""
+"""Tree introspection shared by the runner, the guard check, the retreat and the trial harness: paths, failure
+causes, nodes by name."""
 from __future__ import annotations
 
 from typing import Iterator, Optional, Tuple
@@ -35,3 +36,11 @@ def deepest_failure(root: py_trees.behaviour.Behaviour) -> Optional[Tuple[py_tre
         if not failed:
             return node, node.feedback_message
         node = failed[-1]  # a selector fails through its last child; a sequence has exactly one
+
+
+def find_node(root: py_trees.behaviour.Behaviour, name: str) -> py_trees.behaviour.Behaviour:
+    """The first node named ``name`` under ``root`` (depth first), or KeyError naming it."""
+    for n in root.iterate():
+        if n.name == name:
+            return n
+    raise KeyError(name)

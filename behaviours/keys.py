@@ -9,14 +9,14 @@ key                          holds                                        frame 
 ===========================  ==========================================  =====  ========  ==========================  ===========================
 /vt/target/T_R_h             target pose T_R_h (4x4), taught or refined   F_R    m, rad    Teach, (refine tree)        QueryPiVis, MoveTo (trees)
 /vt/target/T_R_G_goal        a goal TCP pose T_R_G (4x4) for MoveTo       F_R    m, rad    trees                       MoveTo
-/vt/sense/tactile_image      median of N tactile frames, uint8 (H,W,3)    -      px        ReadTactile                 QueryPiTac, RecordSample
-/vt/sense/camera_image       wrist camera frame, uint8 (H,W,3)            -      px        ReadCamera                  QueryPiVis, RecordSample
-/vt/sense/wrench             drivers.protocol.Wrench (opt. smoothed)      F_G    N, N·m    ReadWrench, WaitWrenchSet.  WrenchBelow, RecordSample
-/vt/sense/T_R_G              TCP pose T_R_G (4x4) at the last read        F_R    m, rad    ReadWrench (with pose)      RecordSample
+/vt/sense/tactile_image      median of N tactile frames, uint8 (H,W,3)    -      px        ReadTactile                 QueryPiTac, StoreSample
+/vt/sense/camera_image       wrist camera frame, uint8 (H,W,3)            -      px        ReadCamera                  QueryPiVis, StoreSample
+/vt/sense/wrench             drivers.protocol.Wrench (opt. smoothed)      F_G    N, N·m    ReadWrench, WaitWrenchSet.  WrenchBelow, StoreSample
+/vt/sense/T_R_G              TCP pose T_R_G (4x4) at the last read        F_R    m, rad    ReadWrench (with pose)      StoreSample
 /vt/policy/grasp             pi_tac output (x_m, z_m, beta_rad)           F_G    m, rad    QueryPiTac                  trees (alignment move)
-/vt/policy/action            pi_vis output (dx_m, dy_m, dbeta_rad)        F_R    m, rad    QueryPiVis                  ActionNormBelow, MoveBy
+/vt/policy/action            pi_vis output (dx_m, dy_m, dbeta_rad)        F_R    m, rad    QueryPiVis                  ActionNormAbove, MoveBy
 /vt/exec/attempts            Algorithm 1 attempt counter (int)            -      count     ResetAttempts, Increment.   AttemptsBelow
-/vt/record/label             label dict of the sample in flight           named  SI        collection trees            RecordSample
+/vt/record/label             the alignment sample in flight (SampleLabel) named  SI        DrawOffset                  MoveTo, RejectSample, StoreSample
 ===========================  ==========================================  =====  ========  ==========================  ===========================
 """
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Motion leaves: MoveTo (absolute pose), MoveBy (offset in F_G or F_R), Descend (d_z along +z of F_G).
+"""Motion leaves: MoveTo (absolute pose), MoveBy (offset in F_G or F_R), StopArm. Algorithm 1's descent along
+the insertion axis is ``behaviours.insertion.InsertionDescent``.
 
 Each target comes from a fixed array, a zero-argument callable or a blackboard key (optionally through
 a converter), is validated before anything moves, and is handed to the driver with a wrench limit that
@@ -14,7 +15,6 @@ from py_trees.common import Status
 from drivers import frames
 from drivers.protocol import Frame, Stiffness, WrenchLimit
 
-from . import params
 from .base import BadInput, Leaf, MotionLeaf, check_pose
 
 PoseSource = Union[np.ndarray, Callable[[], Any], None]
@@ -92,19 +92,6 @@ class MoveBy(MotionLeaf):
     def start_motion(self) -> None:
         T = self.offset.resolve()
         self.arm.move_by(T, self.frame, self.limit, speed_scale=self.speed_scale, stiffness=self.stiffness)
-
-
-class Descend(MoveBy):
-    """Translate by d_z along the insertion axis, +z of F_G (Algorithm 1 line 11); negative d_z lifts."""
-
-    def __init__(self, name: str, arm, limit: WrenchLimit, *, d_z_m: float = params.INSERTION_STEP_D_Z_M,
-                 speed_scale: float = 1.0, stiffness: Optional[Stiffness] = None,
-                 until_contact: bool = False):
-        if not np.isfinite(d_z_m):
-            raise ValueError(f"{name}: d_z_m must be finite, got {d_z_m!r}")
-        self.d_z_m = float(d_z_m)
-        super().__init__(name, arm, limit, offset=frames.translation(z_m=self.d_z_m), frame=Frame.GRIPPER,
-                         speed_scale=speed_scale, stiffness=stiffness, until_contact=until_contact)
 
 
 def action_to_offset(action: Any) -> np.ndarray:

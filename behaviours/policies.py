@@ -57,6 +57,16 @@ class ProportionalVisualPolicy:
         return (-self.gain * x, -self.gain * y, -self.gain * beta)
 
 
+def ask_policy(name: str, output: str, policy, *inputs) -> Tuple[float, float, float]:
+    """``policy(*inputs)`` as three finite floats; BadInput naming ``name`` when it raises or answers otherwise."""
+    try:
+        out = policy(*inputs)
+    except Exception as e:  # noqa: BLE001
+        raise BadInput(f"{name} raised {type(e).__name__}: {e}") from None
+    a, b, c = check_finite_vector(out, 3, f"{name} output ({output})")
+    return float(a), float(b), float(c)
+
+
 class QueryPiTac(Leaf):
     """Run pi_tac on the blackboard tactile image and write (x_m, z_m, beta_rad) (Algorithm 1 line 2)."""
 
@@ -71,12 +81,8 @@ class QueryPiTac(Leaf):
 
     def step(self) -> Status:
         img = check_image(self.read(self.image_key), f"blackboard key {self.image_key}")
-        try:
-            out = self.policy(img)
-        except Exception as e:  # noqa: BLE001
-            raise BadInput(f"pi_tac raised {type(e).__name__}: {e}") from None
-        x, z, beta = check_finite_vector(out, 3, "pi_tac output (x_m, z_m, beta_rad)")
-        self.write(self.out_key, (float(x), float(z), float(beta)))
+        x, z, beta = ask_policy("pi_tac", "x_m, z_m, beta_rad", self.policy, img)
+        self.write(self.out_key, (x, z, beta))
         self.feedback_message = f"grasp x={x * 1e3:+.2f} mm z={z * 1e3:+.2f} mm beta={beta:+.4f} rad"
         return Status.SUCCESS
 
@@ -121,12 +127,8 @@ class QueryPiVis(Leaf):
         T_R_goal = self.read_pose(self.goal_key)
         T_R_G = check_pose(self.arm.pose(), "arm pose")
         g = gripper_from_goal(T_R_h, T_R_goal, T_R_G)
-        try:
-            out = self.policy(img, g)
-        except Exception as e:  # noqa: BLE001
-            raise BadInput(f"pi_vis raised {type(e).__name__}: {e}") from None
-        dx, dy, db = check_finite_vector(out, 3, "pi_vis output (dx_m, dy_m, dbeta_rad)")
-        self.write(self.out_key, (float(dx), float(dy), float(db)))
+        dx, dy, db = ask_policy("pi_vis", "dx_m, dy_m, dbeta_rad", self.policy, img, g)
+        self.write(self.out_key, (dx, dy, db))
         self.feedback_message = f"action dx={dx * 1e3:+.3f} mm dy={dy * 1e3:+.3f} mm dbeta={db:+.4f} rad"
         return Status.SUCCESS
 

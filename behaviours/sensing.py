@@ -1,5 +1,5 @@
 """Sensing leaves: ReadTactile (median of N frames), ReadCamera, ReadWrench (opt. Kalman), WaitWrenchSettled,
-WaitWrenchWithin."""
+SettleOrTimeout, WaitWrenchWithin."""
 from __future__ import annotations
 
 import math
@@ -148,6 +148,29 @@ class WaitWrenchSettled(Leaf):
         return Status.RUNNING
 
 
+class SettleOrTimeout(WaitWrenchSettled):
+    """WaitWrenchSettled that, at its timeout, still writes the mean of the last window (SUCCESS) and
+    sets ``flag_key`` False; True when the wrench did settle. For measurements in contact (the refinement's
+    grid, the z_min probes), where one unsettled pose must not end the procedure."""
+
+    def __init__(self, name: str, arm, clock, *, settle: params.SettleParams, key: str, flag_key: str):
+        super().__init__(name, arm, clock, settle=settle, key=key)
+        self.flag_key = flag_key
+        self.writes(flag_key)
+
+    def step(self) -> Status:
+        status = super().step()
+        if status == Status.SUCCESS:
+            self.write(self.flag_key, True)
+        elif status == Status.FAILURE and self._samples:
+            t = self.clock.now()
+            a = np.stack([s for ts, s in self._samples if ts >= t - self.p.window_s - TIME_EPS_S])
+            mean = a.mean(axis=0)
+            self.write(self.key, Wrench(mean[:3], mean[3:]))
+            self.write(self.flag_key, False)
+            self.feedback_message = "not settled at the timeout; " + self.feedback_message + "; window mean taken"
+            return Status.SUCCESS
+        return status
 
 
 class WaitWrenchWithin(Leaf):

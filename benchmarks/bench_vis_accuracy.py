@@ -6,7 +6,7 @@ e.g. ``--grasps paper45 --target-noise-mm 1 --state out/ship/state --policy-thre
 
 DIAGNOSTIC, not a policy result: the sim's ground truth stands in for the wrist image, which is what no policy
 may see. The true correction is the move in F_R that puts the TCP over the pose that seats the part (the one
-``trees.execute_insert.PiVisTruthLog`` scores pi_vis against); each axis gets N(0, sigma) added per query.
+``recordings.trial.PiVisTruthLog`` scores pi_vis against); each axis gets N(0, sigma) added per query.
 pi_tac and the shipped pi_vis still run (pi_vis for its dbeta, which Algorithm 1 does not use, and its time).
 Every other parameter is evaluate.py's; its results files, kept with --out-dir, are marked as diagnostic.
 """
@@ -23,11 +23,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from trees import evaluate  # noqa: E402
-from trees import execute_insert as ei  # noqa: E402
 
 
 def truth_wrap(sigma_m: float, rng: np.random.Generator):
-    """A ``PiVisTruthLog.wrap`` that answers each query with the true (dx, dy) + N(0, sigma_m) per axis."""
+    """An ``answer_pi_vis`` for evaluate.main: each query answered with the true (dx, dy) + N(0, sigma_m) per axis."""
     def wrap(log, pi_vis):
         def answered(image, gripper_pose):
             out = np.asarray(pi_vis(image, gripper_pose), dtype=float).reshape(-1).copy()
@@ -41,12 +40,8 @@ def truth_wrap(sigma_m: float, rng: np.random.Generator):
 
 def run_level(sigma_mm: float, out: Path, evaluate_args: list, seed: int) -> dict:
     """One evaluate.py run with the truth-answered pi_vis; its summary, marked diagnostic in the file too."""
-    original = ei.PiVisTruthLog.wrap
-    ei.PiVisTruthLog.wrap = truth_wrap(sigma_mm * 1e-3, np.random.default_rng(seed))
-    try:
-        rc = evaluate.main([*evaluate_args, "--no-progress", "--out", str(out)])
-    finally:
-        ei.PiVisTruthLog.wrap = original
+    rc = evaluate.main([*evaluate_args, "--no-progress", "--out", str(out)],
+                       answer_pi_vis=truth_wrap(sigma_mm * 1e-3, np.random.default_rng(seed)))
     if rc not in (0, 1):
         raise SystemExit(f"evaluate.py exited {rc} at sigma {sigma_mm} mm")
     results = json.loads(out.read_text())

@@ -275,3 +275,12 @@ def make_fake_cell(*, arm: Optional[dict] = None, gripper: Optional[dict] = None
     return Cell(arm=FakeArm(clock, **(arm or {})), gripper=FakeGripper(clock, **(gripper or {})),
                 tactile=FakeTactile(**(tactile or {})), camera=FakeCamera(**(camera or {})), clock=clock,
                 name="fake")
+
+
+def make_fake_insertion_cell() -> tuple:
+    """(cell, T~_R_h, z_min_m): a fake cell for dry runs of Algorithm 1, its target 5 cm below the start pose
+    (top-down) and a contact plane at the target's height; no ground truth."""
+    T_R_h = tf.translation(z_m=-0.05) @ DEFAULT_START_POSE
+    cell = make_fake_cell(arm=dict(contact_height_m=float(T_R_h[2, 3]), contact_stiffness_n_per_m=4000.0,
+                                   max_step_m=0.002))
+    return cell, T_R_h, 0.01

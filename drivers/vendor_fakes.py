@@ -455,11 +455,10 @@ class _DistortionName:
         return f"distortion.{self.name}"
 
 
-class FakeColorFrame:
-    """Stands in for ``pyrealsense2.video_frame``: falsy when empty, like ``frame.__bool__`` ("check if
-    internal frame handle is valid", wrappers/python/pyrs_frame.cpp)."""
+class _BgrFrame:
+    """A frame holding a BGR image or none: falsy when empty, like ``frame.__bool__`` ("check if internal
+    frame handle is valid", librealsense wrappers/python/pyrs_frame.cpp)."""
 
-    VENDOR = ("pyrealsense2:video_frame",)
     VENDOR_ATTRIBUTES = ()
     TEST_ONLY = frozenset({"bgr"})
 
@@ -468,25 +467,23 @@ class FakeColorFrame:
 
     def __bool__(self) -> bool:
         return self.bgr is not None
+
+
+class FakeColorFrame(_BgrFrame):
+    """Stands in for ``pyrealsense2.video_frame`` (wrappers/python/pyrs_frame.cpp)."""
+
+    VENDOR = ("pyrealsense2:video_frame",)
 
     def get_data(self):
         return self.bgr
 
 
-class FakeFrameset:
+class FakeFrameset(_BgrFrame):
     """Stands in for ``pyrealsense2.composite_frame``; ``get_color_frame`` returns an empty frame when there
     is none (librealsense wrappers/python/pyrs_frame.cpp, ``frameset.get_color_frame``: "If one still can't
     be found, return an empty frame instance")."""
 
     VENDOR = ("pyrealsense2:composite_frame",)
-    VENDOR_ATTRIBUTES = ()
-    TEST_ONLY = frozenset({"bgr"})
-
-    def __init__(self, bgr: Optional[np.ndarray]):
-        self.bgr = bgr
-
-    def __bool__(self) -> bool:
-        return self.bgr is not None
 
     def get_color_frame(self, index=0):
         return FakeColorFrame(self.bgr)

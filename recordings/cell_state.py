@@ -17,6 +17,9 @@ Writes are atomic: the JSON goes to a temporary file in the same folder, is flus
 replaces the old file with ``os.replace``; a reader sees the old file or the new one, never half.
 Loading validates every field and raises :class:`CellStateError` naming the file and the field.
 
+The module also gives the one lookup of the sim grasp a state was taught at (``SIM_TEACH_GRASP``,
+``teach_grasp_of``) and the ``Calibration`` (T_R_h, T~_R_h, z_min) procedures take from a state.
+
 This module is plain Python + numpy (no behaviours, no trees), so any tool can read the file.
 """
 from __future__ import annotations
@@ -405,3 +408,92 @@ def _grid_point(g: Any, full: str) -> GridPoint:
         raise CellStateError(f"field '{full}.blocked': expected true or false, got {blocked!r}")
     return GridPoint(vals["dx_m"], vals["dy_m"], vals["dgamma_rad"], vals["value"], vec["force_n"], vec["torque_nm"],
                      settled, stage, blocked)
+
+
+# --- provenance, the sim's teach grasp, and the calibration a procedure takes from the state ----------------
+#: The procedures that write the three results (``Obtained.procedure``).
+TEACH_PROCEDURE = "trees/teach.py"
+REFINE_PROCEDURE = "trees/refine_target.py"
+ZMIN_PROCEDURE = "trees/find_zmin.py"
+
+#: The simulated cell's grasp (x_m, z_m, beta_rad, relative to its reference grasp) at which the sim
+#: calibration and the collections teach: the reference grasp, fingertips at the housing's bottom edge, where
+#: the paper's grasp z range ([-8, -2] mm, up the housing) starts. Grasps sampled from a target taught at the
+#: sim scenario's default grasp (z = -5 mm) would reach below the housing's top edge.
+SIM_TEACH_GRASP = (0.0, 0.0, 0.0)
+
+
+def obtained_now(procedure: str, parameters: Any, *, driver: str, seed: Optional[int],
+                 cell_time_s: float) -> Obtained:
+    """The provenance of a result obtained now: ``parameters`` as JSON, the seed on the sim only, the
+    software versions."""
+    from recordings.jsonio import jsonable
+    from recordings.versions import software_versions
+
+    return Obtained(procedure=procedure, parameters=jsonable(parameters), driver=driver,
+                    seed=seed if driver == "sim" else None, cell_time_s=float(cell_time_s),
+                    software=software_versions())
+
+
+def scenario_default_grasp() -> tuple:
+    """The sim scenario's default grasp (x_m, z_m, beta_rad): where trees/teach.py teaches on a default sim cell."""
+    from drivers.sim.scenario import Scenario
+
+    return tuple(float(v) for v in Scenario().initial_grasp)
+
+
+def teach_grasp_of(state: CellState) -> tuple:
+    """The sim grasp the state's T_R_h was taught at: ``sim_initial_grasp`` in the teach's recorded parameters
+    (the sim calibration and collect_insert's in-tree calibration record it), else the scenario's default
+    grasp (trees/teach.py records none)."""
+    par = state.taught.obtained.parameters if state.taught is not None else {}
+    g = par.get("sim_initial_grasp") if isinstance(par, dict) else None
+    if g is not None and len(g) == 3:
+        return tuple(float(v) for v in g)
+    return scenario_default_grasp()
+
+
+@dataclass
+class Calibration:
+    """What a procedure needs from the calibration: taught T_R_h, refined T~_R_h (F_R), z_min (m)."""
+
+    T_R_h: np.ndarray
+    T_R_h_refined: np.ndarray
+    z_min_m: float
+    source: str = "state"
+
+    def to_json(self) -> dict:
+        return {"T_R_h": np.asarray(self.T_R_h, float).tolist(),
+                "T_R_h_refined": np.asarray(self.T_R_h_refined, float).tolist(),
+                "z_min_m": float(self.z_min_m), "source": self.source,
+                "frames": "T_R_h, T_R_h_refined: F_R <- F_h (gripper pose with the part seated, row-major "
+                          "4x4, m); z_min_m: find_zmin's minimum unplug height along -z of F_G from "
+                          "T_R_h_refined (m); T_unplug adds parameters.unplug_margin_m"}
+
+    @staticmethod
+    def from_json(d: dict) -> "Calibration":
+        return Calibration(np.asarray(d["T_R_h"], float), np.asarray(d["T_R_h_refined"], float),
+                           float(d["z_min_m"]), str(d.get("source", "stored")))
+
+
+def calibration_from_state(state: CellState, *, driver: str, seed: Optional[int] = None,
+                           sim_initial_grasp: Optional[tuple] = None) -> Calibration:
+    """The calibration of a ``CellState``, or ValueError saying what is missing or does not fit this run
+    (another driver; on the sim, a target taught at another grasp than the one the part is held at now). A
+    sim state from another seed is accepted: the receptacle is the scenario's, the same for every seed (only
+    the simulated operator's error and the sensor noise differ)."""
+    missing = [n for n, v in (("taught T_R_h (trees/teach.py)", state.taught),
+                              ("refined T~_R_h (trees/refine_target.py)", state.refined),
+                              ("z_min (trees/find_zmin.py)", state.z_min)) if v is None]
+    if missing:
+        raise ValueError("the cell state file lacks " + ", ".join(missing))
+    for name, entry in (("T_R_h", state.taught), ("T~_R_h", state.refined), ("z_min", state.z_min)):
+        o = entry.obtained
+        if o.driver != driver:
+            raise ValueError(f"{name} was obtained with --driver {o.driver}, not {driver}")
+    if driver == "sim" and sim_initial_grasp is not None:
+        taught_at = teach_grasp_of(state)
+        if not np.allclose(taught_at, sim_initial_grasp, atol=1e-9):
+            raise ValueError(f"T_R_h was taught at the sim grasp {taught_at}, but this run holds the part at "
+                             f"{tuple(sim_initial_grasp)}: pass --sim-initial-grasp {' '.join(map(repr, taught_at))}")
+    return Calibration(state.taught.T_R_h, state.refined.T_R_h, float(state.z_min.z_min_m), "state")

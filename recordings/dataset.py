@@ -76,6 +76,15 @@ class Dataset:
                 f"rejected={self._n_rejected}, arrays={self.keys()})")
 
 
+def committed_count(path) -> int:
+    """The committed samples of the store at ``path`` read from its root attributes alone, 0 when it has none
+    yet (e.g. to watch a collection another process is writing)."""
+    try:
+        return int(json.loads((Path(path) / "zarr.json").read_text())["attributes"][layout.COMMITTED])
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
 def open_dataset(path) -> Dataset:
     """Open the dataset store at ``path`` for reading."""
     return Dataset(path)

@@ -1,7 +1,9 @@
-"""Per-array specifications (shape, dtype, unit, frame) and the standard specs of the two datasets."""
+"""Per-array specifications (shape, dtype, unit, frame), the standard specs of the two datasets, and the kinds
+of store (what a store of each kind keeps besides its arrays)."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -74,3 +76,56 @@ def insert_spec(camera_hw: tuple = (480, 640)) -> dict:
         "dbeta_rad": _scalar("rad", "F_R", "action back to the target: rotation about y (label)"),
         "grasp_id": _scalar("1", "-", "grasp index; samples of one grasp share it", "int64"),
     }
+
+
+def align_arrays(cell) -> dict:
+    """The arrays of the alignment set for this cell's tactile sensor (``align_spec`` at its frame size)."""
+    shape = tuple(getattr(cell.tactile, "frame_shape", (240, 320, 3)))
+    return align_spec(shape[:2])
+
+
+def insert_arrays(cell) -> dict:
+    """The arrays of the insertion set for this cell's camera: ``insert_spec`` plus the grasp, the run order,
+    the target and the commanded offset of each sample."""
+    k = getattr(cell.camera, "intrinsics", None)
+    hw = (k.height, k.width) if k is not None else (480, 640)
+    spec = dict(insert_spec(hw))
+    ref = "F_h = T~_R_h of the calibration (the reference refined target; what QueryPiVis uses)"
+    spec["x_h_m"] = _scalar("m", ref, "gripper x in F_h (input of pi_vis)")
+    spec["y_h_m"] = _scalar("m", ref, "gripper y in F_h (input of pi_vis)")
+    spec["z_h_m"] = _scalar("m", ref, "gripper z in F_h (negative: above the target)")
+    spec["beta_h_rad"] = _scalar("rad", ref, "gripper rotation about y in F_h (input of pi_vis)")
+    spec["dx_m"] = _scalar("m", "F_R", "label: T_unplug(g) minus measured TCP, x")
+    spec["dy_m"] = _scalar("m", "F_R", "label: T_unplug(g) minus measured TCP, y")
+    spec["dbeta_rad"] = _scalar("rad", "about y of F_G",
+                                "label: beta_h of T_unplug(g) minus beta_h of the measured TCP")
+    spec["grasp_id"] = _scalar("1", "-", "grasp index in the 5 x 5 x 5 grid (grasp_grid)", "int64")
+    spec["grasp_order"] = _scalar("1", "-", "place of the grasp in this run (0 first)", "int64")
+    spec["pose_index"] = _scalar("1", "-", "place of the pose in the grasp's visiting order", "int64")
+    spec["grasp_xzb"] = ArraySpec((3,), "float64", "m, m, rad", "F_G", "the grasp (x, z, beta) offset from F_h")
+    spec["T_R_unplug"] = ArraySpec((4, 4), "float64", "m", "F_R <- F_G", "T_unplug(g): the label's target")
+    spec["offset_cmd"] = ArraySpec((4,), "float64", "m, m, m, rad", "F_R (x, y, height), F_G (rotation about y)",
+                                   "commanded offset from T_unplug(g): x, y, height above, rotation")
+    return spec
+
+
+@dataclass(frozen=True)
+class DatasetKind:
+    """A kind of dataset store: its ``kind`` attribute and what its stores keep besides the arrays."""
+
+    #: the store's root attribute ``kind``.
+    name: str
+    #: the metadata field a resumed collection takes from the store instead of from its own run (the target or
+    #: the calibration every label refers to), so that every label of a store keeps one meaning.
+    resumed_field: Optional[str] = None
+    #: a JSON log in the store's folder (``{"format": log_format, "entries": [...]}``), or None.
+    log_file: Optional[str] = None
+    log_format: Optional[str] = None
+
+
+#: The alignment set (trees/collect_align.py): a resume keeps the stored target T_R_h.
+ALIGN = DatasetKind("align", resumed_field="target")
+#: The insertion set (trees/collect_insert.py): a resume keeps the stored calibration; one log entry per
+#: finished re-insertion (the resume point and the ablation's figure).
+INSERT = DatasetKind("insert", resumed_field="calibration", log_file="insertions.json",
+                     log_format="vtinsert.insertion_log")

@@ -1,5 +1,7 @@
 """Shared fixtures for the tick-level behaviour tests, over the integrators' helpers in behaviours/testing.py."""
+import py_trees
 import pytest
+from py_trees.common import Access
 
 from behaviours.testing import clean_blackboard as _clean_blackboard, tick_n
 
@@ -14,3 +16,15 @@ def clean_blackboard():
 def tick():
     """tick(node, clock, n) -> statuses of n ticks, advancing the cell clock one period after each."""
     return tick_n
+
+
+@pytest.fixture
+def put():
+    """put(key, value): write a blackboard key as a tree would (a client with write access)."""
+    client = py_trees.blackboard.Client(name="test-writer")
+
+    def _put(key, value):
+        client.register_key(key=key, access=Access.WRITE)
+        client.set(key, value)
+
+    return _put

@@ -68,7 +68,7 @@ def test_on_the_sim_a_shifted_image_matches_the_image_of_the_shifted_grasp():
     """The convention checked against the physical model: render the grasp g, shift its image by d, and
     compare with the rendered image of the label shift_grasp gives; the wrong direction must match worse."""
     from drivers.sim.cell import make_sim_cell
-    from trees.execute_insert import sim_grasp
+    from behaviours.grasp_sets import sim_grasp
 
     def image(g):
         cell = make_sim_cell(seed=0, initial_grasp=sim_grasp(g, (0.0, 0.0, 0.0)))

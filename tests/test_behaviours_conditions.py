@@ -1,25 +1,14 @@
-"""Tick-level tests of WrenchBelow, ActionNormBelow, AttemptsBelow and the attempt counter."""
+"""Tick-level tests of WrenchBelow, ActionNormAbove, AttemptsBelow and the attempt counter."""
 import numpy as np
 import py_trees
 import pytest
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours import keys, params
-from behaviours.conditions import ActionNormBelow, AttemptsBelow, IncrementAttempts, ResetAttempts, WrenchBelow
+from behaviours.conditions import ActionNormAbove, AttemptsBelow, IncrementAttempts, ResetAttempts, WrenchBelow
 from drivers.protocol import Wrench
 
 S, F = Status.SUCCESS, Status.FAILURE
-
-
-@pytest.fixture
-def put():
-    client = py_trees.blackboard.Client(name="test-writer")
-
-    def _put(key, value):
-        client.register_key(key=key, access=Access.WRITE)
-        client.set(key, value)
-
-    return _put
 
 
 def once(leaf):
@@ -58,17 +47,21 @@ def test_wrench_below_bad_inputs(put):
     assert once(leaf) == F and "Wrench" in leaf.feedback_message
 
 
-def test_action_norm_below_epsilon(put):
-    leaf = ActionNormBelow("Converged")
+def test_action_norm_above_epsilon_is_a_strict_bound(put):
+    leaf = ActionNormAbove("NotConverged")
     assert leaf.epsilon_m == params.ACTION_EPSILON_M == 0.0005
     put(keys.PI_VIS_ACTION, (0.0003, 0.0003, 0.5))  # norm 0.000424; rotation ignored
-    assert once(leaf) == S
+    assert once(leaf) == F and "<= eps" in leaf.feedback_message
     put(keys.PI_VIS_ACTION, (0.0004, 0.0004, 0.0))  # norm 0.000566
+    assert once(leaf) == S and "> eps" in leaf.feedback_message
+    put(keys.PI_VIS_ACTION, (0.0005, 0.0, 0.0))  # norm == eps: converged (the loop moves only above it)
     assert once(leaf) == F
     put(keys.PI_VIS_ACTION, (np.nan, 0.0, 0.0))
     assert once(leaf) == F and "NaN" in leaf.feedback_message
     put(keys.PI_VIS_ACTION, (0.0, 0.0))
     assert once(leaf) == F and "3 numbers" in leaf.feedback_message
+    with pytest.raises(ValueError, match="epsilon_m"):
+        ActionNormAbove("Bad", epsilon_m=0.0)
 
 
 def test_attempts_counter_and_horizon():

@@ -1,10 +1,11 @@
-"""Tick-level tests of the motion leaves (MoveTo, MoveBy, Descend, StopArm) on the fake arm."""
+"""Tick-level tests of the motion leaves (MoveTo, MoveBy, StopArm) on the fake arm; Algorithm 1's descent
+along the insertion axis is tested in test_behaviours_insertion.py."""
 import numpy as np
 import pytest
 from py_trees.common import Status
 
-from behaviours import keys, params
-from behaviours.motion import Descend, MoveBy, MoveTo, StopArm, action_to_offset
+from behaviours import keys
+from behaviours.motion import MoveBy, MoveTo, StopArm, action_to_offset
 from drivers import frames
 from drivers.fake import make_fake_cell
 from drivers.protocol import Frame, MotionStatus, Wrench, WrenchLimit
@@ -96,7 +97,7 @@ def test_callable_raising_is_failure_not_exception(tick):
 
 def test_reflex_stop_is_failure_naming_the_wrench(tick):
     cell = make_fake_cell(arm=dict(motion_ticks=5, wrench_sequence=[push(0), push(0), push(12.5)]))
-    leaf = Descend("Step", cell.arm, LIMIT, d_z_m=0.01)
+    leaf = MoveBy("Step", cell.arm, LIMIT, offset=frames.translation(z_m=0.01))
     assert tick(leaf, cell.clock, 3) == [R, R, F]
     assert "reflex" in leaf.feedback_message and "+12.50" in leaf.feedback_message
     assert cell.arm.motion_state().status == MotionStatus.STOPPED_BY_REFLEX
@@ -105,11 +106,11 @@ def test_reflex_stop_is_failure_naming_the_wrench(tick):
 
 def test_until_contact_inverts_reflex_and_done(tick):
     cell = make_fake_cell(arm=dict(motion_ticks=5, wrench_sequence=[push(0), push(12.0)]))
-    leaf = Descend("Touch", cell.arm, LIMIT, d_z_m=0.01, until_contact=True)
+    leaf = MoveBy("Touch", cell.arm, LIMIT, offset=frames.translation(z_m=0.01), until_contact=True)
     assert tick(leaf, cell.clock, 2) == [R, S]
     assert leaf.feedback_message.startswith("contact")
     cell2 = make_fake_cell(arm=dict(motion_ticks=1))
-    leaf2 = Descend("Touch2", cell2.arm, LIMIT, d_z_m=0.01, until_contact=True)
+    leaf2 = MoveBy("Touch2", cell2.arm, LIMIT, offset=frames.translation(z_m=0.01), until_contact=True)
     assert tick(leaf2, cell2.clock, 2) == [R, F]
     assert "without contact" in leaf2.feedback_message
 
@@ -153,15 +154,6 @@ def test_driver_error_after_start_stops_arm(tick):
     assert tick(leaf, cell.clock, 1) == [F]
     assert "ConnectionError" in leaf.feedback_message
     assert cell.arm.count("stop") == 1
-
-
-def test_descend_defaults_to_paper_step():
-    cell = make_fake_cell()
-    leaf = Descend("D", cell.arm, LIMIT)
-    leaf.tick_once()
-    offset = cell.arm.calls[0][1]
-    assert offset[2, 3] == pytest.approx(params.INSERTION_STEP_D_Z_M) == pytest.approx(0.0015)
-    assert cell.arm.calls[0][2] == Frame.GRIPPER
 
 
 def test_action_to_offset_drops_rotation_and_z():

@@ -2,7 +2,7 @@
 import numpy as np
 import py_trees
 import pytest
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours import keys
 from behaviours.policies import (ConstantTactilePolicy, ProportionalVisualPolicy, QueryPiTac, QueryPiVis,
@@ -12,17 +12,6 @@ from drivers.fake import make_fake_cell
 
 S, F = Status.SUCCESS, Status.FAILURE
 IMG = np.zeros((4, 4, 3), np.uint8)
-
-
-@pytest.fixture
-def put():
-    client = py_trees.blackboard.Client(name="test-writer")
-
-    def _put(key, value):
-        client.register_key(key=key, access=Access.WRITE)
-        client.set(key, value)
-
-    return _put
 
 
 def once(leaf):

@@ -1,11 +1,13 @@
-"""Tick-level tests of ReadTactile, ReadCamera, ReadWrench, WaitWrenchSettled, WaitWrenchWithin and TareWrench."""
+"""Tick-level tests of ReadTactile, ReadCamera, ReadWrench, WaitWrenchSettled, SettleOrTimeout, WaitWrenchWithin and
+TareWrench."""
 import numpy as np
 import py_trees
 import pytest
 from py_trees.common import Status
 
 from behaviours import keys, params
-from behaviours.sensing import ReadCamera, ReadTactile, ReadWrench, TareWrench, WaitWrenchSettled, WaitWrenchWithin
+from behaviours.sensing import (ReadCamera, ReadTactile, ReadWrench, SettleOrTimeout, TareWrench, WaitWrenchSettled,
+                                WaitWrenchWithin)
 from drivers.fake import make_fake_cell, pattern_frame
 from drivers.protocol import Wrench, WrenchLimit
 from behaviours.testing import TEST_PERIOD_S
@@ -129,6 +131,26 @@ def test_wait_wrench_settled_times_out_on_cell_clock(tick):
     statuses = tick(leaf, cell.clock, 11)
     assert statuses == [R] * 10 + [F]
     assert "not settled within 0.1 s" in leaf.feedback_message
+
+
+def test_settle_or_timeout_flags_a_settled_wrench(tick):
+    cell = make_fake_cell(arm=dict(wrench_sequence=[Wrench([0, 0, 3.0], [0, 0, 0])]))
+    settle = params.SettleParams(window_s=0.05, force_tol_n=0.1, torque_tol_nm=0.01, timeout_s=1.0)
+    leaf = SettleOrTimeout("Settle", cell.arm, cell.clock, settle=settle, key="/t/wrench", flag_key="/t/settled")
+    statuses = tick(leaf, cell.clock, 6)
+    assert statuses == [R] * 5 + [S] and bb_get("/t/settled") is True
+    np.testing.assert_allclose(bb_get("/t/wrench").force_n, [0, 0, 3.0])
+
+
+def test_settle_or_timeout_takes_the_window_mean_at_the_timeout_and_flags_it_unsettled(tick):
+    seq = [Wrench([0, 0, 4.0 if i % 2 else 2.0], [0, 0, 0]) for i in range(500)]
+    cell = make_fake_cell(arm=dict(wrench_sequence=seq))
+    settle = params.SettleParams(window_s=0.05, force_tol_n=0.1, torque_tol_nm=0.01, timeout_s=0.1)
+    leaf = SettleOrTimeout("Settle", cell.arm, cell.clock, settle=settle, key="/t/wrench", flag_key="/t/settled")
+    statuses = tick(leaf, cell.clock, 11)
+    assert statuses == [R] * 10 + [S] and bb_get("/t/settled") is False
+    np.testing.assert_allclose(bb_get("/t/wrench").force_n, [0, 0, 3.0])
+    assert "not settled at the timeout" in leaf.feedback_message and "window mean taken" in leaf.feedback_message
 
 
 def test_wait_wrench_settled_nan_fails():

@@ -133,3 +133,38 @@ def test_load_or_new(tmp_path):
     assert cs.load_or_new(path, "sim").z_min.z_min_m == 0.012
     with pytest.raises(cs.CellStateError, match="'cell'"):
         cs.load_or_new(path, "lab-franka")
+
+
+# --- the teach grasp, provenance and the Calibration a procedure takes from the state ------------------------
+def test_teach_grasp_of_reads_the_recorded_sim_grasp_else_the_scenario_default():
+    pytest.importorskip("pybullet")
+    from drivers.sim.scenario import Scenario
+
+    st = _full_state()  # taught by trees/teach.py: no grasp recorded
+    assert cs.teach_grasp_of(st) == tuple(Scenario().initial_grasp) == cs.scenario_default_grasp()
+    st.taught.obtained.parameters = {"params": {}, "sim_initial_grasp": list(cs.SIM_TEACH_GRASP)}
+    assert cs.teach_grasp_of(st) == cs.SIM_TEACH_GRASP != cs.scenario_default_grasp()
+
+
+def test_obtained_now_records_the_seed_on_the_sim_only():
+    o = cs.obtained_now(cs.REFINE_PROCEDURE, {"limit": float("inf"), "n": (1, 2)}, driver="sim", seed=4,
+                        cell_time_s=2)
+    assert (o.procedure, o.parameters, o.seed, o.cell_time_s) == ("trees/refine_target.py",
+                                                                   {"limit": "inf", "n": [1, 2]}, 4, 2.0)
+    assert cs.obtained_now("x", {}, driver="hardware", seed=4, cell_time_s=0.0).seed is None
+
+
+def test_calibration_from_a_complete_state_and_what_it_refuses():
+    st = _full_state()
+    st.taught.obtained.parameters = {"sim_initial_grasp": [0.0, 0.0, 0.0]}
+    c = cs.calibration_from_state(st, driver="sim", sim_initial_grasp=(0.0, 0.0, 0.0))
+    assert np.array_equal(c.T_R_h_refined, st.refined.T_R_h) and c.z_min_m == 0.012 and c.source == "state"
+    back = cs.Calibration.from_json(json.loads(json.dumps(c.to_json())))
+    assert np.array_equal(back.T_R_h, c.T_R_h) and back.z_min_m == c.z_min_m and back.source == "state"
+    with pytest.raises(ValueError, match="taught at the sim grasp"):
+        cs.calibration_from_state(st, driver="sim", sim_initial_grasp=(0.0, -0.005, 0.0))
+    with pytest.raises(ValueError, match="--driver sim, not hardware"):
+        cs.calibration_from_state(st, driver="hardware")
+    st.set_refined(st.taught.T_R_h, st.taught.T_R_h, _grid(), 0, _obtained())  # clears z_min
+    with pytest.raises(ValueError, match="lacks z_min"):
+        cs.calibration_from_state(st, driver="sim")

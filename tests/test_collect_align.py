@@ -1,28 +1,26 @@
 """trees/collect_align.py: the alignment-set collection (Sec. IV-B-2), on the fake and the simulated cell.
 
-Sim tests are small (10 samples end to end, 6 in the kill-and-resume test): each sample costs about
-3 s of robot time and 3 to 10 s of wall time here.
+Sim tests are small (10 samples end to end, 6 in the kill-and-resume test): each sample costs seconds of
+robot and of wall time.
 """
-import json
 import math
-import os
-import signal
-import subprocess
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from behaviours.align_collection import REJECT_BLOCKED, REJECT_NOT_HELD, draw_offset
 from behaviours.runner import run
 from drivers import frames
 from drivers.fake import make_fake_cell
-from recordings import open_dataset
-from trees import collect_align as ca
-from behaviours.sampling import draw_uniform
+from recordings import cell_state, open_dataset
+from recordings.cell_state import SIM_TEACH_GRASP
+from recordings.specs import ALIGN, align_arrays
+from recordings.store import MemoryStore, ZarrStore
+from tests.collection_runs import REPO, kill_when_committed, resume
+from trees import collect_align
+from trees.collect_align import AlignCollectionParams
 
-REPO = Path(__file__).resolve().parents[1]
 #: Label error bounds against the sim's ground truth (the grasp actually made, after the close).
 LABEL_TOL_M = 0.3e-3
 LABEL_TOL_RAD = 0.01
@@ -32,42 +30,28 @@ def _in(v, r, eps=1e-12):
     return r[0] - eps <= v <= r[1] + eps
 
 
-# --- the offset sequence -------------------------------------------------------------------------------
-def test_offsets_are_indexed_seeded_and_in_the_paper_ranges():
-    p = ca.AlignParams()
-    a = [ca.draw_offset(7, i, p) for i in range(200)]
-    assert a == [ca.draw_offset(7, i, p) for i in range(200)]  # depends only on (seed, index)
-    assert ca.draw_offset(7, 150, p) == a[150]
-    assert a != [ca.draw_offset(8, i, p) for i in range(200)]
-    x, z, b = np.array(a).T
-    assert x.min() >= -0.003 and x.max() <= 0.003 and z.min() >= -0.008 and z.max() <= -0.002
-    assert b.min() >= -math.pi / 15 and b.max() <= math.pi / 15
-    assert x.min() < -0.0025 and x.max() > 0.0025  # covers the range
-    lv = {draw_uniform(1, i, [(0.0, 1.0)], levels=[5])[0] for i in range(300)}
-    assert lv == {0.0, 0.25, 0.5, 0.75, 1.0}
-
-
+# --- parameters ------------------------------------------------------------------------------------
 def test_bad_params_are_refused():
     with pytest.raises(ValueError, match="x_range_m"):
-        ca.AlignParams(x_range_m=(0.003, -0.003)).validated()
+        AlignCollectionParams(x_range_m=(0.003, -0.003)).validated()
     with pytest.raises(ValueError, match="samples"):
-        ca.AlignParams(samples=0).validated()
+        AlignCollectionParams(samples=0).validated()
     with pytest.raises(ValueError, match="seat"):
-        ca.build_tree(make_fake_cell(), seat="sideways")
+        collect_align.build_tree(make_fake_cell(), seat="sideways")
 
 
 # --- fake cell: the tree's logic ----------------------------------------------------------------------
 def test_fake_cell_dry_run_stores_samples_with_the_seeded_labels():
     cell = make_fake_cell()
-    store = ca.MemoryStore()
-    root = ca.build_tree(cell, ca.AlignParams(samples=4), store=store, seed=5)
+    store = MemoryStore()
+    root = collect_align.build_tree(cell, AlignCollectionParams(samples=4), store=store, seed=5)
     result = run(root, cell.clock, arm=cell.arm, max_ticks=5000)
     assert result.succeeded, result
     assert len(store) == 4 and store.n_rejected == 0
-    p = ca.AlignParams()
+    p = AlignCollectionParams()
     for i, s in enumerate(store.samples):
         assert int(s["grasp_id"]) == i
-        assert (float(s["x_m"]), float(s["z_m"]), float(s["beta_rad"])) == ca.draw_offset(5, i, p)
+        assert (float(s["x_m"]), float(s["z_m"]), float(s["beta_rad"])) == draw_offset(5, i, p)
         assert s["tactile_rgb"].shape == (240, 320, 3) and s["T_R_G"].shape == (4, 4)
     assert store.metadata["target"]["source"] == "teach"
     assert cell.gripper.count("grasp") == 4 and cell.gripper.calls[-1][0] == "open"  # left open
@@ -75,15 +59,16 @@ def test_fake_cell_dry_run_stores_samples_with_the_seeded_labels():
 
 def test_fake_cell_grasps_on_nothing_are_rejected_and_end_the_run():
     cell = make_fake_cell(gripper=dict(holds_object=False))
-    store = ca.MemoryStore()
-    root = ca.build_tree(cell, ca.AlignParams(samples=4, max_consecutive_rejects=3), store=store, seed=0)
+    store = MemoryStore()
+    p = AlignCollectionParams(samples=4, max_consecutive_rejects=3)
+    root = collect_align.build_tree(cell, p, store=store, seed=0)
     result = run(root, cell.clock, arm=cell.arm, max_ticks=5000)
     assert not result.succeeded
     assert "RejectLimit" in (result.failed_node or "")
     assert len(store) == 0 and store.n_rejected == 3
     assert [r["record"]["index"] for r in store.rejected] == [0, 1, 2]
-    assert all(r["reason"] == ca.REJECT_NOT_HELD for r in store.rejected)
-    assert store.rejected[1]["record"]["x_m"] == ca.draw_offset(0, 1, ca.AlignParams())[0]
+    assert all(r["reason"] == REJECT_NOT_HELD for r in store.rejected)
+    assert store.rejected[1]["record"]["x_m"] == draw_offset(0, 1, AlignCollectionParams())[0]
 
 
 def test_fake_cell_blocked_approach_is_rejected_and_the_collection_goes_on():
@@ -97,21 +82,21 @@ def test_fake_cell_blocked_approach_is_rejected_and_the_collection_goes_on():
         move_to(T, limit, **kw)
 
     cell.arm.move_to = refuse_sample_1_move_in
-    store = ca.MemoryStore()
-    root = ca.build_tree(cell, ca.AlignParams(samples=3), store=store, seed=2)
+    store = MemoryStore()
+    root = collect_align.build_tree(cell, AlignCollectionParams(samples=3), store=store, seed=2)
     result = run(root, cell.clock, arm=cell.arm, max_ticks=5000)
     assert result.succeeded, result
     assert [int(s["grasp_id"]) for s in store.samples] == [0, 2, 3]
-    assert [(r["reason"], r["record"]["index"]) for r in store.rejected] == [(ca.REJECT_BLOCKED, 1)]
+    assert [(r["reason"], r["record"]["index"]) for r in store.rejected] == [(REJECT_BLOCKED, 1)]
     assert "refus" in store.rejected[0]["record"]["detail"]
     assert cell.gripper.count("grasp") == 3  # no grasp at the blocked pose
-    assert store.reasons == {ca.REJECT_BLOCKED: 1}
+    assert store.reasons == {REJECT_BLOCKED: 1}
 
 
 def test_cli_on_the_fake_cell_exit_codes_store_and_resume(tmp_path, capsys):
     out = str(tmp_path / "align")
     common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3"]
-    assert ca.main(common + ["--samples", "3"]) == 0
+    assert collect_align.main(common + ["--samples", "3"]) == 0
     ds = open_dataset(out)
     assert len(ds) == 3 and ds.kind == "align"
     md = ds.metadata
@@ -120,54 +105,52 @@ def test_cli_on_the_fake_cell_exit_codes_store_and_resume(tmp_path, capsys):
     assert md["parameters"]["z_range_m"] == [-0.008, -0.002] and md["seeds"]["offsets"] == 3
     assert md["sensor"]["median_frames"] == 5 and "git_commit" in ds.software
     with pytest.raises(SystemExit) as e:  # exists, no --resume: bad usage
-        ca.main(common + ["--samples", "3"])
+        collect_align.main(common + ["--samples", "3"])
     assert e.value.code == 2
     with pytest.raises(SystemExit) as e:  # resume with other parameters: bad usage
-        ca.main(common + ["--samples", "3", "--resume", "--grasp-force-n", "50"])
+        collect_align.main(common + ["--samples", "3", "--resume", "--grasp-force-n", "50"])
     assert e.value.code == 2
     with pytest.raises(SystemExit) as e:
-        ca.main(common + ["--samples", "0"])
+        collect_align.main(common + ["--samples", "0"])
     assert e.value.code == 2
-    assert ca.main(common + ["--samples", "5", "--resume"]) == 0  # extends, same sequence
+    assert collect_align.main(common + ["--samples", "5", "--resume"]) == 0  # extends, same sequence
     ds = open_dataset(out)
     assert len(ds) == 5 and list(ds.read("grasp_id")) == [0, 1, 2, 3, 4]
-    assert [float(v) for v in ds.read("x_m")] == [ca.draw_offset(3, i, ca.AlignParams())[0] for i in range(5)]
+    assert [float(v) for v in ds.read("x_m")] == [draw_offset(3, i, AlignCollectionParams())[0] for i in range(5)]
     assert len(ds.attrs["resumes"]) == 1
     assert "5 samples" in capsys.readouterr().out
 
 
 def test_cli_target_from_the_cell_state_file(tmp_path):
-    from recordings import cell_state as cs
-
     out, state_dir = str(tmp_path / "align"), tmp_path / "state"
     common = ["--driver", "fake", "--out", out, "--quiet", "--samples", "2", "--target-from", "state",
               "--state", str(state_dir)]
     with pytest.raises(SystemExit) as e:  # no state file: bad usage, nothing moved
-        ca.main(common)
+        collect_align.main(common)
     assert e.value.code == 2
     T_ref = frames.translation(0.5, 0.01, 0.2) @ frames.rot_x(math.pi)
-    st = cs.CellState(cell="fake")
-    ob = cs.Obtained("test", {}, "fake", None, 0.0)
+    st = cell_state.CellState(cell="fake")
+    ob = cell_state.Obtained("test", {}, "fake", None, 0.0)
     st.set_taught(T_ref, ob)
     with pytest.raises(SystemExit) as e:  # taught but not refined
-        cs.save_state(st, cs.state_path(state_dir))
-        ca.main(common)
+        cell_state.save_state(st, cell_state.state_path(state_dir))
+        collect_align.main(common)
     assert e.value.code == 2
-    st.set_refined(T_ref, T_ref, [cs.GridPoint(0, 0, 0, 0.1, [0, 0, 0], [0, 0, 0])], 0, ob)
-    cs.save_state(st, cs.state_path(state_dir))
-    assert ca.main(common) == 0
+    st.set_refined(T_ref, T_ref, [cell_state.GridPoint(0, 0, 0, 0.1, [0, 0, 0], [0, 0, 0])], 0, ob)
+    cell_state.save_state(st, cell_state.state_path(state_dir))
+    assert collect_align.main(common) == 0
     ds = open_dataset(out)
     assert np.allclose(ds.metadata["target"]["T_R_h"], T_ref) and ds.metadata["target"]["source"].startswith("state")
-    T0 = T_ref @ frames.grasp_offset(*ca.draw_offset(0, 0, ca.AlignParams()))
+    T0 = T_ref @ frames.grasp_offset(*draw_offset(0, 0, AlignCollectionParams()))
     assert np.allclose(ds.read("T_R_G")[0], T0, atol=1e-9)  # the fake arm reaches its targets exactly
 
 
 # --- simulated cell -----------------------------------------------------------------------------------
-class _ProbeStore(ca.ZarrStore):
+class _ProbeStore(ZarrStore):
     """A ZarrStore that also measures, at each append (the part held, tactile read), the true grasp."""
 
     def __init__(self, path, spec, cell, T_G_p_target):
-        super().__init__(path, spec, resume=False)
+        super().__init__(path, spec, ALIGN, resume=False)
         self.cell, self.T_G_p_target, self.truth = cell, T_G_p_target, []
 
     def append(self, sample):
@@ -181,15 +164,16 @@ def test_sim_end_to_end_labels_match_the_true_grasp(tmp_path):
     from drivers.sim import make_sim_cell
 
     n, seed = 10, 11
-    cell = make_sim_cell(seed=0, initial_grasp=ca.SIM_TEACH_GRASP)  # as the CLI sets up the sim
+    cell = make_sim_cell(seed=0, initial_grasp=SIM_TEACH_GRASP)  # as the CLI sets up the sim
     try:
         cell.arm.teach()  # the simulated operator seats the held part
         sc = cell.info["scenario"]
         T_G_p_target = cell.scoring.T_G_p()  # the grasp of the target pose
         T_true = sc.T_R_rec() @ sc.T_rec_p_seated() @ frames.inv(T_G_p_target)  # ground truth target
-        store = _ProbeStore(tmp_path / "align", ca.align_arrays(cell), cell, T_G_p_target)
-        p = ca.AlignParams(samples=n)
-        root = ca.build_tree(cell, p, store=store, seed=seed, target=lambda: T_true, target_source="ground truth")
+        store = _ProbeStore(tmp_path / "align", align_arrays(cell), cell, T_G_p_target)
+        p = AlignCollectionParams(samples=n)
+        root = collect_align.build_tree(cell, p, store=store, seed=seed, target=lambda: T_true,
+                                        target_source="ground truth")
         cell.scoring.reset_peak()
         result = run(root, cell.clock, arm=cell.arm, max_ticks=3000 * n)
         store.close()
@@ -203,7 +187,7 @@ def test_sim_end_to_end_labels_match_the_true_grasp(tmp_path):
     errs = []
     for i in range(n):
         assert int(ds.read("grasp_id")[i]) == i
-        assert (x[i], z[i], b[i]) == ca.draw_offset(seed, i, p)
+        assert (x[i], z[i], b[i]) == draw_offset(seed, i, p)
         assert _in(x[i], p.x_range_m) and _in(z[i], p.z_range_m) and _in(b[i], p.beta_range_rad)
         (tx, tz, tb), _slip = store.truth[i]
         errs.append((abs(tx - x[i]), abs(tz - z[i]), abs(tb - b[i])))
@@ -219,33 +203,14 @@ def test_sim_end_to_end_labels_match_the_true_grasp(tmp_path):
     assert tac.shape == (n, 240, 320, 3) and len({t.tobytes() for t in tac}) == n
 
 
-def _committed(path: Path) -> int:
-    try:
-        return int(json.loads((path / "zarr.json").read_text())["attributes"]["committed"])
-    except (OSError, ValueError, KeyError):
-        return 0
-
-
 def test_sim_resume_after_sigkill_loses_at_most_one_and_duplicates_none(tmp_path):
     out, n, seed = tmp_path / "align", 6, 4
     cmd = [sys.executable, str(REPO / "trees" / "collect_align.py"), "--samples", str(n), "--out", str(out),
            "--seed", str(seed), "--quiet"]
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + 240
-        while _committed(out) < 2 and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert proc.poll() is None, proc.stdout.read().decode()[-2000:]
-        time.sleep(1.5)  # into the next sample: the kill lands mid-sample
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    before = _committed(out)
+    # a kill 1.5 s into the next sample lands mid-sample
+    before = kill_when_committed(cmd, out, 2, timeout_s=240, poll_s=0.2, then_s=1.5)
     assert 2 <= before < n
-    done = subprocess.run(cmd + ["--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    done = resume(cmd, timeout_s=600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     ds = open_dataset(out)
     assert len(ds) == n and len(ds.attrs["resumes"]) == 1 and ds.attrs["resumes"][0]["committed"] == before
@@ -253,9 +218,9 @@ def test_sim_resume_after_sigkill_loses_at_most_one_and_duplicates_none(tmp_path
     rejected = [r["record"]["index"] for r in ds.rejected]
     assert len(set(ids)) == n and not set(ids) & set(rejected)
     assert sorted(ids + rejected) == list(range(n + len(rejected)))  # none skipped, none duplicated
-    p = ca.AlignParams()
+    p = AlignCollectionParams()
     for i, k in enumerate(ids):
-        assert (ds.read("x_m")[i], ds.read("z_m")[i], ds.read("beta_rad")[i]) == ca.draw_offset(seed, k, p)
+        assert (ds.read("x_m")[i], ds.read("z_m")[i], ds.read("beta_rad")[i]) == draw_offset(seed, k, p)
     # every stored sample complete: a real tactile image, a pose, a finite wrench, a width
     tac = ds.read("tactile_rgb")
     assert all(t.std() > 1.0 for t in tac) and len({t.tobytes() for t in tac}) == n

@@ -1,34 +1,39 @@
 """trees/collect_insert.py: the insertion-set collection (Sec. IV-B-3), on the fake and the simulated cell.
 
-The sim tests are small (2 grasps x 9 poses with a 3 x 3 x 1 per-grasp refinement grid): the simulated
-physics runs at roughly 0.2 to 0.5 x real time on this machine, so each costs a few minutes of wall time.
+The sim tests are small (2 grasps x 9 poses with a 3 x 3 x 1 per-grasp refinement grid); each still costs
+minutes of wall time.
 """
 import dataclasses
 import json
 import math
-import os
-import signal
-import subprocess
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from behaviours.insert_collection import KEY_REFINE_PREFIX, REFINE_MODES, REJECT_REINSERTION
+from behaviours.insert_plan import PlannedPose, grasp_grid, grasp_order, label_action
 from behaviours.policies import gripper_in_h
+from behaviours.refine import RefineParams
 from behaviours.runner import run
 from drivers import frames
 from drivers.fake import make_fake_cell
-from recordings import open_dataset
-from trees import collect_insert as ci
-from trees.refine_target import RefineParams
+from recordings import metadata_differences, open_dataset
+from recordings.cell_state import Calibration
+from recordings.collection_metadata import insert_metadata, insert_metadata_as_current, insertions_summary
+from recordings.specs import INSERT, insert_arrays
+from recordings.store import MemoryStore, ZarrStore
+from tests.collection_runs import REPO, kill_when_committed, resume
+from trees import collect_insert
+from trees.collect_insert import InsertCollectionParams
 
-REPO = Path(__file__).resolve().parents[1]
-#: The sim's seed for the ablation test: its simulated operator errs by (+0.96, -0.88) mm in x, y and
-#: -0.55 deg in yaw (1.3 mm off: 4 to 5 times the receptacle's clearance per side), so the z-axis-aligned
-#: taught pose (ZA) misses the receptacle. Seed 0 errs by 0.27 mm only (about the clearance): there ZA
-#: failed or succeeded depending on the approach path.
+#: The per-grasp and the in-tree calibration's refinement grids at 2 x 2 x 1 (the paper's is 5 x 5 x 4).
+CALIBRATION_GRID_2X2X1 = ["--calibration-refine-n-x", "2", "--calibration-refine-n-y", "2",
+                          "--calibration-refine-n-gamma", "1"]
+GRID_2X2X1 = ["--refine-params-n-x", "2", "--refine-params-n-y", "2", "--refine-params-n-gamma", "1",
+              *CALIBRATION_GRID_2X2X1]
+#: The sim's seed for the ablation test: its simulated operator errs by several times the receptacle's
+#: clearance, so that the z-axis-aligned taught pose (ZA) misses the receptacle.
 SIM_SEED = 7
 #: z_min the tests hand the collection on the sim: the 11.5 mm shell rounded up to find_zmin's 1 mm steps.
 SIM_ZMIN_M = 0.012
@@ -43,107 +48,62 @@ def small_refine(**kw) -> RefineParams:
     return RefineParams(**kw)
 
 
-# --- the plan ------------------------------------------------------------------------------------------
-def test_grasp_grid_and_order_are_the_papers_and_seeded():
-    p = ci.InsertParams()
-    grid = ci.grasp_grid(p)
-    assert len(grid) == 125
-    xs, zs, bs = (sorted({g[i] for g in grid}) for i in range(3))
-    assert np.allclose(xs, np.linspace(-0.003, 0.003, 5)) and np.allclose(zs, np.linspace(-0.008, -0.002, 5))
-    assert np.allclose(bs, np.linspace(-math.pi / 15, math.pi / 15, 5))
-    order = ci.grasp_order(3, p)
-    assert sorted(order) == list(range(125)) and order == ci.grasp_order(3, p) and order != ci.grasp_order(4, p)
-
-
-def test_pose_plan_is_high_to_low_with_rotations_bounded_by_height():
-    p = ci.InsertParams()
-    plan = ci.pose_plan(1, 17, p)
-    assert len(plan) == 375 and [q.index for q in plan] == list(range(375))
-    assert plan == ci.pose_plan(1, 17, p) and plan != ci.pose_plan(1, 18, p)
-    assert len({q.translation for q in plan}) == 125
-    hs = [q.height_m for q in plan]
-    assert hs == sorted(hs, reverse=True) and max(hs) == pytest.approx(0.005) and min(hs) == 0.0
-    assert all(-0.005 - 1e-12 <= q.x_m <= 0.005 + 1e-12 and -0.005 - 1e-12 <= q.y_m <= 0.005 + 1e-12 for q in plan)
-    for i in range(0, 375, 3):
-        a, b, c = plan[i:i + 3]
-        assert a.translation == b.translation == c.translation and a.rotation_rad == 0.0
-        bound = (a.height_m / 0.005) * math.pi / 15 + 1e-12
-        assert -bound <= b.rotation_rad <= 0.0 <= c.rotation_rad <= bound
-    assert max(abs(q.rotation_rad) for q in plan if q.height_m == 0.0) == 0.0  # none rotated on the lowest layer
-    assert max(abs(q.rotation_rad) for q in plan) > 0.8 * math.pi / 15  # the top layer spans the range
-    few = ci.pose_plan(1, 17, dataclasses.replace(p, poses_per_grasp=9))
-    assert len(few) == 9 and len({q.translation for q in few}) == 3
-    assert [q.height_m for q in few] == sorted([q.height_m for q in few], reverse=True)
-
-
-def test_label_is_the_action_back_to_t_unplug():
-    T_h = frames.translation(0.5, 0.0, 0.05) @ frames.rot_x(math.pi)
-    T_unplug = frames.translation(z_m=0.012) @ T_h @ frames.grasp_offset(0.001, -0.004, 0.1)
-    q = ci.PlannedPose(0, 0, 0.003, -0.002, 0.004, -0.05)
-    T = q.T_R_G(T_unplug)
-    dx, dy, db = ci.label_action(T_h, T, T_unplug)
-    assert (dx, dy) == pytest.approx((-0.003, 0.002), abs=1e-12) and db == pytest.approx(0.05, abs=1e-9)
-    beta, x, y = gripper_in_h(T_h, T)
-    assert beta == pytest.approx(0.1 - 0.05, abs=1e-9)
-
-
+# --- parameters and metadata ---------------------------------------------------------------------------
 def test_bad_params_are_refused():
     with pytest.raises(ValueError, match="refine"):
-        ci.InsertParams(refine="twice").validated()
+        InsertCollectionParams(refine="twice").validated()
     with pytest.raises(ValueError, match="grasps"):
-        ci.InsertParams(grasps=126).validated()
+        InsertCollectionParams(grasps=126).validated()
     with pytest.raises(ValueError, match="height_range_m"):
-        ci.InsertParams(height_range_m=(-0.001, 0.005)).validated()
+        InsertCollectionParams(height_range_m=(-0.001, 0.005)).validated()
     for bad in (-0.001, 0.02, True):  # negative, mm typed as m, a bool
         with pytest.raises(ValueError, match="unplug_margin_m"):
-            ci.InsertParams(unplug_margin_m=bad).validated()
+            InsertCollectionParams(unplug_margin_m=bad).validated()
 
 
 def test_a_store_from_before_the_unplug_margin_resumes_as_margin_zero():
     """Its metadata lacks unplug_margin_m and describes T_unplug as z_min only: it matches margin 0, not 1 mm."""
     cell = make_fake_cell()
     cal = _fake_calibration(cell)
-    now = ci.collection_metadata(cell, dataclasses.replace(_fake_params(), unplug_margin_m=0.0), seed=5,
+    now = insert_metadata(cell, dataclasses.replace(_fake_params(), unplug_margin_m=0.0), seed=5,
                                  calibration=cal)
     old = json.loads(json.dumps(now))
     del old["parameters"]["unplug_margin_m"]
     old["frames"]["T_R_unplug"] = "T~_R_h(g) translated by +z_min along z of F_R"
-    from recordings import metadata_differences
-
-    assert metadata_differences(ci._as_current(old), now) == []
-    margin = ci.collection_metadata(cell, _fake_params(), seed=5, calibration=cal)
-    assert [d.split(" ")[0] for d in metadata_differences(ci._as_current(old), margin)] == \
+    assert metadata_differences(insert_metadata_as_current(old), now) == []
+    margin = insert_metadata(cell, _fake_params(), seed=5, calibration=cal)
+    assert [d.split(" ")[0] for d in metadata_differences(insert_metadata_as_current(old), margin)] == \
         ["parameters.unplug_margin_m"]
 
 
 # --- fake cell: the tree's logic -----------------------------------------------------------------------
 def _fake_params(**kw):
-    return ci.InsertParams(**dict(dict(grasps=2, poses_per_grasp=5, refine_params=small_refine(n_x=2, n_y=2),
+    return InsertCollectionParams(**dict(dict(grasps=2, poses_per_grasp=5, refine_params=small_refine(n_x=2, n_y=2),
                                        calibration_refine=small_refine(z_align=True, n_x=2, n_y=2)), **kw))
 
 
 def _fake_calibration(cell):
     T = cell.arm.pose()
-    return ci.Calibration(T, T @ frames.translation(0.0002, 0.0, 0.0), 0.012, "test")
+    return Calibration(T, T @ frames.translation(0.0002, 0.0, 0.0), 0.012, "test")
 
 
-@pytest.mark.parametrize("mode", ci.REFINE_MODES)
+@pytest.mark.parametrize("mode", REFINE_MODES)
 def test_fake_cell_dry_run_stores_every_pose_with_consistent_labels(mode):
     cell = make_fake_cell()
     cal = _fake_calibration(cell)
-    store = ci.MemoryStore()
+    store = MemoryStore()
     p = _fake_params(refine=mode)
-    root = ci.build_tree(cell, p, store=store, seed=5, calibration=lambda: cal)
+    root = collect_insert.build_tree(cell, p, store=store, seed=5, calibration=lambda: cal)
     result = run(root, cell.clock, arm=cell.arm, max_ticks=50000)
     assert result.succeeded, result
-    assert len(store) == 10 and [e["success"] for e in store.insertions] == [True, True]
-    order = ci.grasp_order(5, p)
+    assert len(store) == 10 and [e["success"] for e in store.log_entries] == [True, True]
+    order = grasp_order(5, p)
     for i, s in enumerate(store.samples):
         k, j = divmod(i, 5)
         assert int(s["grasp_order"]) == k and int(s["grasp_id"]) == order[k] and int(s["pose_index"]) == j
-        assert tuple(s["grasp_xzb"]) == ci.grasp_grid(p)[order[k]]
+        assert tuple(s["grasp_xzb"]) == grasp_grid(p)[order[k]]
         assert (float(s["dx_m"]), float(s["dy_m"]), float(s["dbeta_rad"])) == \
-            ci.label_action(cal.T_R_h_refined, s["T_R_G"], s["T_R_unplug"])
+            label_action(cal.T_R_h_refined, s["T_R_G"], s["T_R_unplug"])
         assert (float(s["beta_h_rad"]), float(s["x_h_m"]), float(s["y_h_m"])) == gripper_in_h(cal.T_R_h_refined,
                                                                                               s["T_R_G"])
         assert s["camera_rgb"].ndim == 3
@@ -155,10 +115,10 @@ def test_t_unplug_is_the_grasp_target_raised_by_z_min_and_the_margin(margin_m):
     """ZAWF: T_unplug(g) = Trans_R(z = z_min + unplug_margin_m) @ T~_R_h @ grasp_offset(g), for every sample."""
     cell = make_fake_cell()
     cal = _fake_calibration(cell)
-    store = ci.MemoryStore()
+    store = MemoryStore()
     p = dataclasses.replace(_fake_params(refine="once"), unplug_margin_m=margin_m)
-    result = run(ci.build_tree(cell, p, store=store, seed=5, calibration=lambda: cal), cell.clock, arm=cell.arm,
-                 max_ticks=50000)
+    root = collect_insert.build_tree(cell, p, store=store, seed=5, calibration=lambda: cal)
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=50000)
     assert result.succeeded, result
     assert len(store) == 10
     for s in store.samples:
@@ -170,32 +130,32 @@ def test_t_unplug_is_the_grasp_target_raised_by_z_min_and_the_margin(margin_m):
 def test_per_grasp_grid_moves_the_part_in_f_h_with_the_gripper_at_the_grasp():
     """refine_grid_frame F_h: every grid move is T~_R_h @ T_delta @ grasp_offset(g) (x, y, gamma in F_h)."""
     import py_trees
-    from trees.refine_target import offset_pose
+    from behaviours.refine import offset_pose
 
     cell = make_fake_cell()
     cal = _fake_calibration(cell)
-    store = ci.MemoryStore()
+    store = MemoryStore()
     p = _fake_params(grasps=1, poses_per_grasp=1)
-    root = ci.build_tree(cell, p, store=store, seed=1, calibration=lambda: cal)
+    root = collect_insert.build_tree(cell, p, store=store, seed=1, calibration=lambda: cal)
     assert run(root, cell.clock, arm=cell.arm, max_ticks=50000).succeeded
-    gid = ci.grasp_order(1, p)[0]
-    G = frames.grasp_offset(*ci.grasp_grid(p)[gid])
-    m = py_trees.blackboard.Blackboard.get(f"{ci.KEY_REFINE_PREFIX}/measurements")
+    gid = grasp_order(1, p)[0]
+    G = frames.grasp_offset(*grasp_grid(p)[gid])
+    m = py_trees.blackboard.Blackboard.get(f"{KEY_REFINE_PREFIX}/measurements")
     targets = [c[1] for c in cell.arm.calls if c[0] == "move_to"]
     assert len(m) >= 4
     for e in m:
         want = cal.T_R_h_refined @ offset_pose(e["dx_m"], e["dy_m"], e["dgamma_rad"]) @ G
         assert any(np.allclose(T, want, atol=1e-12) for T in targets)
     s0 = store.samples[0]
-    best = m[py_trees.blackboard.Blackboard.get(f"{ci.KEY_REFINE_PREFIX}/best_index")]
+    best = m[py_trees.blackboard.Blackboard.get(f"{KEY_REFINE_PREFIX}/best_index")]
     T_target = cal.T_R_h_refined @ offset_pose(best["dx_m"], best["dy_m"], best["dgamma_rad"]) @ G
     assert np.allclose(s0["T_R_unplug"], frames.translation(z_m=0.012 + p.unplug_margin_m) @ T_target, atol=1e-12)
 
 
 def test_fake_cell_default_tree_calibrates_first():
     cell = make_fake_cell()
-    store = ci.MemoryStore()
-    root = ci.build_tree(cell, _fake_params(grasps=1, poses_per_grasp=2), store=store)
+    store = MemoryStore()
+    root = collect_insert.build_tree(cell, _fake_params(grasps=1, poses_per_grasp=2), store=store)
     result = run(root, cell.clock, arm=cell.arm, max_ticks=50000)
     assert result.succeeded, result
     assert store.metadata["calibration"]["source"] == "calibrated in this run" and len(store) == 2
@@ -206,17 +166,17 @@ def test_failed_reinsertion_is_logged_and_ends_the_run():
     # the fake arm's reflex trips every motion after 2 ticks once armed: arm it for the descent only
     cell = make_fake_cell()
     cal = _fake_calibration(cell)
-    store = ci.MemoryStore()
-    root = ci.build_tree(cell, _fake_params(refine="once"), store=store, seed=0, calibration=lambda: cal)
+    store = MemoryStore()
+    root = collect_insert.build_tree(cell, _fake_params(refine="once"), store=store, seed=0, calibration=lambda: cal)
 
     def arm_reflex(ticks, root):
         tip = root.tip()
         cell.arm.reflex_after_ticks = 2 if tip is not None and tip.name == "DescendToTarget" else None
     result = run(root, cell.clock, arm=cell.arm, max_ticks=50000, on_tick=arm_reflex)
     assert not result.succeeded and "RecordFailedReinsertion" in (result.failed_node or "")
-    assert len(store) == 5 and store.n_rejected == 1 and store.rejected[0]["reason"] == ci.REJECT_REINSERTION
+    assert len(store) == 5 and store.n_rejected == 1 and store.rejected[0]["reason"] == REJECT_REINSERTION
     assert store.rejected[0]["record"]["grasp_order"] == 0
-    summary = ci.insertions_summary(store, _fake_params())
+    summary = insertions_summary(store.log_entries, _fake_params())
     assert summary["successful_before_first_failure"] == 0 and summary["first_failure"]["grasp_order"] == 0
 
 
@@ -227,10 +187,10 @@ def test_resume_redoes_the_grasp_setup_and_continues_at_the_next_pose(tmp_path):
     def session(max_ticks, resume):
         cell = make_fake_cell()
         cal = _fake_calibration(cell)
-        store = ci.ZarrStore(out, ci.insert_arrays(cell), resume=resume)
-        root = ci.build_tree(cell, p, store=store, seed=2, calibration=lambda: cal)
+        store = ZarrStore(out, insert_arrays(cell), INSERT, resume=resume)
+        root = collect_insert.build_tree(cell, p, store=store, seed=2, calibration=lambda: cal)
         result = run(root, cell.clock, arm=cell.arm, max_ticks=max_ticks)
-        store.close(ci.insertions_summary(store, p))
+        store.close({"insertions": insertions_summary(store.log_entries, p)})
         return result, cell, store
     # stop mid-way through grasp 1 (the tick budget runs out: an interruption)
     full, _, _ = session(50000, False)
@@ -248,16 +208,16 @@ def test_resume_redoes_the_grasp_setup_and_continues_at_the_next_pose(tmp_path):
     assert [int(v) for v in ds.read("pose_index")] == list(range(5)) * 2  # none skipped, none duplicated
     assert cell2.gripper.count("grasp") == 1  # grasp 1 was set up again before its remaining poses
     assert ds.attrs["insertions"]["successful_before_first_failure"] == 2
-    log = json.loads((out / ci.INSERTION_LOG).read_text())["entries"]
+    log = json.loads((out / INSERT.log_file).read_text())["entries"]
     assert [e["grasp_order"] for e in log] == [0, 1]
 
 
 def test_cli_on_the_fake_cell_exit_codes_store_and_metadata(tmp_path, capsys):
     out, state = str(tmp_path / "insert"), str(tmp_path / "state")
-    common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3", "--state", state, "--refine-grid", "2", "2", "1",
-              "--calibration-grid", "2", "2", "1"]
-    assert ci.main(common + ["--calibration", "state", "--grasps", "1", "--poses-per-grasp", "3"]) == 2  # no state file
-    assert ci.main(common + ["--grasps", "1", "--poses-per-grasp", "3"]) == 0  # auto: calibrates, writes the state
+    common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3", "--state", state, *GRID_2X2X1]
+    one_grasp = ["--grasps", "1", "--poses-per-grasp", "3"]
+    assert collect_insert.main(common + ["--calibration", "state", *one_grasp]) == 2  # no state file
+    assert collect_insert.main(common + one_grasp) == 0  # auto: calibrates, writes the state
     ds = open_dataset(out)
     assert len(ds) == 3 and ds.kind == "insert"
     md = ds.metadata
@@ -268,26 +228,20 @@ def test_cli_on_the_fake_cell_exit_codes_store_and_metadata(tmp_path, capsys):
     for name in ("camera_rgb", "T_R_G", "dx_m", "dy_m", "dbeta_rad", "x_h_m", "y_h_m", "beta_h_rad", "grasp_id"):
         assert name in ds.specs
     with pytest.raises(SystemExit) as e:  # exists, no --resume
-        ci.main(common + ["--grasps", "1", "--poses-per-grasp", "3"])
+        collect_insert.main(common + ["--grasps", "1", "--poses-per-grasp", "3"])
     assert e.value.code == 2
     with pytest.raises(SystemExit) as e:  # resume with other settings
-        ci.main(common + ["--grasps", "2", "--poses-per-grasp", "3", "--resume", "--grasp-force-n", "50"])
+        collect_insert.main(common + ["--grasps", "2", "--poses-per-grasp", "3", "--resume",
+                                      "--grasp-force-n", "50"])
     assert e.value.code == 2
-    assert ci.main(common + ["--grasps", "2", "--poses-per-grasp", "3", "--resume"]) == 0  # extends by a grasp
+    assert collect_insert.main(common + ["--grasps", "2", "--poses-per-grasp", "3", "--resume"]) == 0  # one more grasp
     ds = open_dataset(out)
     assert len(ds) == 6 and [int(v) for v in ds.read("grasp_order")] == [0, 0, 0, 1, 1, 1]
     assert "2 successful re-insertions" in capsys.readouterr().out
     other = str(tmp_path / "insert2")  # the state file written by the first run is used now
-    assert ci.main(["--driver", "fake", "--out", other, "--quiet", "--seed", "3", "--state", state,
-                    "--calibration", "state", "--grasps", "1", "--poses-per-grasp", "2"]) == 0
+    assert collect_insert.main(["--driver", "fake", "--out", other, "--quiet", "--seed", "3", "--state", state,
+                                "--calibration", "state", "--grasps", "1", "--poses-per-grasp", "2"]) == 0
     assert open_dataset(other).metadata["calibration"]["source"] == "state"
-
-
-def _committed(path: Path) -> int:
-    try:
-        return int(json.loads((path / "zarr.json").read_text())["attributes"]["committed"])
-    except (OSError, ValueError, KeyError):
-        return 0
 
 
 def test_cli_resume_after_sigkill_loses_at_most_one_and_duplicates_none(tmp_path):
@@ -295,22 +249,10 @@ def test_cli_resume_after_sigkill_loses_at_most_one_and_duplicates_none(tmp_path
     out, n_grasps, n_poses = tmp_path / "insert", 2, 60
     cmd = [sys.executable, str(REPO / "trees" / "collect_insert.py"), "--driver", "fake", "--grasps", str(n_grasps),
            "--poses-per-grasp", str(n_poses), "--refine", "once", "--out", str(out), "--state", str(tmp_path / "s"),
-           "--calibration-grid", "2", "2", "1", "--seed", "4", "--quiet"]
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + 120
-        while _committed(out) < n_poses + 10 and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert proc.poll() is None, proc.stdout.read().decode()[-2000:]
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    before = _committed(out)
+           *CALIBRATION_GRID_2X2X1, "--seed", "4", "--quiet"]
+    before = kill_when_committed(cmd, out, n_poses + 10, timeout_s=120, poll_s=0.02)
     assert n_poses < before < 2 * n_poses
-    done = subprocess.run(cmd + ["--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    done = resume(cmd, timeout_s=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert "grasp 1 from pose" in done.stdout
     ds = open_dataset(out)
@@ -319,18 +261,14 @@ def test_cli_resume_after_sigkill_loses_at_most_one_and_duplicates_none(tmp_path
     assert pairs == [(k, j) for k in range(n_grasps) for j in range(n_poses)]
     assert np.allclose(ds.read("T_R_G")[:, 3, :], [0, 0, 0, 1]) and np.all(np.isfinite(ds.read("dx_m")))
     assert ds.attrs["insertions"]["successful_before_first_failure"] == n_grasps
-    p = ci.InsertParams(grasps=n_grasps, poses_per_grasp=n_poses)
-    order = ci.grasp_order(4, p)
+    p = InsertCollectionParams(grasps=n_grasps, poses_per_grasp=n_poses)
+    order = grasp_order(4, p)
     assert [int(v) for v in ds.read("grasp_id")] == [order[0]] * n_poses + [order[1]] * n_poses
 
 
 # --- simulated cell ------------------------------------------------------------------------------------
-#: The per-grasp refinement of the sim tests: 3 x 3 x 1 over +-1 mm (the paper's 5 x 5 x 4 costs ~90 s of robot
-#: time per grasp and tripped the refinement's 25 N guard at the beta = pi/15 grasp), in the default grid
-#: frame (F_h). Measured at seed 7, 2 grasps x 9 poses, on the sim as of 13:45 UTC: ZA 0/2, ZAWF 2/2, ZAWFG
-#: 2/2 in F_h (peak contact 22 N, slip 0.2 mm) and 2/2 in the gripper frame (peak 89 N, slip 0.7 mm). Earlier
-#: the same runs gave ZAWF 1/2 and ZAWFG-F_h 0/2 (the second grasp, z = -8 mm, where the pads hold only the
-#: housing's top 4.5 mm, slipped 0.6 to 1.2 mm during the refinement) while drivers/sim was being changed.
+#: Further parameters of the sim tests' collection: none, the per-grasp refinement is small_refine() (3 x 3 x 1
+#: over +-1 mm, far cheaper than the paper's 5 x 5 x 4) in the default grid frame (F_h).
 SIM_REFINE: dict = {}
 
 
@@ -345,15 +283,15 @@ def _sim_run(tmp_path, mode, grasps, poses, name):
         sc = cell.info["scenario"]
         T_taught = cell.arm.teach()
         T_true = sc.T_R_rec() @ sc.T_rec_p_seated() @ frames.inv(cell.scoring.T_G_p())
-        cal = ci.Calibration(T_taught, T_true, SIM_ZMIN_M, "test: ground truth")
-        p = ci.InsertParams(grasps=grasps, poses_per_grasp=poses, refine=mode, refine_params=small_refine(),
+        cal = Calibration(T_taught, T_true, SIM_ZMIN_M, "test: ground truth")
+        p = InsertCollectionParams(grasps=grasps, poses_per_grasp=poses, refine=mode, refine_params=small_refine(),
                             **SIM_REFINE)
         out = tmp_path / name
-        store = ci.ZarrStore(out, ci.insert_arrays(cell), resume=False)
-        root = ci.build_tree(cell, p, store=store, seed=1, calibration=lambda: cal)
+        store = ZarrStore(out, insert_arrays(cell), INSERT, resume=False)
+        root = collect_insert.build_tree(cell, p, store=store, seed=1, calibration=lambda: cal)
         cell.scoring.reset_peak()
         result = run(root, cell.clock, arm=cell.arm, max_ticks=100000)
-        summary = ci.insertions_summary(store, p)
+        summary = insertions_summary(store.log_entries, p)
         store.close(summary)
         truth = {"peak_n": cell.scoring.peak_contact_force_n(), "seated_at_end": cell.scoring.is_seated(),
                  "T_true": T_true, "cell_time_s": result.cell_time_s}
@@ -370,7 +308,7 @@ def test_sim_za_fails_its_first_reinsertion(tmp_path):
           f"peak {t_za['peak_n']:.1f} N")
     assert not r_za.succeeded and s_za["successful_before_first_failure"] == 0, r_za
     assert "RecordFailedReinsertion" in (r_za.failed_node or ""), r_za
-    assert open_dataset(out_za).rejected[0]["reason"] == ci.REJECT_REINSERTION
+    assert open_dataset(out_za).rejected[0]["reason"] == REJECT_REINSERTION
 
 
 def test_sim_per_grasp_refinement_keeps_inserting_and_labels_match(tmp_path):
@@ -386,16 +324,16 @@ def test_sim_per_grasp_refinement_keeps_inserting_and_labels_match(tmp_path):
     assert len(ds) == 18 and ds.rejected == []
     assert ds.read("camera_rgb").shape == (18, 128, 128, 3) and ds.read("T_R_G").shape == (18, 4, 4)
     assert [int(v) for v in ds.read("grasp_order")] == [0] * 9 + [1] * 9
-    order = ci.grasp_order(1, ci.InsertParams())
+    order = grasp_order(1, InsertCollectionParams())
     assert [int(v) for v in ds.read("grasp_id")] == [order[0]] * 9 + [order[1]] * 9
     T_h = np.asarray(ds.metadata["calibration"]["T_R_h_refined"])
     T, U = ds.read("T_R_G"), ds.read("T_R_unplug")
     dx, dy, db = ds.read("dx_m"), ds.read("dy_m"), ds.read("dbeta_rad")
     cmd = ds.read("offset_cmd")
     for i in range(18):
-        assert (dx[i], dy[i], db[i]) == pytest.approx(ci.label_action(T_h, T[i], U[i]), abs=1e-12)
+        assert (dx[i], dy[i], db[i]) == pytest.approx(label_action(T_h, T[i], U[i]), abs=1e-12)
         # the measured pose is the commanded one (sub-mm tracking): the label is the commanded offset back
-        q = ci.PlannedPose(0, 0, *cmd[i])
+        q = PlannedPose(0, 0, *cmd[i])
         assert np.allclose(T[i][:3, 3], q.T_R_G(U[i])[:3, 3], atol=3e-4)
         assert dx[i] == pytest.approx(-cmd[i][0], abs=3e-4) and dy[i] == pytest.approx(-cmd[i][1], abs=3e-4)
         assert db[i] == pytest.approx(-cmd[i][3], abs=0.01)

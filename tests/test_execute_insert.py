@@ -11,56 +11,33 @@ import pytest
 from py_trees.common import Status
 
 from behaviours import keys, params as bp
+from behaviours.algorithm1 import Algorithm1Params
 from behaviours.guard_check import CHECKED_ATTR, check_guards
+from behaviours.insertion import KEY_DESCENTS, KEY_OUTCOME, KEY_Z_MIN
+from behaviours.introspect import find_node
 from behaviours.policies import ConstantTactilePolicy, gripper_from_goal
 from behaviours.runner import run
 from drivers import frames
-from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+from drivers.fake import make_fake_cell
 from drivers.protocol import Frame, MotionStatus, Wrench
+from tests.fake_insertion import GRASP, T_R_H, Z_MIN, ScriptedVis, contact_cell, motions
 from trees import _policies
-from trees import execute_insert as ei
-
-T_R_H = frames.translation(z_m=-0.05) @ DEFAULT_START_POSE  # target 5 cm below the start, top-down
-Z_MIN = 0.003  # the alignment pose is 6 mm above T~_R_h T_p_G
-GRASP = (0.001, -0.004, 0.05)  # what the scripted pi_tac predicts
-
-
-class ScriptedVis:
-    """pi_vis returning a scripted sequence of actions (then the last one); records its inputs."""
-
-    def __init__(self, actions):
-        self.actions = [tuple(a) for a in actions]
-        self.inputs = []
-
-    def __call__(self, image, g):
-        self.inputs.append(tuple(g))
-        return self.actions[min(len(self.inputs) - 1, len(self.actions) - 1)]
+from trees import execute_insert
 
 
 def setup_bb(T_R_h=T_R_H, z_min=Z_MIN):
     py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, T_R_h)
-    py_trees.blackboard.Blackboard.set(ei.KEY_Z_MIN, z_min)
-
-
-def contact_cell(plane_below_align_m, stiffness=6000.0, **arm):
-    """Fake cell whose contact plane lies ``plane_below_align_m`` below the alignment pose's height."""
-    align_z = float((frames.translation(z_m=2 * Z_MIN) @ T_R_H @ frames.grasp_offset(*GRASP))[2, 3])
-    return make_fake_cell(arm=dict(contact_height_m=align_z - plane_below_align_m,
-                                   contact_stiffness_n_per_m=stiffness, motion_ticks=2, **arm))
-
-
-def motions(cell):
-    return [c for c in cell.arm.calls if c[0] in ("move_to", "move_by")]
+    py_trees.blackboard.Blackboard.set(KEY_Z_MIN, z_min)
 
 
 def run_tree(cell, vis, params=None, tac=None):
     setup_bb()
-    root = ei.build_tree(cell, params or ei.InsertParams(), tac or ConstantTactilePolicy(*GRASP), vis)
+    root = execute_insert.build_tree(cell, params or Algorithm1Params(), tac or ConstantTactilePolicy(*GRASP), vis)
     return root, run(root, cell.clock, arm=cell.arm, max_ticks=20_000)
 
 
 def test_tree_matches_algorithm_1_step_for_step():
-    p = ei.InsertParams()
+    p = Algorithm1Params()
     # plane 4 mm below the alignment pose, 5000 N/m: descents 1, 2 free (3 mm), 3 -> 0.5 mm (2.5 N),
     # 4 -> 2 mm (10 N), 5 -> 3.5 mm (17.5 N > 15 N, below the 20 N descent limit): terminate after 5.
     cell = contact_cell(0.004, stiffness=5000.0)
@@ -115,9 +92,9 @@ def test_tree_matches_algorithm_1_step_for_step():
     assert vis.inputs[0] == pytest.approx(gripper_from_goal(T_R_H, expected, expected))
     assert vis.inputs[0] == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
     # line 13: terminated on F_z > 15 N after the 5th descent (the 4th read 10 N and went on)
-    assert bb.get(ei.KEY_OUTCOME) == "seating_force"
+    assert bb.get(KEY_OUTCOME) == "seating_force"
     assert bb.get(keys.WRENCH).force_n[2] > 15.0
-    assert bb.get(ei.KEY_DESCENTS) == 5
+    assert bb.get(KEY_DESCENTS) == 5
     assert cell.arm.calls[-1] == ("stop",)  # L13 HoldHere: hold where it stands, nothing moves after
     assert cell.arm.motion_state().status != MotionStatus.RUNNING
 
@@ -127,7 +104,7 @@ def test_the_descent_slows_near_the_seated_goal_before_any_force():
     plane lies 0.5 mm below the seated goal; steps start 6 mm above it (ends 4.5 mm, above z_min + 1 mm = 4 mm:
     free speed), 4.5 and 3 mm (end within 4 mm: the receptacle's speed), then 1.5 mm (it would end 0 mm above
     the goal, within the 0.5 mm margin; F_z 0) and 0 mm (F_z 0, below the goal): the slowest."""
-    p = ei.InsertParams()
+    p = Algorithm1Params()
     cell = contact_cell(2 * Z_MIN + 0.0005, stiffness=20000.0)
     root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
     assert result.status == Status.SUCCESS, result
@@ -135,7 +112,7 @@ def test_the_descent_slows_near_the_seated_goal_before_any_force():
     assert speeds[:3] == [p.descent_speed_scale] + [p.descent_receptacle_speed_scale] * 2
     assert speeds[3:] and set(speeds[3:]) == {p.descent_contact_speed_scale}
     assert len({p.descent_speed_scale, p.descent_receptacle_speed_scale, p.descent_contact_speed_scale}) == 3
-    assert cell.arm.calls and py_trees.blackboard.Blackboard.get(ei.KEY_OUTCOME) == "seating_force"
+    assert cell.arm.calls and py_trees.blackboard.Blackboard.get(KEY_OUTCOME) == "seating_force"
 
 
 def test_a_step_that_starts_pressing_on_the_face_runs_slow_and_the_next_free_one_fast():
@@ -144,7 +121,7 @@ def test_a_step_that_starts_pressing_on_the_face_runs_slow_and_the_next_free_one
     above the goal, where neither the bottom rule (0.5 mm) applies nor would the height rule make it slower
     than the receptacle's speed: it runs slowest because it starts pressing. Then the leaf itself: a step
     that starts free and far above the goal after a slow one is fast."""
-    p = ei.InsertParams()
+    p = Algorithm1Params()
     cell = contact_cell(2 * Z_MIN - 0.004, stiffness=5000.0)  # 2 mm below the alignment pose: 4 mm above the goal
     root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
     assert result.status == Status.SUCCESS, result
@@ -152,7 +129,7 @@ def test_a_step_that_starts_pressing_on_the_face_runs_slow_and_the_next_free_one
     speeds = [c[4] for c in steps]
     assert speeds[:2] == [p.descent_speed_scale, p.descent_receptacle_speed_scale]
     assert len(speeds) >= 3 and set(speeds[2:]) == {p.descent_contact_speed_scale}
-    leaf = ei.find_node(root, "L11 Descend(d_z)")
+    leaf = find_node(root, "L11 Descend(d_z)")
     cell2 = contact_cell(1.0)  # no contact anywhere near: free and far above the goal
     leaf.arm = cell2.arm
     leaf.initialise()
@@ -161,7 +138,7 @@ def test_a_step_that_starts_pressing_on_the_face_runs_slow_and_the_next_free_one
 
 
 def test_horizon_H_ends_the_servo_and_the_procedure():
-    p = ei.InsertParams(horizon=4)
+    p = Algorithm1Params(horizon=4)
     cell = contact_cell(0.5)  # the plane is far: F_z never rises
     vis = ScriptedVis([(0.001, 0.0, 0.0)])  # never converges
     root, result = run_tree(cell, vis, p)
@@ -171,7 +148,7 @@ def test_horizon_H_ends_the_servo_and_the_procedure():
     descents = [c for c in m if c[0] == "move_by" and c[2] == Frame.ROBOT and c[1][2, 3] < 0]
     assert len(servo) == 4 and bb.get(keys.ATTEMPTS) == 4  # exactly H servo moves
     assert len(descents) == 1  # attempts >= H: the inner loop ends, one descent, then terminate
-    assert bb.get(ei.KEY_OUTCOME) == "horizon"
+    assert bb.get(KEY_OUTCOME) == "horizon"
     assert result.status == Status.FAILURE  # the procedure reports it, and the arm retreated
     assert "L14 SeatingForceReached" in result.failed_node and "horizon" in result.message
     back_off = m[-1]
@@ -182,7 +159,7 @@ def test_horizon_H_ends_the_servo_and_the_procedure():
 def test_epsilon_is_a_strict_bound_and_overridable():
     cell = contact_cell(0.002, stiffness=20000.0)  # 2nd descent: 1 mm -> 20 N: terminate
     vis = ScriptedVis([(0.0009, 0.0, 0.0), (0.0, 0.0, 0.0)])
-    root, result = run_tree(cell, vis, ei.InsertParams(epsilon_m=0.001))  # 0.9 mm <= 1 mm: no move
+    root, result = run_tree(cell, vis, Algorithm1Params(epsilon_m=0.001))  # 0.9 mm <= 1 mm: no move
     assert result.succeeded, result
     assert not [c for c in motions(cell) if c[0] == "move_by" and c[2] == Frame.ROBOT and c[1][2, 3] == 0]
     assert py_trees.blackboard.Blackboard.get(keys.ATTEMPTS) == 0
@@ -190,18 +167,18 @@ def test_epsilon_is_a_strict_bound_and_overridable():
 
 def test_guard_check_passes_and_limits_are_the_named_parameters():
     cell = make_fake_cell()
-    root = ei.build_tree(cell)
+    root = execute_insert.build_tree(cell)
     assert getattr(root, CHECKED_ATTR) == bp.MAX_GUARD_LIMIT
     check_guards(root, bp.MAX_GUARD_LIMIT)
-    p = ei.InsertParams()
+    p = Algorithm1Params()
     leaves = {n.name: n for n in root.iterate() if getattr(n, "is_motion", False)}
     assert leaves["L3 MoveToAlignment"].limit == p.move_limit
     assert leaves["L8 MoveBy(dx,dy)"].limit == p.move_limit
     assert leaves["L11 Descend(d_z)"].limit == p.descent_limit
     with pytest.raises(ValueError, match="descent_limit"):
-        ei.InsertParams(descent_limit=bp.MAX_GUARD_LIMIT.__class__(force_n=15.0))  # F_z > 15 N unreachable
+        Algorithm1Params(descent_limit=bp.MAX_GUARD_LIMIT.__class__(force_n=15.0))  # F_z > 15 N unreachable
     with pytest.raises(ValueError, match="safe retreat"):
-        ei.InsertParams(descent_limit=bp.MAX_GUARD_LIMIT.__class__(force_n=25.0))  # the retreat could not start
+        Algorithm1Params(descent_limit=bp.MAX_GUARD_LIMIT.__class__(force_n=25.0))  # the retreat could not start
 
 
 def test_wrench_spike_mid_servo_ends_in_the_safe_state_with_the_arm_stopped():
@@ -228,41 +205,6 @@ def test_wrench_spike_mid_servo_ends_in_the_safe_state_with_the_arm_stopped():
     assert py_trees.blackboard.Blackboard.get(keys.ATTEMPTS) == 1
 
 
-def _trial(cell, vis):
-    """run_trial's record for one trial on ``cell`` with the scripted pi_tac and ``vis``."""
-    setup = ei.TrialSetup(T_R_h=T_R_H, z_min_m=Z_MIN, grasp_h=GRASP, seed=0)
-    record, _ = ei.run_trial(cell, setup, ei.InsertParams(), ConstantTactilePolicy(*GRASP), vis,
-                             print_fn=lambda *_: None, print_tree=False)
-    return record
-
-
-def test_the_force_bar_counts_a_servo_move_after_the_last_descent():
-    """Noise-set trial 37 (session 13): a servo move after the last d_z descent tripped its guard at 19 N, but
-    the record said 11 N 'before the final descent'. Only the descent whose F_z ended the loop is left out."""
-    cell = contact_cell(0.5)  # no contact: descent 1 meets nothing, the servo move after it spikes
-    spike_n = 17.0
-
-    def spike(a):  # motions: alignment, descent 1, the servo move of 1 mm that meets a wall, the retreat off it
-        if a.motions_started == 4 or a.motions_started == 3 and (a._motion is None or a._motion[4] >= 1):
-            return Wrench([spike_n, 0.0, 0.0], np.zeros(3))
-        return Wrench.zero()
-
-    cell.arm.wrench_fn = spike
-    rec = _trial(cell, ScriptedVis([(0.0, 0.0, 0.0), (0.001, 0.0, 0.0), (0.0, 0.0, 0.0)]))
-    assert rec["outcome"] == "fault" and "L8" in rec["failure_reason"], rec["failure_reason"]
-    assert rec["descents"] == 1
-    assert rec["peak_force_outside_seating_check_n"] == pytest.approx(spike_n)
-
-
-def test_the_force_bar_leaves_out_only_the_final_seating_check():
-    """A descent that ends on F_z > 15 N is the seating check: its force is not held to the bar, the others are."""
-    cell = contact_cell(0.004)  # the contact plane 4 mm below the alignment pose: the 3rd descent presses
-    rec = _trial(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
-    assert rec["outcome"] == "seating_force" and rec["final_fz_n"] > 15.0
-    assert rec["peak_force_n"] > 15.0
-    assert rec["peak_force_outside_seating_check_n"] < 15.0
-
-
 def test_bad_policy_output_is_a_fault_not_an_exception():
     cell = contact_cell(0.5)
     vis = ScriptedVis([(float("nan"), 0.0, 0.0)])
@@ -272,7 +214,7 @@ def test_bad_policy_output_is_a_fault_not_an_exception():
 
 
 def test_cli_without_checkpoints_exits_2_with_a_clear_message(tmp_path, capsys):
-    rc = ei.main(["--driver", "fake", "--seed", "1", "--checkpoints", str(tmp_path / "none")])
+    rc = execute_insert.main(["--driver", "fake", "--seed", "1", "--checkpoints", str(tmp_path / "none")])
     assert rc == 2
     err = capsys.readouterr().err
     assert "no checkpoint folder" in err and "models/train.py" in err
@@ -284,7 +226,7 @@ def test_cli_refuses_a_sim_camera_that_pi_vis_was_not_trained_on(capsys):
     if not _policies.has_checkpoints():
         pytest.skip("no shipped checkpoints")
     h, w, _ = _policies.load_policies()[1].policy.image_shape
-    assert ei.main(["--seed", "1", "--grasp", "0,-4,0", "--sim-camera-px", "64,48"]) == 2
+    assert execute_insert.main(["--seed", "1", "--grasp", "0,-4,0", "--sim-camera-px", "64,48"]) == 2
     assert f"the sim camera renders 64x48: pass --sim-camera-px {w},{h}" in capsys.readouterr().err
 
 
@@ -297,23 +239,23 @@ def test_the_sim_camera_follows_pi_vis_unless_the_option_names_a_size():
     parser = cli.add_sim_camera_arg(argparse.ArgumentParser())
     parser.add_argument("--driver", default="sim")
     args = parser.parse_args([])
-    assert ei.sim_camera_mismatch(args, pi_vis) is None and args.sim_camera_px == (256, 200)
+    assert _policies.sim_camera_mismatch(args, pi_vis) is None and args.sim_camera_px == (256, 200)
     assert cli.sim_config(args).camera.width_px == 256 and cli.sim_config(args).camera.height_px == 200
     args = parser.parse_args(["--sim-camera-px", "128"])
-    assert "pass --sim-camera-px 256,200" in ei.sim_camera_mismatch(args, pi_vis)
+    assert "pass --sim-camera-px 256,200" in _policies.sim_camera_mismatch(args, pi_vis)
     args = parser.parse_args(["--driver", "hardware"])
-    assert ei.sim_camera_mismatch(args, pi_vis) is None and args.sim_camera_px is None
+    assert _policies.sim_camera_mismatch(args, pi_vis) is None and args.sim_camera_px is None
 
 
 def test_cli_bad_grasp_is_usage_error():
     with pytest.raises(SystemExit) as e:
-        ei.main(["--driver", "fake", "--grasp", "1,2"])
+        execute_insert.main(["--driver", "fake", "--grasp", "1,2"])
     assert e.value.code == 2
 
 
 def test_cli_dry_run_on_the_fake_cell_writes_the_record(tmp_path, capsys):
     out = tmp_path / "r.json"
-    rc = ei.main(["--driver", "fake", "--policy", "standin", "--seed", "5", "--grasp", "0,0,0", "--out", str(out)])
+    rc = execute_insert.main(["--driver", "fake", "--policy", "standin", "--seed", "5", "--grasp", "0,0,0", "--out", str(out)])
     assert rc == 0
     rec = json.loads(out.read_text())
     for k in ("grasp", "predicted_grasp", "success", "paper_criterion", "depth_mm", "lateral_error_mm", "iterations",
@@ -322,20 +264,6 @@ def test_cli_dry_run_on_the_fake_cell_writes_the_record(tmp_path, capsys):
     assert rec["success"] is True and rec["outcome"] == "seating_force" and "standin" in rec["policy"]
     text = capsys.readouterr().out
     assert "L6 WhileTrue" in text and "seed 5" in text and "outcome: INSERTED" in text
-
-
-def test_the_descent_follows_the_insertion_axis_not_the_tilted_gripper():
-    T = frames.rot_z(0.3) @ T_R_H  # any top-down target: its z axis is the insertion axis
-    np.testing.assert_allclose(ei.insertion_step(T, 0.0015)[:3, 3], [0.0, 0.0, -0.0015], atol=1e-15)
-    tilted = T_R_H @ frames.rot_x(0.1)
-    np.testing.assert_allclose(ei.insertion_step(tilted, 0.002)[:3, 3], tilted[:3, 2] * 0.002)
-
-
-def test_sim_grasp_conversion_round_trips():
-    g = (0.002, -0.005, 0.1)
-    t = (0.0, -0.005, 0.0)
-    assert ei.grasp_in_h(ei.sim_grasp(g, t), t) == pytest.approx(g)
-    assert ei.sim_grasp(g, t) == pytest.approx((0.002, -0.010, 0.1))
 
 
 def test_full_insertion_on_the_sim_with_shipped_checkpoints(tmp_path):
@@ -351,7 +279,7 @@ def test_full_insertion_on_the_sim_with_shipped_checkpoints(tmp_path):
     state.mkdir()
     shutil.copyfile(_policies.DEFAULT_CHECKPOINT_DIR / ship.CELL_STATE, state / "cell_state.json")
     out = tmp_path / "r.json"
-    rc = ei.main(["--seed", "0", "--grasp", "1.5,-4,0.1", "--state", str(state), "--out", str(out)])
+    rc = execute_insert.main(["--seed", "0", "--grasp", "1.5,-4,0.1", "--state", str(state), "--out", str(out)])
     rec = json.loads(out.read_text())
     assert rc == 0 and rec["success"], rec["failure_reason"]
     assert rec["peak_force_outside_seating_check_n"] <= 15.0
@@ -378,7 +306,7 @@ def test_a_step_stopped_by_the_reflex_with_f_z_over_15_n_terminates_on_the_seati
     root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
     assert result.succeeded, result
     bb = py_trees.blackboard.Blackboard
-    assert bb.get(ei.KEY_OUTCOME) == "seating_force" and bb.get(ei.KEY_DESCENTS) == 4
+    assert bb.get(KEY_OUTCOME) == "seating_force" and bb.get(KEY_DESCENTS) == 4
     assert 20.0 < bb.get(keys.WRENCH).force_n[2] <= 24.0 + 1e-9  # the stop wrench, not the relaxed one
 
 
@@ -409,25 +337,12 @@ def test_checkpoint_path_runs_the_tree_through_models_inference(tmp_path):
     train_module.main(["tac", "--data", str(tmp_path / "align"), "--out", str(ck / "pi_tac.pt"), *tiny])
     train_module.main(["vis", "--data", str(tmp_path / "insert"), "--out", str(ck / "pi_vis.pt"), *tiny])
     out = tmp_path / "r.json"
-    rc = ei.main(["--driver", "fake", "--checkpoints", str(ck), "--seed", "0", "--grasp", "0,-4,0", "--horizon", "3",
+    rc = execute_insert.main(["--driver", "fake", "--checkpoints", str(ck), "--seed", "0", "--grasp", "0,-4,0", "--horizon", "3",
                   "--out", str(out)])
     assert rc in (0, 1)
     rec = json.loads(out.read_text())
     assert "checkpoints" in rec["policy"] and str(ck) in rec["policy"]
     assert rec["predicted_grasp"] is not None and all(math.isfinite(v) for v in rec["predicted_grasp"].values())
-
-
-def test_target_noise_is_uniform_within_r_on_x_y_of_f_h_and_seeded():
-    offs = []
-    for seed in range(40):
-        T, (dx, dy) = ei.noisy_target(T_R_H, 0.001, seed)
-        assert abs(dx) <= 0.001 and abs(dy) <= 0.001
-        np.testing.assert_allclose(T, T_R_H @ frames.translation(dx, dy, 0.0))
-        offs.append((dx, dy))
-    assert ei.noisy_target(T_R_H, 0.001, 3)[1] == offs[3]  # seeded
-    assert max(abs(d) for o in offs for d in o) > 0.0007  # spreads over the range
-    T, off = ei.noisy_target(T_R_H, 0.0, 5)
-    assert off == (0.0, 0.0) and np.array_equal(T, T_R_H)
 
 
 class ServoOncePerHeight:
@@ -461,7 +376,7 @@ def _servo_heights(cell):
 def test_no_servo_once_the_part_is_inside_the_receptacle(margin_m, servo_heights_mm):
     # the plane (the receptacle's bottom) 1.5 mm below the seated goal: descents go on to F_z > 15 N there
     cell = contact_cell(2 * Z_MIN + 0.0015, stiffness=5000.0)
-    p = ei.InsertParams(servo_engaged_margin_m=margin_m)
+    p = Algorithm1Params(servo_engaged_margin_m=margin_m)
     root, result = run_tree(cell, ServoOncePerHeight(cell), p)
     assert result.status == Status.SUCCESS, result
     heights, descents = _servo_heights(cell)
@@ -473,44 +388,38 @@ def test_no_servo_once_the_part_is_inside_the_receptacle(margin_m, servo_heights
         assert len(heights) == descents and heights[:5] == [6.0, 4.5, 3.0, 1.5, 0.0]
     else:
         assert heights == servo_heights_mm
-    below = ei.find_node(root, "L7 PartAboveReceptacle?") if margin_m is not None else None
+    below = find_node(root, "L7 PartAboveReceptacle?") if margin_m is not None else None
     if below is not None:
         assert "inside the receptacle" in below.feedback_message
 
 
-def test_part_above_receptacle_reads_the_measured_height():
-    cell = make_fake_cell()
-    setup_bb()
-    seated = T_R_H @ frames.grasp_offset(*GRASP)
-    bb = py_trees.blackboard.Blackboard
-    bb.set(ei.KEY_SEATED_GOAL, seated)
-    # z_min is 3 mm: a margin of 1 mm servoes above 2 mm, one of -1 mm only above 4 mm
-    for margin_m, floor_m in [(0.001, 0.002), (-0.001, 0.004)]:
-        leaf = ei.PartAboveReceptacle("above?", cell.arm, margin_m=margin_m)
-        for height_m, status in [(floor_m + 1e-4, Status.SUCCESS), (floor_m - 1e-4, Status.FAILURE)]:
-            cell.arm._pose = frames.translation(z_m=height_m) @ seated
-            leaf.stop(Status.INVALID)
-            leaf.tick_once()
-            assert leaf.status == status, (margin_m, height_m, leaf.feedback_message)
-    with pytest.raises(ValueError, match="margin_m"):
-        ei.PartAboveReceptacle("bad", cell.arm, margin_m=float("nan"))
+def test_print_params_round_trips_through_a_file(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        execute_insert.main(["--print-params"])
+    assert e.value.code == 0
+    printed = capsys.readouterr().out
+    assert "epsilon_m = 0.0005" in printed and "[move_limit]" in printed and "servo_engaged_margin_m = 0.001" in printed
+    f = tmp_path / "p.toml"
+    f.write_text(printed)
+    with pytest.raises(SystemExit) as e:
+        execute_insert.main(["--params", str(f), "--print-params"])
+    assert e.value.code == 0 and capsys.readouterr().out == printed
+    # the command line overrides the file, 'none' unsets an optional field
+    with pytest.raises(SystemExit):
+        execute_insert.main(["--params", str(f), "--horizon", "7", "--servo-engaged-margin-m", "none",
+                             "--print-params"])
+    out = capsys.readouterr().out
+    assert "horizon = 7" in out and 'servo_engaged_margin_m = "none"' in out
 
 
-def test_first_use_calibration_refines_as_the_shipped_cell_state_was(tmp_path):
-    """The checkpoints' labels are relative to their cell state's T~_R_h: a fresh sim calibration must refine
-    with the same estimate (a state from before centre_estimate existed: the argmin of Eq. (1))."""
-    import shutil
-
-    from models import ship
-
-    assert ei.calibration_refine_params(str(tmp_path)) is None  # no shipped state: the defaults
-    shutil.copyfile(_policies.DEFAULT_CHECKPOINT_DIR / ship.CELL_STATE, tmp_path / ship.CELL_STATE)
-    shipped = json.loads((tmp_path / ship.CELL_STATE).read_text())
-    expected = shipped["T_R_h_refined"]["obtained"]["parameters"].get("centre_estimate", "argmin")
-    assert ei.calibration_refine_params(str(tmp_path)).centre_estimate == expected
-    shipped["T_R_h_refined"]["obtained"]["parameters"]["centre_estimate"] = "wrench-fit"
-    (tmp_path / ship.CELL_STATE).write_text(json.dumps(shipped))
-    assert ei.calibration_refine_params(str(tmp_path)).centre_estimate == "wrench-fit"
-    shipped["T_R_h_refined"]["obtained"]["parameters"].pop("centre_estimate")
-    (tmp_path / ship.CELL_STATE).write_text(json.dumps(shipped))
-    assert ei.calibration_refine_params(str(tmp_path)).centre_estimate == "argmin"
+def test_a_misspelt_key_in_the_params_file_is_bad_usage_naming_it(tmp_path, capsys):
+    f = tmp_path / "p.toml"
+    f.write_text("horizon = 5\nepsilon_mm = 0.001\n")
+    with pytest.raises(SystemExit) as e:
+        execute_insert.main(["--params", str(f), "--driver", "fake", "--policy", "standin"])
+    assert e.value.code == 2
+    assert "epsilon_mm" in capsys.readouterr().err
+    f.write_text("[move_limit]\nforce_n = 15.0\ntorque_n = 1.5\n")
+    with pytest.raises(SystemExit) as e:
+        execute_insert.main(["--params", str(f), "--print-params"])
+    assert e.value.code == 2 and "move_limit.torque_n" in capsys.readouterr().err

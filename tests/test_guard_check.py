@@ -10,7 +10,7 @@ import trees
 from behaviours import params
 from behaviours.guard_check import CHECKED_ATTR, GuardCheckError, check_guards, checked, problems
 from behaviours.guards import CellTimeout, WrenchGuard
-from behaviours.motion import Descend, MoveBy
+from behaviours.motion import MoveBy
 from behaviours.retreat import guarded
 from behaviours.runner import run
 from drivers import frames
@@ -25,9 +25,14 @@ def seq(name, *children):
     return py_trees.composites.Sequence(name, memory=True, children=list(children))
 
 
+def step_down(name, arm, limit):
+    """A motion leaf: 1.5 mm along +z of F_G."""
+    return MoveBy(name, arm, limit, offset=frames.translation(z_m=0.0015))
+
+
 def test_rejects_a_tree_with_one_unguarded_move():
     cell = make_fake_cell()
-    good = WrenchGuard("Guard", Descend("Safe", cell.arm, OK), cell.arm, OK)
+    good = WrenchGuard("Guard", step_down("Safe", cell.arm, OK), cell.arm, OK)
     bad = MoveBy("Naked", cell.arm, OK, offset=frames.translation(z_m=0.01))
     root = seq("Root", good, seq("Inner", bad))
     with pytest.raises(GuardCheckError) as e:
@@ -38,8 +43,8 @@ def test_rejects_a_tree_with_one_unguarded_move():
 
 def test_rejects_guard_above_ceiling_and_reflex_above_ceiling():
     cell = make_fake_cell()
-    loose = WrenchGuard("Loose", Descend("D1", cell.arm, OK), cell.arm, WrenchLimit(50.0, 1.0))
-    reflex = WrenchGuard("G", Descend("D2", cell.arm, WrenchLimit(40.0)), cell.arm, OK)
+    loose = WrenchGuard("Loose", step_down("D1", cell.arm, OK), cell.arm, WrenchLimit(50.0, 1.0))
+    reflex = WrenchGuard("G", step_down("D2", cell.arm, WrenchLimit(40.0)), cell.arm, OK)
     found = problems(seq("Root", loose, reflex), MAX)
     assert any("Root/Loose/D1" in p and "exceeds the ceiling" in p for p in found)
     assert any("Root/G/D2" in p and "reflex limit" in p for p in found)
@@ -47,29 +52,29 @@ def test_rejects_guard_above_ceiling_and_reflex_above_ceiling():
 
 def test_accepts_guard_further_up_through_other_decorators():
     cell = make_fake_cell()
-    inner = CellTimeout("T", Descend("D", cell.arm, OK), cell.clock, 1.0)
+    inner = CellTimeout("T", step_down("D", cell.arm, OK), cell.clock, 1.0)
     root = WrenchGuard("Top", seq("S", inner), cell.arm, OK)
     check_guards(root, MAX)
     # and an inner over-ceiling guard is fine if an outer one is within it
-    root2 = WrenchGuard("Top", WrenchGuard("Loose", Descend("D", cell.arm, OK), cell.arm, WrenchLimit(99.0)),
+    root2 = WrenchGuard("Top", WrenchGuard("Loose", step_down("D", cell.arm, OK), cell.arm, WrenchLimit(99.0)),
                         cell.arm, OK)
     check_guards(root2, MAX)
 
 
 def test_guarded_pattern_passes_and_marks_root():
     cell = make_fake_cell()
-    proc = seq("Proc", WrenchGuard("G", Descend("D", cell.arm, OK), cell.arm, OK))
+    proc = seq("Proc", WrenchGuard("G", step_down("D", cell.arm, OK), cell.arm, OK))
     root = checked(guarded(proc, cell.arm, cell.clock), params.MAX_GUARD_LIMIT)
     assert getattr(root, CHECKED_ATTR) == params.MAX_GUARD_LIMIT
 
 
 def test_runner_refuses_unchecked_or_since_broken_tree():
     cell = make_fake_cell()
-    root = seq("Root", WrenchGuard("G", Descend("D", cell.arm, OK), cell.arm, OK))
+    root = seq("Root", WrenchGuard("G", step_down("D", cell.arm, OK), cell.arm, OK))
     with pytest.raises(RuntimeError, match="static guard check"):
         run(root, cell.clock)
     checked(root, MAX)
-    root.add_child(Descend("AddedLater", cell.arm, OK))
+    root.add_child(step_down("AddedLater", cell.arm, OK))
     with pytest.raises(GuardCheckError, match="Root/AddedLater"):
         run(root, cell.clock)
     assert cell.arm.count("move_by") == 0

@@ -218,3 +218,109 @@ def test_merge_refuses_other_kinds_other_arrays_a_repeated_source_and_an_existin
     with pytest.raises(FileNotFoundError):
         merge(tmp_path / "m4", [tmp_path / "missing"])
     assert not any((tmp_path / f"m{i}" / "zarr.json").exists() for i in range(1, 5))
+
+
+# --- the collections' store (recordings.store) ------------------------------------------------------------------
+def test_zarr_store_resumes_with_its_stored_resumed_field_and_counts(tmp_path):
+    from recordings.specs import ALIGN
+    from recordings.store import ZarrStore
+
+    path = tmp_path / "d"
+    store = ZarrStore(path, align_spec(HW), ALIGN, resume=False)
+    assert store.stored_metadata is None and len(store) == 0 and store.differences({"seed": 9}) == []
+    store.open({"seed": 1, "target": {"T_R_h": "first"}})
+    store.append(sample(0))
+    store.reject("part not held", {"index": 1})
+    store.close()
+    assert (len(store), store.n_rejected, store.reasons) == (1, 1, {"part not held": 1})
+    with pytest.raises(FileExistsError, match="--resume"):
+        ZarrStore(path, align_spec(HW), ALIGN, resume=False)
+    again = ZarrStore(path, align_spec(HW), ALIGN, resume=True)
+    assert (len(again), again.n_rejected) == (1, 1)  # before the writer opens
+    assert again.stored_metadata == {"seed": 1, "target": {"T_R_h": "first"}}
+    assert again.differences({"seed": 1, "target": {"T_R_h": "second"}}) == []  # the target is the stored one
+    assert again.differences({"seed": 2}) == ["seed (stored 1, now 2)"]
+    again.open({"seed": 1, "target": {"T_R_h": "second"}})
+    again.append(sample(1))
+    again.close()
+    ds = open_dataset(path)
+    check_samples(ds, 2)
+    assert ds.metadata["target"] == {"T_R_h": "first"} and len(ds.attrs["resumes"]) == 1
+
+
+def test_zarr_store_refuses_a_store_of_another_kind(tmp_path):
+    from recordings.specs import ALIGN, INSERT
+    from recordings.store import ZarrStore
+
+    store = ZarrStore(tmp_path / "d", align_spec(HW), ALIGN, resume=False)
+    store.open({})
+    store.close()
+    with pytest.raises(ValueError, match="a 'align' dataset, not 'insert'"):
+        ZarrStore(tmp_path / "d", insert_spec(HW), INSERT, resume=True)
+
+
+def test_zarr_store_keeps_its_kinds_log_and_summary_across_a_resume(tmp_path):
+    import json
+
+    from recordings.specs import ALIGN, INSERT
+    from recordings.store import ZarrStore
+
+    path = tmp_path / "d"
+    store = ZarrStore(path, align_spec(HW), INSERT, resume=False)
+    store.open({"calibration": {"z_min_m": 0.012}})
+    store.append_log({"grasp_order": 0, "success": True, "error_m": np.float64(1e-4)})
+    store.close({"insertions": {"attempted": np.int64(1)}})
+    log = json.loads((path / INSERT.log_file).read_text())
+    assert log == {"format": INSERT.log_format, "entries": [{"grasp_order": 0, "success": True, "error_m": 1e-4}]}
+    assert zarr.open_group(path, mode="r").attrs["insertions"] == {"attempted": 1}
+    again = ZarrStore(path, align_spec(HW), INSERT, resume=True)
+    assert again.log_entries == log["entries"]
+    upgraded = again.differences({"calibration": None, "margin": 0.0}, upgrade=lambda m: dict(m, margin=0.0))
+    assert upgraded == []  # the upgrade reads the stored metadata as this code writes it
+    with pytest.raises(ValueError, match="keeps no log"):
+        ZarrStore(tmp_path / "a", align_spec(HW), ALIGN, resume=False).append_log({})
+
+
+def test_memory_store_keeps_copies_and_the_same_counts():
+    from recordings.store import MemoryStore
+
+    store = MemoryStore()
+    s = sample(2)
+    assert store.append(s) == 0 and store.reject("approach blocked", {"index": 1}) == 0
+    s["tactile_rgb"][:] = 0  # the store kept a copy
+    store.append_log({"success": True})
+    store.close({"insertions": {"attempted": 1}})
+    assert (len(store), store.n_rejected, store.reasons) == (1, 1, {"approach blocked": 1})
+    assert store.samples[0]["tactile_rgb"][0, 0, 0] == 2 and store.log_entries == [{"success": True}]
+    assert store.stored_metadata is None and store.differences({"seed": 1}) == []
+    assert store.attributes == {"insertions": {"attempted": 1}}
+
+
+def test_the_insertion_logs_summary_counts_the_successes_before_the_first_failure():
+    from types import SimpleNamespace
+
+    from recordings.collection_metadata import insertions_summary
+
+    p = SimpleNamespace(refine="once", grasps=4)
+    log = [{"success": True}, {"success": True}, {"success": False, "why": "jammed"}, {"success": True}]
+    s = insertions_summary(log, p)
+    assert (s["paper_name"], s["successful_before_first_failure"], s["attempted"]) == ("ZAWF", 2, 4)
+    assert s["first_failure"]["why"] == "jammed" and not s["complete"]
+    assert insertions_summary([{"success": True}] * 4, p)["complete"]
+
+
+def test_a_resumed_store_gives_back_its_target_or_calibration():
+    from types import SimpleNamespace
+
+    from recordings.cell_state import Calibration
+    from recordings.collection_metadata import stored_calibration, stored_target
+
+    T = np.eye(4)
+    T[0, 3] = 0.5
+    cal = Calibration(T, T, 0.012, "state")
+    store = SimpleNamespace(stored_metadata={"target": {"T_R_h": T.tolist()}, "calibration": cal.to_json()})
+    assert np.array_equal(stored_target(store), T)
+    back = stored_calibration(store)
+    assert back.source == "stored" and back.z_min_m == 0.012 and np.array_equal(back.T_R_h_refined, T)
+    new = SimpleNamespace(stored_metadata=None)
+    assert stored_target(new) is None and stored_calibration(new) is None

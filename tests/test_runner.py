@@ -7,7 +7,7 @@ from py_trees.common import Status
 from behaviours import params
 from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard
-from behaviours.motion import Descend, MoveBy
+from behaviours.motion import MoveBy
 from behaviours.runner import render_tree, run
 from drivers import frames
 from drivers.fake import DEFAULT_START_POSE, make_fake_cell
@@ -32,7 +32,8 @@ def board_cell(board_below_m=0.05, **arm):
 def test_runner_ticks_on_cell_clock_until_terminal():
     cell = make_fake_cell(arm=dict(motion_ticks=4))
     root = checked(py_trees.composites.Sequence("Root", memory=True, children=[
-        WrenchGuard("G", Descend("D", cell.arm, OK), cell.arm, OK)]), params.MAX_GUARD_LIMIT)
+        WrenchGuard("G", MoveBy("D", cell.arm, OK, offset=frames.translation(z_m=0.0015)), cell.arm, OK)]),
+        params.MAX_GUARD_LIMIT)
     result = run(root, cell.clock, period_s=0.02, arm=cell.arm)
     assert result.status == Status.SUCCESS and result.succeeded
     assert result.ticks == 5

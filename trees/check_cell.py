@@ -1,14 +1,16 @@
-"""Check a real cell: validate its cell file, connect to each device, print what it reads, save frames.
+"""Check a real cell: validate its cell file, connect to each device, report what it reads, save frames.
 
     python -m trees.check_cell --cell drivers/cells/mycell.toml [--out DIR] [--jog-up-mm MM]
 
 Nothing moves unless ``--jog-up-mm`` is given: then the TCP goes up that far in F_R and back, slowly,
 under a low force limit, inside the workspace box. Exit status: 0 every device answered, 1 a device or
 its library failed (the message names it), 2 the cell file is malformed (the message names the field).
+The report also goes to ``DIR/check_cell.log``.
 """
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 
@@ -19,6 +21,7 @@ from drivers.cell_file import CellFileError, CellSettings, load_cell_file
 from drivers.hardware import open_arm_and_gripper, open_camera, open_tactile
 from drivers.hw_clock import RealTimeClock
 from drivers.protocol import Frame, WrenchLimit
+from trees import params_cli
 
 #: Default folder for the saved frames.
 DEFAULT_OUT = Path("recordings") / "check_cell"
@@ -29,10 +32,12 @@ JOG_TIMEOUT_S = 15.0
 #: Period at which the jog's motion state is polled, s.
 POLL_PERIOD_S = 0.01
 
+_log = logging.getLogger("vtinsert.check_cell")
+
 
 def _save_rgb(path: Path, rgb) -> None:
     cv2.imwrite(str(path), rgb[..., ::-1])
-    print(f"  saved {path} ({rgb.shape[1]}x{rgb.shape[0]})")
+    _log.info(f"  saved {path} ({rgb.shape[1]}x{rgb.shape[0]})")
 
 
 def _jog(arm, clock: RealTimeClock, up_m: float) -> None:
@@ -44,15 +49,15 @@ def _jog(arm, clock: RealTimeClock, up_m: float) -> None:
         state = arm.motion_state()
         if not state.terminal:
             arm.stop()
-        print(f"  jog {dz_m * 1000:+.1f} mm along z of F_R: {state.status.value} {state.reason}")
+        _log.info(f"  jog {dz_m * 1000:+.1f} mm along z of F_R: {state.status.value} {state.reason}")
 
 
 def _check_arm(settings: CellSettings, clock: RealTimeClock, jog_up_m: float):
     arm, gripper = open_arm_and_gripper(settings, clock)
     p, q = frames.to_pos_quat(arm.pose())
-    print(f"  TCP pose T_R_G: p = {p.round(4)} m, q(xyzw) = {q.round(4)}")
-    print(f"  wrench in F_G (untared): {arm.wrench()}")
-    print(f"  gripper width: {gripper.width() * 1000:.1f} mm, holding: {gripper.is_holding()}")
+    _log.info(f"  TCP pose T_R_G: p = {p.round(4)} m, q(xyzw) = {q.round(4)}")
+    _log.info(f"  wrench in F_G (untared): {arm.wrench()}")
+    _log.info(f"  gripper width: {gripper.width() * 1000:.1f} mm, holding: {gripper.is_holding()}")
     if jog_up_m > 0:
         arm.tare()
         _jog(arm, clock, jog_up_m)
@@ -62,13 +67,13 @@ def _check_arm(settings: CellSettings, clock: RealTimeClock, jog_up_m: float):
 def _check_tactile(settings: CellSettings, out: Path):
     tactile = open_tactile(settings)
     _save_rgb(out / f"tactile_{settings.digit.serial}.png", tactile.read())
-    print("  check the orientation: a press near the fingertip must show in the bottom rows")
+    _log.info("  check the orientation: a press near the fingertip must show in the bottom rows")
     return tactile
 
 
 def _check_camera(settings: CellSettings, out: Path):
     camera = open_camera(settings)
-    print(f"  intrinsics: {camera.intrinsics}")
+    _log.info(f"  intrinsics: {camera.intrinsics}")
     _save_rgb(out / f"camera_{settings.camera.serial}.png", camera.read())
     return camera
 
@@ -85,25 +90,25 @@ def main(argv=None) -> int:
     except CellFileError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(f"cell file {settings.path}: valid ({settings.name})")
-    args.out.mkdir(parents=True, exist_ok=True)
+    log = params_cli.setup_logging("check_cell", args.out)
+    log.info(f"cell file {settings.path}: valid ({settings.name})")
     clock = RealTimeClock()
     checks = (("robot", f"Franka at {settings.robot.host}", lambda: _check_arm(settings, clock, args.jog_up_mm / 1000)),
               ("digit", f"DIGIT {settings.digit.serial}", lambda: _check_tactile(settings, args.out)),
               ("camera", f"RealSense {settings.camera.serial}", lambda: _check_camera(settings, args.out)))
     failed = []
     for key, label, check in checks:
-        print(f"{label}:")
+        log.info(f"{label}:")
         try:
             device = check()
         except Exception as e:  # report every device, whatever its library raises
-            print(f"  FAILED: {e}")
+            log.info(f"  FAILED: {e}")
             failed.append(key)
             continue
         closer = getattr(device, "close", None)
         if callable(closer):
             closer()
-    print("all devices answered" if not failed else f"failed: {', '.join(failed)}")
+    log.info("all devices answered" if not failed else f"failed: {', '.join(failed)}")
     return 1 if failed else 0
 
 

@@ -4,6 +4,8 @@ the receptacle and insert it at a *known* pose, guarded, then print the forces a
 The known pose comes from the sim's scoring interface (ground truth) because this demo shows the cell's
 physics, not a policy; the paper's procedures (teach, refine, z_min, Algorithm 1) never read it.
 
+Run: python trees/demo_cell.py [--params FILE.toml] [...]; exit 0 seated, 1 not, 2 bad usage.
+
 Tree (checked when built):
 
     DemoCell (Sequence)
@@ -35,12 +37,15 @@ from drivers.protocol import WrenchLimit
 
 @dataclass(frozen=True)
 class DemoParams:
-    #: project: approach height of the gripper above the known seated pose (m).
+    """The demo's motions (project values unless marked)."""
+
+    #: Approach height of the gripper above the known seated pose, m (project).
     approach_height_m: float = 0.005
-    #: project: the insertion is commanded this far past the seated pose so the housing meets the face.
+    #: The insertion is commanded this far past the seated pose, m, so that the housing meets the face (project).
     overtravel_m: float = 0.001
-    #: paper (Algorithm 1, 15 N): the limit of every motion of the demo.
+    #: The limit of the approach; the insertion's guard allows twice its force (paper, Algorithm 1: 15 N).
     limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
+    #: Speed scale of the insertion, in (0, 1] (project).
     insert_speed_scale: float = 0.1
     safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
 
@@ -71,23 +76,26 @@ def build_tree(cell, params: DemoParams | None = None) -> py_trees.behaviour.Beh
 
 def main(argv=None) -> int:
     from drivers.sim import make_sim_cell
-    from trees import cli
+    from trees import cli, params_cli
 
     parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    params_cli.add_params_options(parser, DemoParams, skip=("safety",))
     args = parser.parse_args(argv)
+    p = params_cli.resolve(parser, args, DemoParams)
     if args.driver != "sim":
         parser.error("the cell demo runs on the simulated cell only (--driver sim)")
+    log = params_cli.setup_logging("demo_cell")
     cell = make_sim_cell(seed=args.seed, gui=args.gui)
     x, z, beta = cell.scoring.true_grasp()
-    print(f"grasped the plug at x={x * 1e3:+.2f} mm, z={z * 1e3:+.2f} mm, beta={beta:+.4f} rad (in F_G)")
-    root = build_tree(cell)
+    log.info(f"grasped the plug at x={x * 1e3:+.2f} mm, z={z * 1e3:+.2f} mm, beta={beta:+.4f} rad (in F_G)")
+    root = build_tree(cell, p)
     scoring = cell.scoring
-    print(py_trees.display.unicode_tree(root))
+    log.info(py_trees.display.unicode_tree(root))
     result = cli.run_from_args(root, cell, args)
-    print(f"wrench at the end: {py_trees.blackboard.Blackboard.get(keys.WRENCH) if result.succeeded else 'n/a'}")
-    print(f"scoring: seated={scoring.is_seated()} depth={scoring.insertion_depth_m() * 1e3:.3f} mm "
-          f"lateral error={scoring.lateral_error_m() * 1e3:.3f} mm peak contact force="
-          f"{scoring.peak_contact_force_n():.2f} N slip in grasp={scoring.slip_since_grasp_m() * 1e3:.3f} mm")
+    log.info(f"wrench at the end: {py_trees.blackboard.Blackboard.get(keys.WRENCH) if result.succeeded else 'n/a'}")
+    log.info(f"scoring: seated={scoring.is_seated()} depth={scoring.insertion_depth_m() * 1e3:.3f} mm "
+             f"lateral error={scoring.lateral_error_m() * 1e3:.3f} mm peak contact force="
+             f"{scoring.peak_contact_force_n():.2f} N slip in grasp={scoring.slip_since_grasp_m() * 1e3:.3f} mm")
     return 0 if result.succeeded and scoring.is_seated() else 1
 
 

@@ -11,6 +11,8 @@ Tree (every motion under a WrenchGuard; checked when built):
 Contact is detected by the driver's reflex (``contact_limit``); the WrenchGuard (the paper's 15 N)
 is the backstop. SUCCESS: contact found and the arm is back at a safe height; FAILURE: no contact
 within ``max_travel_m`` or a guard tripped, and the arm retreated.
+
+Run: python trees/guarded_descent.py [--driver fake] [--params FILE.toml] [...]; exit 0 contact found, 1 not.
 """
 from __future__ import annotations
 
@@ -35,13 +37,13 @@ from drivers.protocol import Frame, WrenchLimit
 class DescentParams:
     """Parameters of the guarded descent (project values unless marked)."""
 
-    #: project: the longest descent before giving up (m).
+    #: The longest descent before giving up, m (project).
     max_travel_m: float = 0.08
-    #: project: the reflex limit that detects contact with the board.
+    #: The reflex limit that detects contact with the board (project).
     contact_limit: WrenchLimit = WrenchLimit(force_n=5.0, torque_nm=1.0)
-    #: paper (Algorithm 1 line 13, 15 N): the guard around the descent.
+    #: The guard around the descent (paper, Algorithm 1 line 13: 15 N).
     guard_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
-    #: project: slow approach.
+    #: Speed scale of the descent, in (0, 1]: a slow approach (project).
     speed_scale: float = 0.05
     safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
 
@@ -71,12 +73,14 @@ def _fake_cell():
 
 
 def main(argv=None) -> int:
-    from trees import cli
+    from trees import cli, params_cli
 
     parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    params_cli.add_params_options(parser, DescentParams, skip=("safety",))
     args = parser.parse_args(argv)
+    p = params_cli.resolve(parser, args, DescentParams)
     cell = cli.make_cell(args, fake_factory=_fake_cell)
-    root = build_tree(cell)
+    root = build_tree(cell, p)
     result = cli.run_from_args(root, cell, args)
     return 0 if result.succeeded else 1
 

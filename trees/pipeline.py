@@ -2,7 +2,7 @@
 
 Steps (each a separate process of the project's own tools, run in this order; resumable):
 
-    calibrate       teach, refine, z_min (trees/execute_insert.py's calibrate_sim: the trees of teach.py,
+    calibrate       teach, refine, z_min (behaviours.calibration.ensure_sim_state: the trees of teach.py,
                     refine_target.py, find_zmin.py on one sim cell)      -> OUT/state/cell_state.json
     collect_align   trees/collect_align.py --target-from state           -> OUT/align/
     collect_insert  trees/collect_insert.py --calibration state          -> OUT/insert/
@@ -33,6 +33,10 @@ from pathlib import Path
 if __package__ in (None, ""):  # run as a script: make the project importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from behaviours.grasp_sets import parse_grasp
+from recordings.cell_state import SIM_TEACH_GRASP
+from trees import params_cli
+
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = ("calibrate", "collect_align", "collect_insert", "train_tac", "train_vis", "evaluate")
 
@@ -56,7 +60,7 @@ def plan(scale: str, out: Path, seed: int, teach_grasp: tuple) -> dict:
     py = sys.executable
     state, ck = out / "state", out / "checkpoints"
     return {
-        "calibrate": ([py, "-c", "import sys; from trees.execute_insert import ensure_sim_state; "
+        "calibrate": ([py, "-c", "from behaviours.calibration import ensure_sim_state; "
                        f"ensure_sim_state({str(state)!r}, teach_grasp={tuple(float(v) for v in teach_grasp)!r})"], state / "cell_state.json", None),
         "collect_align": ([py, "trees/collect_align.py", "--samples", str(s["align_samples"]), "--out", str(out / "align"),
                            "--target-from", "state", "--state", str(state), "--seed", str(seed), "--quiet",
@@ -77,12 +81,12 @@ def plan(scale: str, out: Path, seed: int, teach_grasp: tuple) -> dict:
     }
 
 
-def load_manifest(path: Path) -> dict:
+def load_manifest(path: Path, log) -> dict:
     if path.exists():
         try:
             return json.loads(path.read_text())
         except json.JSONDecodeError:
-            print(f"pipeline: {path} is not valid JSON; starting a new manifest")
+            log.warning(f"pipeline: {path} is not valid JSON; starting a new manifest")
     return {"steps": {}}
 
 
@@ -101,20 +105,19 @@ def main(argv=None) -> int:
     parser.add_argument("--only", choices=STEPS, default=None, help="run only this step")
     parser.add_argument("--teach-grasp", metavar="X_MM,Z_MM,BETA_RAD", default=None,
                         help="sim grasp (from the reference grasp) for teaching and both collections "
-                             "(default trees/collect_align.py SIM_TEACH_GRASP)")
+                             "(default recordings.cell_state.SIM_TEACH_GRASP)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan, run nothing")
     args = parser.parse_args(argv)
-    from trees import execute_insert as ei
-
     try:
-        tg = ei.parse_grasp(args.teach_grasp) if args.teach_grasp else ei.sim_teach_grasp_default()
+        tg = parse_grasp(args.teach_grasp, "--teach-grasp") if args.teach_grasp else SIM_TEACH_GRASP
     except ValueError as e:
         parser.error(str(e))
     out = Path(args.out or ROOT / "out" / "pipeline" / args.scale).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    log = params_cli.setup_logging("pipeline", None if args.dry_run else out)
     steps = plan(args.scale, out, args.seed, tg)
     mpath = out / "pipeline.json"
-    manifest = load_manifest(mpath)
+    manifest = load_manifest(mpath, log)
     if manifest.get("scale") not in (None, args.scale):
         print(f"pipeline: {out} holds a {manifest['scale']!r} run; use another --out", file=sys.stderr)
         return 2
@@ -124,17 +127,17 @@ def main(argv=None) -> int:
         todo = [args.only]
     elif args.from_step:
         todo = list(STEPS[STEPS.index(args.from_step):])
-    print(f"pipeline: scale {args.scale}, artefacts under {out}")
+    log.info(f"pipeline: scale {args.scale}, artefacts under {out}")
     for name in STEPS:
         cmd, artefact, resume = steps[name]
         done = manifest["steps"].get(name, {}).get("status") == "done" and artefact.exists()
         forced = name in todo and (args.only or args.from_step)
         if name not in todo or (done and not forced):
-            print(f"pipeline: [{name}] " + ("done earlier" if done else "skipped") + f": {artefact}")
+            log.info(f"pipeline: [{name}] " + ("done earlier" if done else "skipped") + f": {artefact}")
             continue
         if resume and artefact.exists() and not forced:
             cmd = cmd + [resume]
-        print(f"pipeline: [{name}] $ {' '.join(cmd)}")
+        log.info(f"pipeline: [{name}] $ {' '.join(cmd)}")
         if args.dry_run:
             continue
         t0 = time.perf_counter()
@@ -145,12 +148,12 @@ def main(argv=None) -> int:
                                    "artefact": str(artefact), "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
         save_manifest(mpath, manifest)
         if not ok:
-            print(f"pipeline: [{name}] FAILED (exit {rc}) after {wall:.0f} s; fix and rerun (finished steps are kept)")
+            log.error(f"pipeline: [{name}] FAILED (exit {rc}) after {wall:.0f} s; fix and rerun (finished steps are kept)")
             return 1
-        print(f"pipeline: [{name}] done in {wall:.0f} s -> {artefact}")
+        log.info(f"pipeline: [{name}] done in {wall:.0f} s -> {artefact}")
     if not args.dry_run:
         left = [n for n in STEPS if manifest["steps"].get(n, {}).get("status") != "done"]
-        print(f"pipeline: {'finished' if not left else 'steps not done yet: ' + ', '.join(left)}; manifest {mpath}; "
+        log.info(f"pipeline: {'finished' if not left else 'steps not done yet: ' + ', '.join(left)}; manifest {mpath}; "
               f"report {out / 'eval' / 'results.md'}")
     return 0
 

@@ -14,12 +14,10 @@ class PhysicsConfig:
     time_step_s: float = 1e-3  # 1 kHz: physics and the control loop
     solver_iterations: int = 150
     erp: float = 0.8
-    #: Friction and contact solving. With pybullet's default contact slop a part held seated by the arm
-    #: chattered in its contacts (true |f| 2.2-2.6 N peak to peak at rest, the reading's spread 0.6 N over the
-    #: settle check's 0.3 N; 5-15 N swings pressed on the bottom, random:200 trial 96); with no slop: 0.6 N
-    #: (the reading's spread 0.08-0.13 N). Friction ERP 0.8 stilled it to 1 N too but blew up the final
-    #: seating push (130-300 N of contact, 0.9-1.8 mm of slip in 3 of random:200); Bullet's pyramid friction
-    #: (cone_friction False) wedged a part tilted 1 deg that the cone lets slide in (paper45 trial 44).
+    #: Friction and contact solving: no contact slop (a part held seated by the arm then rests instead of
+    #: chattering in its contacts), a low friction ERP (a high one destabilises the final seating push) and
+    #: cone friction (the pyramid approximation wedges a slightly tilted part). Measured figures:
+    #: models/EXPERIMENTS.md, "The simulated cell".
     friction_erp: float = 0.2
     contact_slop_m: float = 0.0
     cone_friction: bool = True

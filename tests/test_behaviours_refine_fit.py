@@ -1,10 +1,10 @@
-"""The refinement's wrench fits (trees/_refine_estimate.py): the wall fit recovers the centre between two
+"""The refinement's wrench fits (behaviours/refine_fit.py): the wall fit recovers the centre between two
 walls from noisy dead-zone forces on the paper's grid and declines when a wall lies outside the grid or
 the forces say nothing; the yaw fit finds where the mean torque about z changes sign."""
 import numpy as np
 import pytest
 
-from trees._refine_estimate import fit_walls, fit_walls_xy, fit_yaw
+from behaviours.refine_fit import fit_walls, fit_walls_xy, fit_yaw
 
 GRID_M = np.linspace(-1e-3, 1e-3, 5)
 

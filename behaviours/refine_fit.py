@@ -1,4 +1,5 @@
-"""Sub-grid estimate of the seated pose from the refinement grid's wrenches (project, not the paper's).
+"""Sub-grid estimate of the seated pose from the refinement grid's wrenches (project, not the paper's):
+the estimation behind behaviours/refine.py's FitSeatedPose.
 
 x and y from the lateral forces (``fit_walls``), gamma from the torque about the insertion axis (``fit_yaw``).
 
@@ -12,8 +13,7 @@ were touched inside the grid and it explains the forces; otherwise the axis keep
 A pose that presses the part against a wall of the other axis also carries that wall's friction (up to
 mu times the normal force, and its sign set by the direction the grid last moved) into this axis' force,
 which the dead-zone model does not know: ``fit_walls_xy`` fits each axis on the poses whose other-axis
-force is small (``other_axis_max_n``, RefineParams.wall_fit_other_axis_max_n). On the saved paper grids of
-4 sim seeds that took the largest centre error from 0.133 mm to 0.063 mm.
+force is small (``other_axis_max_n``, RefineParams.wall_fit_other_axis_max_n).
 """
 from __future__ import annotations
 

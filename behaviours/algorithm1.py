@@ -1,0 +1,177 @@
+"""Algorithm 1 (paper Sec. IV-D) as a subtree, and its parameters: what trees/execute_insert.py runs once and
+trees/evaluate.py runs per trial. trees/execute_insert.py's docstring maps each line of the paper to its node.
+
+    algorithm1(cell, p, pi_tac, pi_vis)          the Sequence "Algorithm1" (not guarded, not checked)
+    insertion_procedure(cell, p, pi_tac, pi_vis) Algorithm 1 under the cell-clock budget and guarded(), checked
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import py_trees
+
+from drivers.protocol import Frame, WrenchLimit
+
+from . import keys, params as bp
+from .composites import DoUntil, While
+from .conditions import ActionNormAbove, AttemptsBelow, IncrementAttempts, ResetAttempts
+from .guard_check import checked
+from .guards import CellTimeout, WrenchGuard
+from .insertion import (AlignmentGoal, CountDescent, InsertionDescent, MeasureFz, PartAboveReceptacle,
+                        SeatingForceReached, StoppedBySeatingForce, Terminate)
+from .motion import MoveBy, MoveTo, StopArm, action_to_offset
+from .policies import QueryPiTac, QueryPiVis
+from .retreat import guarded
+from .sensing import ReadCamera, ReadTactile, TareWrench
+
+
+@dataclass(frozen=True)
+class Algorithm1Params:
+    """Algorithm 1's parameters (paper, Sec. IV-D) and the project's motion and safety settings."""
+
+    #: Action norm threshold epsilon on ||(dx, dy)||, m (paper).
+    epsilon_m: float = bp.ACTION_EPSILON_M
+    #: Step d_z along the insertion axis, m (paper).
+    d_z_m: float = bp.INSERTION_STEP_D_Z_M
+    #: Horizon H, servo attempts (paper).
+    horizon: int = bp.HORIZON_H
+    #: Terminate when F_z exceeds this, N: the seating criterion (paper).
+    seat_force_n: float = bp.INSERTION_FORCE_LIMIT_N
+    #: The alignment pose is raised by this factor times z_min above T~_R_h T_p_G (paper).
+    start_height_factor: float = 2.0
+    #: Servo (lines 7-10) only while the TCP stands more than z_min minus this above T~_R_h T_p_G along the
+    #: insertion axis, m; none: the paper's loop, servo at every height (project). Below, the part's tip is
+    #: inside the receptacle (z_min is where it leaves the walls, Sec. IV-B), the walls guide it, and a lateral
+    #: move of a stiff arm only presses them; one z_min step (1 mm) of margin. A negative margin stops the
+    #: servo that far above z_min (-1 mm: at T_unplug's height, where the insertion set's images end).
+    servo_engaged_margin_m: Optional[float] = 1e-3
+    #: Guard and reflex of the alignment move and of every servo move (paper: 15 N).
+    move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
+    #: Guard and reflex of the d_z descent (project): above seat_force_n, so that a step stopped there with
+    #: F_z over it has met the criterion (L11 StoppedBySeatingForce?), and below the safe retreat's guard, so
+    #: the retreat can start from wherever a descent's reflex stopped the arm.
+    descent_limit: WrenchLimit = WrenchLimit(force_n=20.0, torque_nm=2.0)
+    #: Speed scale of the alignment move, in (0, 1] (project).
+    align_speed_scale: float = 1.0
+    #: Speed scale of the servo moves, in (0, 1] (project).
+    servo_speed_scale: float = 1.0
+    #: Speed scale of the d_z steps well above the receptacle, in (0, 1] (project).
+    descent_speed_scale: float = 1.0
+    #: Speed scale of a d_z step that would end less than z_min + descent_face_margin_m above the seated goal,
+    #: where the part's tip can meet the face or the walls, in (0, 1] (project).
+    descent_receptacle_speed_scale: float = 0.25
+    #: See descent_receptacle_speed_scale, m (project).
+    descent_face_margin_m: float = 1e-3
+    #: A d_z step that starts with F_z at or above this, N, runs at descent_contact_speed_scale (project).
+    descent_contact_force_n: float = 1.0
+    #: A d_z step that would end less than this above the seated goal T~_R_h T_p_G, m, where it may meet the
+    #: receptacle's bottom, runs at descent_contact_speed_scale (project).
+    descent_bottom_margin_m: float = 0.5e-3
+    #: Speed scale of a d_z step that starts pressing or may meet the bottom, in (0, 1] (project).
+    descent_contact_speed_scale: float = 0.1
+    #: Cell-time budget of the whole procedure, s; on expiry: safe retreat, FAILURE (project).
+    budget_s: float = 120.0
+    #: Safety net on the iterations of the outer loop; the servo loop is bounded by H (project).
+    max_outer_iterations: int = 1000
+    #: Tare the wrench in free air before line 2, so that F_z is the contact force (project).
+    tare_first: bool = True
+    safety: bp.SafetyParams = field(default_factory=bp.SafetyParams)
+
+    def __post_init__(self):
+        name = type(self).__name__
+
+        def require(fields, ok, expected: str) -> None:
+            for k in fields:
+                v = getattr(self, k)
+                if not ok(v):
+                    raise ValueError(f"{name}.{k}: expected {expected}, got {v!r}")
+
+        def finite(v) -> bool:
+            return isinstance(v, (int, float)) and math.isfinite(v)
+
+        require(("epsilon_m", "d_z_m", "seat_force_n", "start_height_factor", "budget_s"),
+                lambda v: finite(v) and v > 0, "a positive number")
+        require(("horizon",), lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
+        if self.descent_limit.force_n <= self.seat_force_n:
+            raise ValueError(f"{name}.descent_limit ({self.descent_limit}) must allow more than the seating "
+                             f"force {self.seat_force_n:g} N, or F_z > {self.seat_force_n:g} N can never be seen")
+        if self.descent_limit.force_n >= self.safety.retreat.limit.force_n:
+            raise ValueError(f"{name}.descent_limit ({self.descent_limit}) must stay below the safe retreat's "
+                             f"guard ({self.safety.retreat.limit}), or a retreat from a stopped descent trips at once")
+        require(("servo_engaged_margin_m",), lambda v: v is None or finite(v), "None or a finite number (m)")
+        require(("descent_contact_force_n", "descent_bottom_margin_m", "descent_face_margin_m"),
+                lambda v: finite(v) and v >= 0, "a finite number >= 0")
+        require(("align_speed_scale", "servo_speed_scale", "descent_speed_scale", "descent_receptacle_speed_scale",
+                 "descent_contact_speed_scale"), lambda v: 0.0 < v <= 1.0, "a number in (0, 1]")
+
+
+def algorithm1(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
+    """Algorithm 1 as a Sequence (not guarded, not checked; ``insertion_procedure`` does both)."""
+    arm = cell.arm
+
+    def query_vis(line: str):
+        return [ReadCamera(f"{line} ReadCamera", cell.camera), QueryPiVis(f"{line} QueryPiVis", pi_vis, arm)]
+
+    servo_move = MoveBy("L8 MoveBy(dx,dy)", arm, p.move_limit, offset_key=keys.PI_VIS_ACTION,
+                        convert=action_to_offset, frame=Frame.ROBOT, speed_scale=p.servo_speed_scale)
+    servo = While(
+        "L7 ServoWhile",
+        condition=py_trees.composites.Sequence("L7 NotConverged&BelowH", memory=True, children=[
+            *([] if p.servo_engaged_margin_m is None else
+              [PartAboveReceptacle("L7 PartAboveReceptacle?", arm, margin_m=p.servo_engaged_margin_m)]),
+            ActionNormAbove("L7 ||(dx,dy)||>eps", epsilon_m=p.epsilon_m),
+            AttemptsBelow("L7 attempts<H", horizon=p.horizon),
+        ]),
+        body=py_trees.composites.Sequence("ServoStep", memory=True, children=[
+            WrenchGuard("L8 ServoGuard", servo_move, arm, p.move_limit),
+            IncrementAttempts("L9 attempts+=1"),
+            *query_vis("L10"),
+        ]),
+        max_iterations=p.horizon + 1)
+    # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
+    descend = InsertionDescent("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m,
+                               speed_scale=p.descent_speed_scale,
+                               receptacle_speed_scale=p.descent_receptacle_speed_scale,
+                               face_margin_m=p.descent_face_margin_m, contact_force_n=p.descent_contact_force_n,
+                               bottom_margin_m=p.descent_bottom_margin_m,
+                               contact_speed_scale=p.descent_contact_speed_scale)
+    descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
+    iteration = py_trees.composites.Sequence("Iteration", memory=True, children=[
+        *query_vis("L5"),
+        servo,
+        py_trees.composites.Selector("L11 Step", memory=True, children=[
+            descend_guard,
+            StoppedBySeatingForce("L11 StoppedBySeatingForce?", arm, descend_guard, seat_force_n=p.seat_force_n),
+        ]),
+        CountDescent("L11 descents+=1"),
+        MeasureFz("L12 MeasureFz", arm, descend_guard),
+    ])
+    align = MoveTo("L3 MoveToAlignment", arm, p.move_limit, target_key=keys.GOAL_T_R_G,
+                   speed_scale=p.align_speed_scale)
+    children = [TareWrench("L1 TareInFreeAir", arm)] if p.tare_first else []
+    children += [
+        ReadTactile("L2 ReadTactile(median5)", cell.tactile),
+        QueryPiTac("L2 QueryPiTac", pi_tac),
+        AlignmentGoal("L3 AlignmentGoal", factor=p.start_height_factor),
+        WrenchGuard("L3 AlignGuard", align, arm, p.move_limit),
+        ResetAttempts("L4 attempts=0"),
+        CountDescent("L4 descents=0", reset=True),
+        DoUntil("L6 WhileTrue", body=iteration,
+                until=Terminate("L13 Terminate?", arm, seat_force_n=p.seat_force_n, horizon=p.horizon),
+                max_iterations=p.max_outer_iterations),
+        StopArm("L13 HoldHere", arm),
+        SeatingForceReached("L14 SeatingForceReached", horizon=p.horizon),
+    ]
+    return py_trees.composites.Sequence("Algorithm1", memory=True, children=children)
+
+
+def insertion_procedure(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
+    """Algorithm 1 under a cell-clock budget and guarded() (any fault ends in the safe retreat), statically checked.
+
+    Reads T~_R_h from /vt/target/T_R_h and z_min from /vt/exec/z_min_m at tick time.
+    """
+    budget = CellTimeout("Budget", algorithm1(cell, p, pi_tac, pi_vis), cell.clock, p.budget_s)
+    root = guarded(budget, cell.arm, cell.clock, p.safety.retreat, name="ExecuteInsert")
+    return checked(root, p.safety.max_guard_limit)

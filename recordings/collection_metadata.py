@@ -1,0 +1,137 @@
+"""What the collections' stores record besides the data: cell, sensor, parameters, seeds, frames and units.
+
+``align_metadata`` (trees/collect_align.py) and ``insert_metadata`` (trees/collect_insert.py) take the
+cell and the collection's parameters (any object with the fields they read, and ``to_json()``); a
+resumed collection compares its own metadata with the stored one field by field
+(``recordings.store.ZarrStore.differences``), so what is recorded here is also what a resume must match.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+import numpy as np
+
+from recordings.cell_state import Calibration
+from recordings.jsonio import jsonable
+
+#: The paper's names of the insertion collection's target modes (Sec. VI-A, Table II).
+PAPER_NAMES = {"per-grasp": "ZAWFG", "once": "ZAWF", "none": "ZA"}
+UNITS = {"length": "m", "angle": "rad", "force": "N", "torque": "N·m", "image": "uint8 RGB"}
+
+
+def _cell(cell) -> dict:
+    info = dict(getattr(cell, "info", {}) or {})
+    return {"name": getattr(cell, "name", "cell"), "driver": type(cell.arm).__module__,
+            "seed": info.get("seed"), "scenario": jsonable(info.get("scenario")),
+            "config": jsonable(info.get("config"))}
+
+
+def align_metadata(cell, p, *, seed: int, T_R_h: np.ndarray, target_source: str) -> dict:
+    """The alignment set's metadata; ``T_R_h``: the target every label (the commanded offset) refers to."""
+    tactile = cell.tactile
+    sensor = {"class": type(tactile).__name__, "frame_shape": list(getattr(tactile, "frame_shape", ())),
+              "rate_hz": getattr(tactile, "rate_hz", None), "median_frames": int(p.tactile_median_frames),
+              "orientation": "rows along +z of F_G (toward the fingertip), columns along +x of F_G"}
+    where = _cell(cell)
+    renderer = getattr(tactile, "renderer", None)
+    if renderer is not None and dataclasses.is_dataclass(getattr(renderer, "config", None)):
+        sensor["renderer"] = jsonable(renderer.config)
+    return {
+        "procedure": "collect_align (paper Sec. IV-B-2)",
+        "cell": where,
+        "sensor": sensor,
+        "gripper": {"class": type(cell.gripper).__name__, "grasp_force_n": float(p.grasp_force_n),
+                    "open_width_m": float(p.open_width_m)},
+        "parameters": p.to_json(),
+        "seeds": {"offsets": int(seed), "cell": where["seed"],
+                  "offset_generator": "numpy.random.default_rng([seed, sample_index]).random(3), "
+                                      "scaled to x_range_m, z_range_m, beta_range_rad"},
+        "target": {"T_R_h": np.asarray(T_R_h, dtype=float).tolist(), "source": target_source,
+                   "frame": "F_R <- F_h (the gripper pose with the part seated)", "unit": "m"},
+        "frames": {"labels": "x_m, z_m, beta_rad: the commanded grasp offset in F_G, T_R_G = T_R_h @ "
+                             "translation(x, 0, z) @ rot_y(beta) (drivers.frames.grasp_offset)",
+                   "T_R_G": "measured TCP pose in F_R after the grasp closed",
+                   "wrench_G": "wrench the tool exerts on the environment, F_G at the TCP, tared in free "
+                               "space just before the motion in",
+                   "grasp_id": "sample index of the offset sequence (stored + rejected before it)"},
+        "units": UNITS,
+    }
+
+
+def stored_target(store) -> Optional[np.ndarray]:
+    """The target T_R_h of the alignment store being resumed, or None for a new store."""
+    if store.stored_metadata is None:
+        return None
+    return np.asarray(store.stored_metadata["target"]["T_R_h"], dtype=float)
+
+
+def insert_metadata(cell, p, *, seed: int, calibration: Calibration) -> dict:
+    """The insertion set's metadata; ``calibration``: the one every label refers to."""
+    cam = cell.camera
+    k = getattr(cam, "intrinsics", None)
+    where = _cell(cell)
+    return {
+        "procedure": "collect_insert (paper Sec. IV-B-3)",
+        "refine": p.refine, "paper_name": PAPER_NAMES[p.refine],
+        "cell": where,
+        "camera": {"class": type(cam).__name__, "intrinsics": jsonable(dataclasses.asdict(k)) if k else None,
+                   "T_G_C": jsonable(getattr(cam, "T_G_C", None))},
+        "gripper": {"class": type(cell.gripper).__name__, "grasp_force_n": float(p.grasp_force_n)},
+        "parameters": p.to_json(),
+        "seeds": {"collection": int(seed), "cell": where["seed"],
+                  "grasp_order": "numpy.random.default_rng([seed, 0x6A5]).permutation(n_grid_grasps)",
+                  "translations": "numpy.random.default_rng([seed, 0x705E, grasp_id]).permutation (subset)",
+                  "rotations": "numpy.random.default_rng([seed, 0x207, grasp_id, translation]).random(2)"},
+        "calibration": calibration.to_json(),
+        "frames": insert_frames_doc(),
+        "units": UNITS,
+    }
+
+
+def stored_calibration(store) -> Optional[Calibration]:
+    """The calibration of the insertion store being resumed (source "stored"), or None for a new store."""
+    if store.stored_metadata is None:
+        return None
+    return dataclasses.replace(Calibration.from_json(store.stored_metadata["calibration"]), source="stored")
+
+
+def insert_frames_doc() -> dict:
+    """The frames and meaning of every array of the insertion set (its metadata's ``frames``)."""
+    return {
+        "T_R_G": "measured TCP pose in F_R when the image was taken",
+        "x_h_m, y_h_m, beta_h_rad": "behaviours.policies.gripper_in_h(T~_R_h, T_R_G): pi_vis's pose input, "
+                                    "F_h = calibration.T_R_h_refined",
+        "z_h_m": "z of inv(T~_R_h) @ T_R_G (z of F_h points into the receptacle: negative is above)",
+        "dx_m, dy_m, dbeta_rad": "label: action from T_R_G back to T_R_unplug (translation in F_R; rotation "
+                                 "about y of F_G as the difference of beta_h)",
+        "T_R_unplug": "T~_R_h(g) translated by z_min + unplug_margin_m along +z of F_R",
+        "grasp_xzb": "grasp offset: T_R_G at the grasp = T~_R_h @ frames.grasp_offset(x, z, beta)",
+        "offset_cmd": "commanded pose = translation(x, y, height) @ T_R_unplug @ rot_y(rotation)",
+        "height": "the paper's z in [-5, 0] mm read as 0 to 5 mm above T_unplug(g)",
+    }
+
+
+#: frames.T_R_unplug of the insertion stores written before the parameter unplug_margin_m (T_unplug was
+#: raised by z_min only).
+_T_R_UNPLUG_BEFORE_MARGIN = "T~_R_h(g) translated by +z_min along z of F_R"
+
+
+def insert_metadata_as_current(stored: dict) -> dict:
+    """Stored insertion metadata as this code writes it: a store from before ``unplug_margin_m`` reads as margin 0."""
+    params = stored.get("parameters") or {}
+    if "unplug_margin_m" in params or stored.get("frames", {}).get("T_R_unplug") != _T_R_UNPLUG_BEFORE_MARGIN:
+        return stored
+    frames_doc = dict(stored["frames"], T_R_unplug=insert_frames_doc()["T_R_unplug"])
+    return dict(stored, parameters=dict(params, unplug_margin_m=0.0), frames=frames_doc)
+
+
+def insertions_summary(log_entries: list, p) -> dict:
+    """The ablation's figure from the insertion log: successful re-insertions before the first failure, and
+    where it failed."""
+    log = list(log_entries)
+    first_fail = next((e for e in log if not e.get("success")), None)
+    n_ok = sum(1 for e in (log[: log.index(first_fail)] if first_fail else log) if e.get("success"))
+    return {"refine": p.refine, "paper_name": PAPER_NAMES[p.refine], "grasps_planned": int(p.grasps),
+            "successful_before_first_failure": n_ok, "attempted": len(log),
+            "first_failure": first_fail, "complete": first_fail is None and n_ok >= int(p.grasps)}

@@ -1,0 +1,221 @@
+"""The evaluation report of a set of trials (trees/evaluate.py): the summary, pi_vis's error where the tree used
+it, the Markdown report with its plots (the paper's Table II form), and the merge of a set run in parts.
+
+A results file is ``{"summary": summarise(trials), "trials": [trial records], "meta": {...}}``; the trial
+records are ``behaviours.trial.run_trial``'s.
+"""
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+from typing import List, Optional, Sequence
+
+import numpy as np
+
+
+def summarise(trials: list, policy_results: bool) -> dict:
+    n = len(trials)
+    errs = [t["tactile_error"] for t in trials if t.get("tactile_error")]
+
+    def mean_abs(k):
+        return float(np.mean([abs(e[k]) for e in errs])) if errs else None
+
+    def med(k):
+        v = [t[k] for t in trials if t.get(k) is not None]
+        return float(statistics.median(v)) if v else None
+
+    def mx(k):
+        v = [t[k] for t in trials if t.get(k) is not None]
+        return float(max(v)) if v else None
+
+    return {
+        "trials": n,
+        "successes": sum(1 for t in trials if t["success"]),
+        "paper_criterion_successes": sum(1 for t in trials if t["paper_criterion"]),
+        "tactile_error_mean": {k: mean_abs(k) for k in ("x_mm", "z_mm", "beta_rad")},
+        "tactile_error_mean_is": "mean absolute error of pi_tac's prediction against the commanded grasp",
+        "peak_force_n_max": mx("peak_force_n"),
+        "peak_force_outside_seating_check_n_max": mx("peak_force_outside_seating_check_n"),
+        "slip_mm_max": mx("slip_mm"),
+        "median_wall_s": med("wall_s"),
+        "median_robot_s": med("robot_s"),
+        "pi_vis_error_mm": pi_vis_error(trials),
+        "policy_results": policy_results,
+    }
+
+
+def pi_vis_error(trials: list) -> dict:
+    """pi_vis's error ||(dx, dy) - true|| (mm, sim truth) where the tree used it: at the first query of each
+    trial (the start height, 2 z_min), and at later queries above and below z_min over the seated pose."""
+    groups = {"first_query": [], "above_z_min": [], "below_z_min": []}
+    for t in trials:
+        q = t.get("pi_vis_queries") or []
+        z_min_mm = t.get("z_min_mm")
+        for i, e in enumerate(q):
+            key = ("first_query" if i == 0 else None if z_min_mm is None else
+                   "above_z_min" if e["height_mm"] >= z_min_mm else "below_z_min")
+            if key:
+                groups[key].append(e["error_mm"])
+    return {k: {"n": len(v), "mean": float(np.mean(v)) if v else None, "median": float(np.median(v)) if v else None}
+            for k, v in groups.items()}
+
+
+def _fmt(v, f="{:.2f}"):
+    return "n/a" if v is None else f.format(v)
+
+
+def summary_line(s: dict) -> str:
+    """The summary in one line: successes, the paper's criterion, median times, peak forces."""
+    return (f"{s['successes']}/{s['trials']} inserted (paper criterion {s['paper_criterion_successes']}/"
+            f"{s['trials']}); median wall {_fmt(s['median_wall_s'])} s, robot {_fmt(s['median_robot_s'])} s; peak "
+            f"{_fmt(s['peak_force_n_max'])} N ({_fmt(s['peak_force_outside_seating_check_n_max'])} N outside the final "
+            "seating check)")
+
+
+#: Success grid of the report: (betas, xs, zs) of a grid test set (the paper's 45), rows beta, columns x / z.
+Grid = Sequence[Sequence[float]]
+
+
+def write_report(md_path: Path, results: dict, traces: dict, success_grid: Optional[Grid] = None) -> List[Path]:
+    """The Markdown report and its PNGs next to ``md_path``; returns the files written. ``success_grid``:
+    the (betas, xs, zs) of the set's grid (the paper's 45), None for a set off any grid."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s, trials, meta = results["summary"], results["trials"], results["meta"]
+    stem = md_path.with_suffix("")
+    written = [md_path]
+
+    def save(fig, suffix: str) -> Path:
+        fig.tight_layout()
+        path = Path(f"{stem}_{suffix}.png")
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        written.append(path)
+        return path
+
+    lines = _summary_lines(s, meta) + _grid_lines(trials, success_grid)
+    # tactile error histogram
+    errs = [t["tactile_error"] for t in trials if t.get("tactile_error")]
+    if errs:
+        fig, axes = plt.subplots(1, 3, figsize=(10, 3))
+        for ax, (k, unit) in zip(axes, (("x_mm", "mm"), ("z_mm", "mm"), ("beta_rad", "rad"))):
+            ax.hist([e[k] for e in errs], bins=15)
+            ax.set_xlabel(f"pi_tac error {k.split('_')[0]} ({unit})")
+        axes[0].set_ylabel("trials")
+        lines += ["## Tactile (pi_tac) errors", "", f"![tactile errors]({save(fig, 'tactile_errors').name})", ""]
+    # wrench traces of the two slowest trials
+    slow = sorted(range(len(trials)), key=lambda i: trials[i]["wall_s"], reverse=True)[:2]
+    if slow:
+        fig, axes = plt.subplots(len(slow), 1, figsize=(8, 2.6 * len(slow)), squeeze=False)
+        for ax, i in zip(axes[:, 0], slow):
+            tr = np.asarray(traces.get(trials[i].get("index", i)) or [(0.0, 0.0, 0.0)])
+            ax.plot(tr[:, 0], tr[:, 1], label="F_z (F_G)")
+            ax.plot(tr[:, 0], tr[:, 2], label="|f|", alpha=0.7)
+            ax.axhline(15.0, color="k", ls="--", lw=0.8)
+            t = trials[i]
+            ax.set_title(f"trial {t.get('index', i)}: wall {t['wall_s']:.2f} s, robot {t['robot_s']:.2f} s, "
+                         f"{'success' if t['success'] else 'failure'}", fontsize=9)
+            ax.set_ylabel("N")
+            ax.legend(fontsize=7)
+        axes[-1, 0].set_xlabel("cell time (s)")
+        lines += ["## Wrench traces of the two slowest trials", "",
+                  f"![wrench traces]({save(fig, 'slowest_wrench').name})", ""]
+    lines += _trial_rows(trials)
+    md_path.write_text("\n".join(lines) + "\n")
+    return written
+
+
+def _summary_lines(s: dict, meta: dict) -> List[str]:
+    """The title, the run's provenance and the Table II form."""
+    lines = [f"# Insertion evaluation: {meta['grasps']} ({s['trials']} trials)", ""]
+    if not s["policy_results"]:
+        lines += ["> **DRY RUN with stand-in policies** (image-blind; `--policy standin`). These numbers test the",
+                  "> harness and the tree; they are **not** results of the method and must not be reported as such.", ""]
+    lines += [f"Command: `{meta['command']}`  ", f"Policy: {meta['policy']}  ", f"Driver: {meta['driver']}; target noise "
+              f"+-{meta['target_noise_mm']:g} mm; seed {meta['seed']}; {meta['utc']}", ""]
+    if meta.get("note"):
+        lines += [f"Note: {meta['note']}", ""]
+    lines += ["## Table II form", "", "| Algorithms | Proposed Approach (this run) |", "|---|---|",
+              f"| Success/Total | {s['successes']}/{s['trials']} |",
+              f"| Paper criterion (within 5 mm of the target in H iterations) | {s['paper_criterion_successes']}/{s['trials']} |",
+              "", "| metric | value |", "|---|---|",
+              f"| pi_tac mean abs. error x / z | {_fmt(s['tactile_error_mean']['x_mm'], '{:.3f}')} mm / "
+              f"{_fmt(s['tactile_error_mean']['z_mm'], '{:.3f}')} mm |",
+              f"| pi_tac mean abs. error beta | {_fmt(s['tactile_error_mean']['beta_rad'], '{:.4f}')} rad |",
+              f"| peak measured force (incl. the final seating check) | {_fmt(s['peak_force_n_max'])} N |",
+              "| peak measured force outside the final seating check | "
+              f"{_fmt(s['peak_force_outside_seating_check_n_max'])} N |",
+              f"| max slip of the part in the grasp | {_fmt(s['slip_mm_max'], '{:.3f}')} mm |",
+              f"| median wall time per insertion | {_fmt(s['median_wall_s'])} s |",
+              f"| median robot (cell) time per insertion | {_fmt(s['median_robot_s'])} s |"]
+    for k, label in (("first_query", "at the start height (first query)"), ("above_z_min", "later, above z_min"),
+                     ("below_z_min", "below z_min")):
+        e = (s.get("pi_vis_error_mm") or {}).get(k) or {}
+        lines.append(f"| pi_vis error ||(dx, dy)|| {label} | {_fmt(e.get('mean'), '{:.3f}')} mm mean, "
+                     f"{_fmt(e.get('median'), '{:.3f}')} median ({e.get('n', 0)} queries) |")
+    lines.append("")
+    return lines
+
+
+def _grid_lines(trials: list, grid: Optional[Grid]) -> List[str]:
+    """The success grid over beta x (x, z): S success, F failure, - not run."""
+    if grid is None:
+        return ["## Success grid", "", "Only for `--grasps paper45` (random grasps lie off any grid).", ""]
+    betas, xs, zs = grid
+    lines = ["## Success grid (rows beta, columns x / z in mm; S success, F failure)", ""]
+    hdr = [f"x {x * 1e3:+.0f} / z {z * 1e3:+.0f}" for x in xs for z in zs]
+    lines += ["| beta (rad) | " + " | ".join(hdr) + " |", "|---" * (len(hdr) + 1) + "|"]
+    by = {(round(t["grasp"]["beta_rad"], 6), round(t["grasp"]["x_mm"], 3), round(t["grasp"]["z_mm"], 3)): t
+          for t in trials}
+    for b in betas:
+        row = []
+        for x in xs:
+            for z in zs:
+                t = by.get((round(b, 6), round(x * 1e3, 3), round(z * 1e3, 3)))
+                row.append("-" if t is None else ("S" if t["success"] else "F"))
+        lines.append(f"| {b:+.4f} | " + " | ".join(row) + " |")
+    lines.append("")
+    return lines
+
+
+def _trial_rows(trials: list) -> List[str]:
+    """One table row per trial, by its own index."""
+    lines = ["## Trials", "", "| # | x mm | z mm | beta rad | pred x | pred z | pred beta | success | paper | depth mm | "
+             "lateral mm | iters | peak N | wall s | robot s | failure |", "|---" * 16 + "|"]
+    for i, t in enumerate(trials):
+        g, pg = t["grasp"], t["predicted_grasp"] or {"x_mm": None, "z_mm": None, "beta_rad": None}
+        lines.append(f"| {t.get('index', i)} | {g['x_mm']:+.2f} | {g['z_mm']:+.2f} | {g['beta_rad']:+.4f} | {_fmt(pg['x_mm'], '{:+.2f}')} | "
+                     f"{_fmt(pg['z_mm'], '{:+.2f}')} | {_fmt(pg['beta_rad'], '{:+.4f}')} | {t['success']} | "
+                     f"{t['paper_criterion']} | {_fmt(t['depth_mm'])} | {_fmt(t['lateral_error_mm'], '{:.3f}')} | "
+                     f"{t['iterations']} | {t['peak_force_n']:.1f} | {t['wall_s']:.2f} | {t['robot_s']:.2f} | "
+                     f"{(t['failure_reason'] or '').replace('|', '/')[:120]} |")
+    return lines
+
+
+def merge_results(inputs: list, out: Path, command: str) -> dict:
+    """One results file from parts of a set run in several processes (``--start``/``--limit``): the trials of
+    each input (a results.json, or the .trials.jsonl an interrupted run left), in index order, summarised
+    again; ``command`` is the merge's command line, for the record. Refuses a trial index that appears twice."""
+    trials, metas = [], []
+    for path in map(Path, inputs):
+        if path.suffix == ".jsonl":
+            trials += [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+        else:
+            d = json.loads(path.read_text())
+            trials += d["trials"]
+            metas.append(d.get("meta", {}))
+    trials.sort(key=lambda t: t["index"])
+    idx = [t["index"] for t in trials]
+    if len(set(idx)) != len(idx):
+        raise ValueError(f"--merge: trial indices appear twice: {sorted({i for i in idx if idx.count(i) > 1})}")
+    policy_results = all(str(t.get("policy", "")).startswith("checkpoints") for t in trials)
+    meta = dict(metas[0] if metas else {}, merged_from=[str(p) for p in inputs], trial_indices=idx,
+                command=command)
+    results = {"summary": summarise(trials, policy_results=policy_results), "trials": trials, "meta": meta}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=1, default=float))
+    return results
