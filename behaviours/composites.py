@@ -15,7 +15,8 @@ from behaviours.introspect import deepest_failure
 
 
 class _TwoChildLoop(py_trees.composites.Composite):
-    """What While and DoUntil share: two children ticked in turn, an iteration count and its safety net."""
+    """What While and DoUntil share: two children ticked in turn (at most one iteration per tick), an
+    iteration count and its safety net. A subclass says what each child's status means."""
 
     def __init__(self, name: str, first: py_trees.behaviour.Behaviour, second: py_trees.behaviour.Behaviour,
                  max_iterations: int):
@@ -29,17 +30,44 @@ class _TwoChildLoop(py_trees.composites.Composite):
         self._at_second = False
         self.feedback_message = ""
 
-    def _start_if_new(self) -> None:
-        """A loop ticked anew (not RUNNING) starts from iteration 0 with both children reset."""
-        if self.status != Status.RUNNING:
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        if self.status != Status.RUNNING:  # ticked anew: iteration 0, both children reset
             for c in self.children:
                 if c.status != Status.INVALID:
                     c.stop(Status.INVALID)
             self.initialise()
+        first, second = self.children
+        if not self._at_second:
+            self.current_child = first
+            yield from first.tick()
+            if not self._after_first(first.status):
+                yield self
+                return
+            self._at_second = True
+        self.current_child = second
+        yield from second.tick()
+        self._after_second(second.status)
+        yield self
 
-    def _finish(self, status: Status, msg: str) -> None:
+    def _after_first(self, status: Status) -> bool:
+        """Set this loop's status after the first child ticked; True: tick the second in this tick."""
+        raise NotImplementedError
+
+    def _after_second(self, status: Status) -> None:
+        """Set this loop's status after the second child ticked."""
+        raise NotImplementedError
+
+    def _running(self) -> bool:
+        self.status = Status.RUNNING
+        return False
+
+    def _finish(self, status: Status, msg: str) -> bool:
         self.feedback_message = msg
         self.stop(status)
+        return False
+
+    def _safety_net(self) -> bool:
+        return self._finish(Status.FAILURE, f"safety net: more than {self.max_iterations} iterations")
 
 
 class While(_TwoChildLoop):
@@ -59,42 +87,26 @@ class While(_TwoChildLoop):
     condition = property(lambda self: self.children[0], doc="the loop's test, ticked first")
     body = property(lambda self: self.children[1], doc="the loop's body, ticked while the test succeeds")
 
-    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
-        self._start_if_new()
-        if not self._at_second:
-            for node in self.condition.tick():
-                yield node
-            st = self.condition.status
-            if st == Status.RUNNING:
-                self.status = Status.RUNNING
-                yield self
-                return
-            if st == Status.FAILURE:
-                found = deepest_failure(self.condition)
-                self._finish(Status.SUCCESS, f"exit after {self.iterations} iterations: "
-                                             f"{found[1] if found else self.condition.feedback_message}")
-                yield self
-                return
-            if self.iterations >= self.max_iterations:
-                self._finish(Status.FAILURE, f"safety net: more than {self.max_iterations} iterations")
-                yield self
-                return
-            self._at_second = True
-            self.current_child = self.body
-        for node in self.body.tick():
-            yield node
-        st = self.body.status
-        if st == Status.FAILURE:
+    def _after_first(self, status: Status) -> bool:
+        if status == Status.RUNNING:
+            return self._running()
+        if status == Status.FAILURE:
+            found = deepest_failure(self.condition)
+            return self._finish(Status.SUCCESS, f"exit after {self.iterations} iterations: "
+                                                f"{found[1] if found else self.condition.feedback_message}")
+        if self.iterations >= self.max_iterations:
+            return self._safety_net()
+        return True
+
+    def _after_second(self, status: Status) -> None:
+        if status == Status.FAILURE:
             self._finish(Status.FAILURE, f"body failed in iteration {self.iterations + 1}")
-        elif st == Status.SUCCESS:
+            return
+        if status == Status.SUCCESS:
             self.iterations += 1
             self._at_second = False
-            self.current_child = self.condition
             self.feedback_message = f"{self.iterations} iterations"
-            self.status = Status.RUNNING
-        else:
-            self.status = Status.RUNNING
-        yield self
+        self.status = Status.RUNNING
 
 
 class DoUntil(_TwoChildLoop):
@@ -112,43 +124,30 @@ class DoUntil(_TwoChildLoop):
     body = property(lambda self: self.children[0], doc="the loop's body, ticked first")
     until = property(lambda self: self.children[1], doc="the exit test, ticked after each successful body")
 
-    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
-        self._start_if_new()
-        if not self._at_second:
-            self.current_child = self.body
-            for node in self.body.tick():
-                yield node
-            st = self.body.status
-            if st == Status.FAILURE:
-                self._finish(Status.FAILURE, f"body failed in iteration {self.iterations + 1}")
-                yield self
-                return
-            if st == Status.RUNNING:
-                self.status = Status.RUNNING
-                yield self
-                return
-            self._at_second = True
-        self.current_child = self.until
-        for node in self.until.tick():
-            yield node
-        st = self.until.status
-        self.iterations += 1
-        if st == Status.SUCCESS:
+    def _after_first(self, status: Status) -> bool:
+        if status == Status.FAILURE:
+            return self._finish(Status.FAILURE, f"body failed in iteration {self.iterations + 1}")
+        if status == Status.RUNNING:
+            return self._running()
+        return True
+
+    def _after_second(self, status: Status) -> None:
+        if status == Status.SUCCESS:
+            self.iterations += 1
             self._finish(Status.SUCCESS, f"terminated after {self.iterations} iterations: {self.until.feedback_message}")
-        elif st == Status.FAILURE:
+        elif status == Status.FAILURE:
+            self.iterations += 1
             self._at_second = False
             # "go on" is the exit test's normal answer, not a fault: clear it, so a later failure of the
             # body is the one failure-cause reports find (behaviours.introspect.deepest_failure)
             self.until.stop(Status.INVALID)
             if self.iterations >= self.max_iterations:
-                self._finish(Status.FAILURE, f"safety net: more than {self.max_iterations} iterations")
+                self._safety_net()
             else:
                 self.feedback_message = f"{self.iterations} iterations; {self.until.feedback_message}"
                 self.status = Status.RUNNING
-        else:
-            self.iterations -= 1
+        else:  # the exit test is still running: the iteration is not over
             self.status = Status.RUNNING
-        yield self
 
 
 class RepeatUntilDone(py_trees.decorators.Decorator):

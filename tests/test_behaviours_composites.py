@@ -74,3 +74,31 @@ def test_repeat_until_done_already_done_never_ticks_its_child():
 def test_repeat_until_done_fails_when_its_child_fails():
     loop = RepeatUntilDone("r", py_trees.behaviours.Failure("f"), done=lambda: False)
     assert ticks(loop, 1) == [Status.FAILURE]
+
+
+class RunningOnce(py_trees.behaviour.Behaviour):
+    """RUNNING on its first tick of each run, then ``then``."""
+
+    def __init__(self, then=Status.SUCCESS):
+        super().__init__("running-once")
+        self.then, self.ticks = then, 0
+
+    def initialise(self):
+        self.ticks = 0
+
+    def update(self):
+        self.ticks += 1
+        return Status.RUNNING if self.ticks == 1 else self.then
+
+
+def test_do_until_counts_no_iteration_while_its_exit_test_runs():
+    d = DoUntil("d", body=Count(), until=RunningOnce(then=Status.SUCCESS))
+    assert ticks(d, 1) == [Status.RUNNING] and d.iterations == 0 and d.body.n == 1
+    assert ticks(d, 1) == [Status.SUCCESS] and d.iterations == 1 and d.body.n == 1  # the body is not ticked again
+
+
+def test_while_ticks_its_body_in_the_tick_its_condition_succeeds():
+    c = Count()
+    loop = While("w", condition=RunningOnce(then=Status.SUCCESS), body=c, max_iterations=1)
+    assert ticks(loop, 1) == [Status.RUNNING] and c.n == 0
+    assert ticks(loop, 1) == [Status.RUNNING] and c.n == 1 and loop.iterations == 1
