@@ -3,6 +3,10 @@ trees/evaluate.py runs per trial. trees/execute_insert.py's docstring maps each 
 
     algorithm1(cell, p, pi_tac, pi_vis)          the Sequence "Algorithm1" (not guarded, not checked)
     insertion_procedure(cell, p, pi_tac, pi_vis) Algorithm 1 under the cell-clock budget and guarded(), checked
+
+Its parts, which the noisy-target ablation's approaches (behaviours/approaches.py, paper Sec. V-E) reuse:
+``align_children`` (lines 1-3), ``servo_insert_children`` (lines 4-14), ``descent_step`` (lines 11-12) and
+``guarded_procedure`` (the budget, guarded() and the static check).
 """
 from __future__ import annotations
 
@@ -47,7 +51,7 @@ class Algorithm1Params:
     #: move of a stiff arm only presses them; one z_min step (1 mm) of margin. A negative margin stops the
     #: servo that far above z_min (-1 mm: at T_unplug's height, where the insertion set's images end).
     servo_engaged_margin_m: Optional[float] = 1e-3
-    #: Guard and reflex of the alignment move and of every servo move (paper: 15 N).
+    #: Guard and reflex of the alignment move and of every servo move (force: the paper's 15 N; torque: project).
     move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
     #: Guard and reflex of the d_z descent (project): above seat_force_n, so that a step stopped there with
     #: F_z over it has met the criterion (L11 StoppedBySeatingForce?), and below the safe retreat's guard, so
@@ -107,8 +111,46 @@ class Algorithm1Params:
                  "descent_contact_speed_scale"), lambda v: 0.0 < v <= 1.0, "a number in (0, 1]")
 
 
-def algorithm1(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
-    """Algorithm 1 as a Sequence (not guarded, not checked; ``insertion_procedure`` does both)."""
+def descent_step(cell, p: Algorithm1Params) -> tuple:
+    """Lines 11-12 after the servo: (the Selector "L11 Step" (a d_z step along the insertion axis under its guard,
+    or a stop by the force over the seating force), its guard "L11 DescendGuard", the nodes after the Step:
+    "L11 descents+=1", "L12 MeasureFz")."""
+    arm = cell.arm
+    # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
+    descend = InsertionDescent("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m,
+                               speed_scale=p.descent_speed_scale,
+                               receptacle_speed_scale=p.descent_receptacle_speed_scale,
+                               face_margin_m=p.descent_face_margin_m, contact_force_n=p.descent_contact_force_n,
+                               bottom_margin_m=p.descent_bottom_margin_m,
+                               contact_speed_scale=p.descent_contact_speed_scale)
+    descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
+    step = py_trees.composites.Selector("L11 Step", memory=True, children=[
+        descend_guard,
+        StoppedBySeatingForce("L11 StoppedBySeatingForce?", arm, descend_guard, seat_force_n=p.seat_force_n),
+    ])
+    return step, descend_guard, [CountDescent("L11 descents+=1"), MeasureFz("L12 MeasureFz", arm, descend_guard)]
+
+
+def align_children(cell, p: Algorithm1Params, pi_tac) -> list:
+    """Lines 1-3: (project) the tare in free air, the tactile image (median of 5), pi_tac's grasp T_p_G, and the
+    guarded move to T~_R_h T_p_G raised by ``start_height_factor`` z_min (the Tactile Only approach's alignment,
+    Sec. V-E)."""
+    arm = cell.arm
+    align = MoveTo("L3 MoveToAlignment", arm, p.move_limit, target_key=keys.GOAL_T_R_G,
+                   speed_scale=p.align_speed_scale)
+    children = [TareWrench("L1 TareInFreeAir", arm)] if p.tare_first else []
+    return children + [
+        ReadTactile("L2 ReadTactile(median5)", cell.tactile),
+        QueryPiTac("L2 QueryPiTac", pi_tac),
+        AlignmentGoal("L3 AlignmentGoal", factor=p.start_height_factor),
+        WrenchGuard("L3 AlignGuard", align, arm, p.move_limit),
+    ]
+
+
+def servo_insert_children(cell, p: Algorithm1Params, pi_vis) -> list:
+    """Lines 4-14: attempts = 0, then while True: pi_vis (lines 5, 10), the servo while ||(dx, dy)|| > eps and
+    attempts < H (lines 7-9), a d_z step (line 11), F_z (line 12), until F_z > 15 N or attempts >= H (line 13);
+    hold, and the outcome. Reads the goal pi_vis steers to from keys.GOAL_T_R_G."""
     arm = cell.arm
 
     def query_vis(line: str):
@@ -130,32 +172,14 @@ def algorithm1(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.
             *query_vis("L10"),
         ]),
         max_iterations=p.horizon + 1)
-    # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
-    descend = InsertionDescent("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m,
-                               speed_scale=p.descent_speed_scale,
-                               receptacle_speed_scale=p.descent_receptacle_speed_scale,
-                               face_margin_m=p.descent_face_margin_m, contact_force_n=p.descent_contact_force_n,
-                               bottom_margin_m=p.descent_bottom_margin_m,
-                               contact_speed_scale=p.descent_contact_speed_scale)
-    descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
+    step, _, after_step = descent_step(cell, p)
     iteration = py_trees.composites.Sequence("Iteration", memory=True, children=[
         *query_vis("L5"),
         servo,
-        py_trees.composites.Selector("L11 Step", memory=True, children=[
-            descend_guard,
-            StoppedBySeatingForce("L11 StoppedBySeatingForce?", arm, descend_guard, seat_force_n=p.seat_force_n),
-        ]),
-        CountDescent("L11 descents+=1"),
-        MeasureFz("L12 MeasureFz", arm, descend_guard),
+        step,
+        *after_step,
     ])
-    align = MoveTo("L3 MoveToAlignment", arm, p.move_limit, target_key=keys.GOAL_T_R_G,
-                   speed_scale=p.align_speed_scale)
-    children = [TareWrench("L1 TareInFreeAir", arm)] if p.tare_first else []
-    children += [
-        ReadTactile("L2 ReadTactile(median5)", cell.tactile),
-        QueryPiTac("L2 QueryPiTac", pi_tac),
-        AlignmentGoal("L3 AlignmentGoal", factor=p.start_height_factor),
-        WrenchGuard("L3 AlignGuard", align, arm, p.move_limit),
+    return [
         ResetAttempts("L4 attempts=0"),
         CountDescent("L4 descents=0", reset=True),
         DoUntil("L6 WhileTrue", body=iteration,
@@ -164,7 +188,20 @@ def algorithm1(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.
         StopArm("L13 HoldHere", arm),
         SeatingForceReached("L14 SeatingForceReached", horizon=p.horizon),
     ]
-    return py_trees.composites.Sequence("Algorithm1", memory=True, children=children)
+
+
+def algorithm1(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
+    """Algorithm 1 as a Sequence (not guarded, not checked; ``insertion_procedure`` does both)."""
+    return py_trees.composites.Sequence("Algorithm1", memory=True, children=[
+        *align_children(cell, p, pi_tac), *servo_insert_children(cell, p, pi_vis)])
+
+
+def guarded_procedure(cell, p: Algorithm1Params, procedure: py_trees.behaviour.Behaviour) -> py_trees.behaviour.Behaviour:
+    """``procedure`` under the cell-clock budget ``p.budget_s`` and guarded() (any fault ends in the safe retreat),
+    statically checked: the root "ExecuteInsert" every insertion approach runs under."""
+    budget = CellTimeout("Budget", procedure, cell.clock, p.budget_s)
+    root = guarded(budget, cell.arm, cell.clock, p.safety.retreat, name="ExecuteInsert")
+    return checked(root, p.safety.max_guard_limit)
 
 
 def insertion_procedure(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
@@ -172,6 +209,4 @@ def insertion_procedure(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.b
 
     Reads T~_R_h from /vt/target/T_R_h and z_min from /vt/exec/z_min_m at tick time.
     """
-    budget = CellTimeout("Budget", algorithm1(cell, p, pi_tac, pi_vis), cell.clock, p.budget_s)
-    root = guarded(budget, cell.arm, cell.clock, p.safety.retreat, name="ExecuteInsert")
-    return checked(root, p.safety.max_guard_limit)
+    return guarded_procedure(cell, p, algorithm1(cell, p, pi_tac, pi_vis))

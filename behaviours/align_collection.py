@@ -21,6 +21,7 @@ from . import keys
 from .base import BadInput, Leaf, check_pose
 from .collection import from_source
 from .guards import WrenchGuard
+from .introspect import deepest_failure, path_of
 from .recording import StoreSample
 from .sampling import draw_uniform
 
@@ -141,16 +142,20 @@ class RejectLimit(Leaf):
 class ApproachFailed(Leaf):
     """SUCCESS when one of the guarded motions in (``guards``) ended in FAILURE (contact before the grasp pose,
     or the driver refused it), writing why to ``feedback_message``; FAILURE otherwise, so that any other
-    failure of the grasp still fails the procedure."""
+    failure of the grasp still fails the procedure; with ``grasp`` (the grasp's subtree) that failure names the
+    grasp's own cause, which the run reports (a tactile read that timed out, not "the motion in did not fail")."""
 
-    def __init__(self, name: str, *guards: WrenchGuard):
+    def __init__(self, name: str, *guards: WrenchGuard, grasp=None):
         super().__init__(name)
         self.guards = guards
+        self.grasp = grasp
 
     def step(self) -> Status:
         failed = [g for g in self.guards if g.status == Status.FAILURE]
         if not failed:
-            self.feedback_message = "the motion in did not fail"
+            found = deepest_failure(self.grasp) if self.grasp is not None else None
+            self.feedback_message = "the motion in did not fail" + (
+                f"; the grasp failed at {path_of(found[0])}: {found[1]}" if found else "")
             return Status.FAILURE
         msg = failed[0].feedback_message or failed[0].decorated.feedback_message or ""
         self.feedback_message = msg[4:] if msg.startswith("ok: ") else msg

@@ -53,6 +53,7 @@ def calibrate_sim(path: Path, seed: int, print_fn=print, teach_grasp: Optional[t
             t0 = time.perf_counter()
             r = run(root, cell.clock, arm=cell.arm, max_ticks=500_000, print_fn=print_fn)
             print_fn(f"[insert]   {what}: {r}; wall {time.perf_counter() - t0:.1f} s")
+            r.raise_if_interrupted()  # Ctrl-C / SIGTERM: Interrupted, not a failed calibration (nothing saved)
             if not r.succeeded:
                 raise CalibrationFailed(f"calibration step {what} at the sim teach grasp {g} failed: {r}")
 

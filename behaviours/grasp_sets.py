@@ -49,6 +49,17 @@ def training_ranges() -> tuple:
     return tuple(tuple(float(v) for v in r) for r in (TRAINING_X_RANGE_M, TRAINING_Z_RANGE_M, TRAINING_BETA_RANGE_RAD))
 
 
+def outside_training_ranges(grasp) -> List[str]:
+    """What of ``grasp`` (x_m, z_m, beta_rad, relative to the taught grasp) lies outside the alignment set's
+    training ranges, where pi_tac was trained (and pi_vis's insertion set was collected), one text per value."""
+    out = []
+    for v, (lo, hi), name, scale, unit in zip(grasp, training_ranges(), ("x", "z", "beta"), (1e3, 1e3, 1.0),
+                                              ("mm", "mm", "rad")):
+        if not lo - 1e-12 <= v <= hi + 1e-12:
+            out.append(f"{name} {v * scale:+.4g} {unit} not in [{lo * scale:.4g}, {hi * scale:.4g}] {unit}")
+    return out
+
+
 def random_grasps(n: int, seed: int, teach_grasp: Optional[tuple] = None) -> tuple:
     """(grasps, note): n grasps uniform over the training ranges, draw i of ``seed``; with the sim's
     ``teach_grasp``, z is cut to what the sim's fingers can hold from it, and the note says so."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import Optional
 
 import numpy as np
 from py_trees.common import Status
@@ -43,20 +44,24 @@ KEY_SEATED_GOAL = "/vt/exec/T_R_G_seated_goal"
 
 
 class AlignmentGoal(Leaf):
-    """Line 3: goal T_R_G = Trans_R(0, 0, factor * z_min) @ T~_R_h @ grasp_offset(x, z, beta)."""
+    """Line 3: goal T_R_G = Trans_R(0, 0, factor * z_min) @ T~_R_h @ grasp_offset(x, z, beta).
 
-    def __init__(self, name: str, *, factor: float, grasp_key: str = keys.PI_TAC_GRASP,
+    ``grasp_key`` None: no grasp correction, T_p_G = identity (the Vision Only approach, Sec. V-E, starts above
+    T~_R_h itself)."""
+
+    def __init__(self, name: str, *, factor: float, grasp_key: Optional[str] = keys.PI_TAC_GRASP,
                  target_key: str = keys.TARGET_T_R_H, z_min_key: str = KEY_Z_MIN, goal_key: str = keys.GOAL_T_R_G,
                  seated_key: str = KEY_SEATED_GOAL):
         super().__init__(name)
         self.factor, self.grasp_key, self.target_key, self.z_min_key, self.goal_key = (
             float(factor), grasp_key, target_key, z_min_key, goal_key)
         self.seated_key = seated_key
-        self.reads(grasp_key, target_key, z_min_key)
+        self.reads(*([grasp_key] if grasp_key is not None else []), target_key, z_min_key)
         self.writes(goal_key, seated_key)
 
     def step(self) -> Status:
-        x, z, beta = check_finite_vector(self.read(self.grasp_key), 3, f"blackboard key {self.grasp_key}")
+        x, z, beta = ((0.0, 0.0, 0.0) if self.grasp_key is None else
+                      check_finite_vector(self.read(self.grasp_key), 3, f"blackboard key {self.grasp_key}"))
         T_R_h = self.read_pose(self.target_key)
         z_min = self.read(self.z_min_key)
         if isinstance(z_min, bool) or not isinstance(z_min, (int, float)) or not (math.isfinite(z_min) and z_min > 0):
@@ -67,7 +72,8 @@ class AlignmentGoal(Leaf):
         self.write(self.seated_key, seated)
         self.write(self.goal_key, check_pose(goal, "alignment goal"))
         p = goal[:3, 3] * 1e3
-        self.feedback_message = (f"goal ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) mm: T~_R_h T_p_G raised by "
+        self.feedback_message = (f"goal ({p[0]:+.2f}, {p[1]:+.2f}, {p[2]:+.2f}) mm: "
+                                 f"{'T~_R_h (T_p_G = I)' if self.grasp_key is None else 'T~_R_h T_p_G'} raised by "
                                  f"{self.factor:g} z_min = {raise_m * 1e3:.2f} mm")
         return Status.SUCCESS
 
@@ -129,22 +135,32 @@ class CountDescent(Leaf):
 
 class Terminate(Leaf):
     """Line 13: SUCCESS (terminate) when F_z > seat_force_n or attempts >= H; else FAILURE (loop on).
+    ``horizon`` None: on the force alone (an approach without servo attempts: Tactile Only, Sec. V-E).
 
     Writes the reason to KEY_OUTCOME and the TCP pose to KEY_FINAL_POSE when it terminates.
     """
 
-    def __init__(self, name: str, arm, *, seat_force_n: float, horizon: int, wrench_key: str = keys.WRENCH,
+    def __init__(self, name: str, arm, *, seat_force_n: float, horizon: Optional[int], wrench_key: str = keys.WRENCH,
                  attempts_key: str = keys.ATTEMPTS):
         super().__init__(name)
-        self.arm, self.seat_force_n, self.horizon = arm, float(seat_force_n), int(horizon)
+        self.arm, self.seat_force_n = arm, float(seat_force_n)
+        self.horizon = None if horizon is None else int(horizon)
         self.wrench_key, self.attempts_key = wrench_key, attempts_key
-        self.reads(wrench_key, attempts_key)
+        self.reads(wrench_key, *([attempts_key] if horizon is not None else []))
         self.writes(KEY_OUTCOME, KEY_FINAL_POSE)
 
     def step(self) -> Status:
         w = check_wrench(self.read(self.wrench_key), f"blackboard key {self.wrench_key}")
-        n = self.read(self.attempts_key)
         fz = float(w.force_n[2])
+        if self.horizon is None:
+            if fz > self.seat_force_n:
+                self.write(KEY_OUTCOME, "seating_force")
+                self.write(KEY_FINAL_POSE, check_pose(self.arm.pose(), "arm pose"))
+                self.feedback_message = f"terminate (seating_force): F_z = {fz:+.2f} N > {self.seat_force_n:g} N"
+                return Status.SUCCESS
+            self.feedback_message = f"go on: F_z = {fz:+.2f} N <= {self.seat_force_n:g} N"
+            return Status.FAILURE
+        n = self.read(self.attempts_key)
         if fz > self.seat_force_n or n >= self.horizon:
             outcome = "seating_force" if fz > self.seat_force_n else "horizon"
             self.write(KEY_OUTCOME, outcome)
@@ -203,11 +219,12 @@ class MeasureFz(Leaf):
 
 
 class SeatingForceReached(Leaf):
-    """After the loop: SUCCESS when it terminated on the seating force, FAILURE when on the horizon H."""
+    """After the loop: SUCCESS when it terminated on the seating force, FAILURE when on the horizon H (``horizon``
+    None: a loop without one, which ends only on the force)."""
 
-    def __init__(self, name: str, *, horizon: int):
+    def __init__(self, name: str, *, horizon: Optional[int]):
         super().__init__(name)
-        self.horizon = int(horizon)
+        self.horizon = None if horizon is None else int(horizon)
         self.reads(KEY_OUTCOME)
 
     def step(self) -> Status:
@@ -215,7 +232,8 @@ class SeatingForceReached(Leaf):
         if outcome == "seating_force":
             self.feedback_message = "terminated on the seating force"
             return Status.SUCCESS
-        self.feedback_message = f"terminated on the horizon H={self.horizon} without the seating force"
+        self.feedback_message = (f"terminated on the horizon H={self.horizon} without the seating force"
+                                 if self.horizon is not None else f"terminated ({outcome}) without the seating force")
         return Status.FAILURE
 
 

@@ -23,13 +23,32 @@ class TactilePolicy(Protocol):
     def __call__(self, tactile_image: np.ndarray) -> Tuple[float, float, float]: ...
 
 
+#: pi_vis's pose inputs by name, in the order of :func:`gripper_from_goal`'s values (beta_rad, x_m, y_m): what a
+#: policy reads when it does not say (Algorithm 1's pi_vis, paper Sec. IV-C2).
+POSE_INPUTS = ("beta", "x", "y")
+
+
 @runtime_checkable
 class VisualPolicy(Protocol):
-    """pi_vis: camera image + the gripper's (beta_rad, x_m, y_m) relative to its goal (see
-    :func:`gripper_from_goal`) -> action (dx_m, dy_m, dbeta_rad) in F_R."""
+    """pi_vis: camera image + the gripper's pose relative to its goal (see :func:`gripper_from_goal`) -> action
+    (dx_m, dy_m, dbeta_rad) in F_R. The pose is the values a policy's optional ``pose_inputs`` attribute names,
+    in its order, among "beta", "x", "y" (without the attribute: all three, (beta_rad, x_m, y_m)); the paper's
+    Vision Only (No Rot) model reads ("beta",) (Sec. V-E)."""
 
-    def __call__(self, camera_image: np.ndarray,
-                 gripper_pose: Tuple[float, float, float]) -> Tuple[float, float, float]: ...
+    def __call__(self, camera_image: np.ndarray, gripper_pose: Tuple[float, ...]) -> Tuple[float, float, float]: ...
+
+
+def pose_inputs_of(policy) -> Tuple[str, ...]:
+    """The pose inputs ``policy`` reads (its ``pose_inputs``, else :data:`POSE_INPUTS`); ValueError for a bad one."""
+    names = tuple(getattr(policy, "pose_inputs", POSE_INPUTS))
+    if any(n not in POSE_INPUTS for n in names) or len(set(names)) != len(names):
+        raise ValueError(f"pi_vis pose_inputs {names!r}: expected distinct names among {POSE_INPUTS}")
+    return names
+
+
+def reads_goal_xy(policy) -> bool:
+    """Whether pi_vis reads the gripper's x or y relative to its goal (a noisy goal reaches it through them)."""
+    return bool({"x", "y"} & set(pose_inputs_of(policy)))
 
 
 class ConstantTactilePolicy:
@@ -45,16 +64,20 @@ class ConstantTactilePolicy:
 
 
 class ProportionalVisualPolicy:
-    """Stand-in pi_vis that ignores the image and servoes its pose input (x, y, beta) toward 0 with a gain."""
+    """Stand-in pi_vis that ignores the image and servoes its pose inputs (x, y, beta) toward 0 with a gain.
+    With ``pose_inputs`` ("beta",) (the Vision Only model's inputs) it has no x, y to servo: it answers
+    (0, 0, -gain beta), and the servo converges at once."""
 
-    def __init__(self, gain: float = 0.5):
+    def __init__(self, gain: float = 0.5, pose_inputs: Tuple[str, ...] = POSE_INPUTS):
         self.gain = float(gain)
+        self.pose_inputs = tuple(pose_inputs)
+        pose_inputs_of(self)  # a bad name is an error here, not at the first query
         self.calls = 0
 
     def __call__(self, camera_image, gripper_pose):
         self.calls += 1
-        beta, x, y = gripper_pose
-        return (-self.gain * x, -self.gain * y, -self.gain * beta)
+        g = {"beta": 0.0, "x": 0.0, "y": 0.0, **dict(zip(self.pose_inputs, gripper_pose))}
+        return (-self.gain * g["x"], -self.gain * g["y"], -self.gain * g["beta"])
 
 
 def ask_policy(name: str, output: str, policy, *inputs) -> Tuple[float, float, float]:
@@ -107,8 +130,9 @@ def gripper_from_goal(T_R_h: np.ndarray, T_R_goal: np.ndarray, T_R_G: np.ndarray
 
 
 class QueryPiVis(Leaf):
-    """Run pi_vis on the camera image and the gripper's pose relative to its goal
-    (:func:`gripper_from_goal`); write (dx_m, dy_m, dbeta_rad) in F_R (Algorithm 1 lines 5 and 10)."""
+    """Run pi_vis on the camera image and the gripper's pose relative to its goal (:func:`gripper_from_goal`),
+    the values the policy reads (:func:`pose_inputs_of`: all three, or beta only); write (dx_m, dy_m, dbeta_rad)
+    in F_R (Algorithm 1 lines 5 and 10)."""
 
     def __init__(self, name: str, policy: VisualPolicy, arm, *, image_key: str = keys.CAMERA_IMAGE,
                  target_key: str = keys.TARGET_T_R_H, goal_key: str = keys.GOAL_T_R_G,
@@ -117,6 +141,7 @@ class QueryPiVis(Leaf):
         if not callable(policy):
             raise TypeError(f"{name}: policy must be callable (VisualPolicy)")
         self.policy, self.arm = policy, arm
+        self.pose_inputs = pose_inputs_of(policy)
         self.image_key, self.target_key, self.goal_key, self.out_key = image_key, target_key, goal_key, out_key
         self.reads(image_key, target_key, goal_key)
         self.writes(out_key)
@@ -126,12 +151,13 @@ class QueryPiVis(Leaf):
         T_R_h = self.read_pose(self.target_key)
         T_R_goal = self.read_pose(self.goal_key)
         T_R_G = check_pose(self.arm.pose(), "arm pose")
-        g = gripper_from_goal(T_R_h, T_R_goal, T_R_G)
-        dx, dy, db = ask_policy("pi_vis", "dx_m, dy_m, dbeta_rad", self.policy, img, g)
+        g = dict(zip(POSE_INPUTS, gripper_from_goal(T_R_h, T_R_goal, T_R_G)))
+        dx, dy, db = ask_policy("pi_vis", "dx_m, dy_m, dbeta_rad", self.policy, img,
+                                tuple(g[n] for n in self.pose_inputs))
         self.write(self.out_key, (dx, dy, db))
         self.feedback_message = f"action dx={dx * 1e3:+.3f} mm dy={dy * 1e3:+.3f} mm dbeta={db:+.4f} rad"
         return Status.SUCCESS
 
 
-__all__ = ["TactilePolicy", "VisualPolicy", "ConstantTactilePolicy", "ProportionalVisualPolicy",
-           "QueryPiTac", "QueryPiVis", "gripper_in_h", "gripper_from_goal"]
+__all__ = ["TactilePolicy", "VisualPolicy", "POSE_INPUTS", "pose_inputs_of", "reads_goal_xy", "ConstantTactilePolicy",
+           "ProportionalVisualPolicy", "QueryPiTac", "QueryPiVis", "gripper_in_h", "gripper_from_goal"]

@@ -4,11 +4,17 @@ Loop: tick the root, then ``clock.advance(period_s)``; until the root is SUCCESS
 budget runs out, or KeyboardInterrupt. Then ``root.stop(INVALID)`` if anything is still running, so
 every running leaf's ``terminate`` stops the arm, and (given the arm) a last ``arm.stop()`` if the
 driver still reports a motion. Returns a :class:`RunResult`.
+
+An interruption (Ctrl-C, or SIGTERM where a procedure's main turns it into :class:`Interrupted`) is an
+outcome of its own, not a failure: ``RunResult.interrupted`` and ``.signal`` say so, and
+``RunResult.raise_if_interrupted()`` hands it on as :class:`Interrupted` (a KeyboardInterrupt, so no
+``except Exception`` swallows it) to the caller that decides what a stopped run keeps (a trial, a collection).
 """
 from __future__ import annotations
 
 import math
 import os
+import signal as _signal
 from dataclasses import dataclass, field
 from typing import Callable, List, Optional
 
@@ -20,6 +26,24 @@ from drivers.protocol import MotionStatus
 from . import params
 from .guard_check import CHECKED_ATTR, check_guards
 from .introspect import deepest_failure, path_of, walk
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C (SIGINT) or a SIGTERM turned into this by the procedure's main: never a failure of
+    what ran. ``signal_name`` (``SIGINT``/``SIGTERM``); ``exit_code`` 128 + the signal's number (130, 143)."""
+
+    def __init__(self, signal_name: str = "SIGINT", message: str = ""):
+        super().__init__(message or f"interrupted by {signal_name}")
+        self.signal_name = signal_name
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + int(getattr(_signal.Signals, self.signal_name, _signal.SIGINT))
+
+    @classmethod
+    def of(cls, e: BaseException) -> "Interrupted":
+        """``e`` as an Interrupted (a plain KeyboardInterrupt is Ctrl-C)."""
+        return e if isinstance(e, Interrupted) else cls("SIGINT")
 
 
 @dataclass
@@ -34,10 +58,16 @@ class RunResult:
     interrupted: bool = False
     budget_exhausted: bool = False
     trace: List[str] = field(default_factory=list)  # per-tick status snapshot when record_trace
+    signal: Optional[str] = None  # the signal that interrupted it (SIGINT, SIGTERM)
 
     @property
     def succeeded(self) -> bool:
-        return self.status == Status.SUCCESS
+        return self.status == Status.SUCCESS and not self.interrupted
+
+    def raise_if_interrupted(self) -> None:
+        """Raise :class:`Interrupted` (with this run's signal) when the run was interrupted."""
+        if self.interrupted:
+            raise Interrupted(self.signal or "SIGINT", self.message)
 
     def __str__(self) -> str:
         s = f"{self.status.value} after {self.ticks} ticks, {self.cell_time_s:.3f} s cell time"
@@ -104,7 +134,7 @@ def run(root: py_trees.behaviour.Behaviour, clock, *, period_s: float = params.T
     if render_svg:
         print_fn(render_tree(root, render_svg))
     t0 = clock.now()
-    ticks, interrupted, trace = 0, False, []
+    ticks, interrupted, signal_name, trace = 0, False, None, []
     try:
         while ticks < max_ticks:
             root.tick_once()
@@ -119,21 +149,22 @@ def run(root: py_trees.behaviour.Behaviour, clock, *, period_s: float = params.T
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 break
             clock.advance(period_s)
-    except KeyboardInterrupt:
-        interrupted = True
+    except KeyboardInterrupt as e:  # Ctrl-C, or Interrupted (a SIGTERM the procedure's main turned into one)
+        interrupted, signal_name = True, Interrupted.of(e).signal_name
     finally:
         final = root.status
         _finish(root, arm)
     result = RunResult(status=final, ticks=ticks, cell_time_s=clock.now() - t0, interrupted=interrupted,
-                       budget_exhausted=(not interrupted and final == Status.RUNNING), trace=trace)
-    if final == Status.FAILURE:
+                       budget_exhausted=(not interrupted and final == Status.RUNNING), trace=trace,
+                       signal=signal_name)
+    if interrupted:
+        result.message = f"interrupted ({signal_name}); tree and arm stopped"
+    elif final == Status.FAILURE:
         found = deepest_failure(root)
         if found is not None:
             node, msg = found
             cause = getattr(node, "cause_path", None)  # guarded(): report the procedure's cause
             result.failed_node, result.message = (cause or path_of(node)), msg
-    elif interrupted:
-        result.message = "interrupted by the user; tree stopped"
     elif result.budget_exhausted:
         result.message = f"tick budget of {max_ticks} ticks exhausted; tree stopped"
     if show_tree_every:

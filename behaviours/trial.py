@@ -15,16 +15,18 @@ from drivers import frames
 from recordings.trial import PiVisTruthLog, TrialProbe, snapshot_ground_truth
 
 from . import keys, params as bp
-from .algorithm1 import Algorithm1Params, insertion_procedure
+from .algorithm1 import Algorithm1Params
+from .approaches import DEFAULT_APPROACH, approach_procedure
 from .grasp_sets import grasp_in_h
 from .insertion import KEY_DESCENTS, KEY_FINAL_POSE, KEY_OUTCOME, KEY_Z_MIN
 from .introspect import find_node
 from .runner import run
 from .sampling import draw_uniform
 
-#: Nodes whose every SUCCESS is reported live (``print_phases``): one line per phase / iteration.
-PHASE_NODES = ("L2 QueryPiTac", "L3 AlignmentGoal", "L3 MoveToAlignment", "L7 ServoWhile", "L12 MeasureFz",
-               "L13 Terminate?")
+#: Nodes whose every SUCCESS is reported live (``print_phases``): one line per phase / iteration; those of them an
+#: approach's tree has (behaviours/approaches.py: Vision Only has no pi_tac, Tactile Only no servo).
+PHASE_NODES = ("L2 QueryPiTac", "L3 AlignmentGoal", "L3 StartGoal(T_p_G=I)", "L3 MoveToAlignment", "L3 MoveToStart",
+               "L7 ServoWhile", "L12 MeasureFz", "L13 Terminate?")
 
 
 @dataclass
@@ -54,14 +56,25 @@ def _mm(v) -> dict:
     return {"x_mm": float(x) * 1e3, "z_mm": float(z) * 1e3, "beta_rad": float(b)}
 
 
+def phase_nodes(root) -> list:
+    """The nodes of ``PHASE_NODES`` that the tree ``root`` has, in that order."""
+    by_name = {n.name: n for n in root.iterate()}
+    return [by_name[name] for name in PHASE_NODES if name in by_name]
+
+
 def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis, *,
               period_s: float = bp.TICK_PERIOD_S, max_ticks: int = 200_000, show_tree_every: int = 0,
               print_fn: Callable[[str], None] = print, print_tree: bool = True, print_phases: bool = False,
-              answer_pi_vis: Optional[Callable] = None) -> tuple:
-    """Run Algorithm 1 once on ``cell``; (record dict, wrench trace). The cell stays open.
+              answer_pi_vis: Optional[Callable] = None, render_svg: Optional[str] = None,
+              approach: str = DEFAULT_APPROACH) -> tuple:
+    """Run Algorithm 1 (or another ``approach`` of behaviours/approaches.py) once on ``cell``; (record dict, wrench
+    trace). The cell stays open. An interrupted run (Ctrl-C, SIGTERM) raises ``behaviours.runner.Interrupted`` with
+    the tree and the arm stopped: no record. The record of an approach other than Algorithm 1 names it
+    (``approach``); Algorithm 1's has no such field (its records are as before the approaches).
 
     ``answer_pi_vis(log, pi_vis)`` makes the pi_vis the tree queries (default ``PiVisTruthLog.wrap``: pi_vis's
     answers, each logged against the truth); a diagnostic may answer otherwise (benchmarks/bench_vis_accuracy.py).
+    ``render_svg``: render the tree there before it runs (``--render-tree``).
     """
     py_trees.blackboard.Blackboard.clear()
     T_given, (ndx, ndy) = noisy_target(np.asarray(setup.T_R_h, dtype=float), setup.target_noise_m, setup.seed)
@@ -69,18 +82,21 @@ def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis,
     bb.set(keys.TARGET_T_R_H, T_given)
     bb.set(KEY_Z_MIN, float(setup.z_min_m))
     vis_log = PiVisTruthLog(cell)
-    root = insertion_procedure(cell, params, pi_tac, (answer_pi_vis or PiVisTruthLog.wrap)(vis_log, pi_vis))
+    if pi_vis is not None:
+        pi_vis = (answer_pi_vis or PiVisTruthLog.wrap)(vis_log, pi_vis)
+    root = approach_procedure(approach, cell, params, pi_tac, pi_vis)
     if print_tree:
         print_fn(py_trees.display.unicode_tree(root))
     probe = TrialProbe(cell, terminate=find_node(root, "L13 Terminate?"), descend=find_node(root, "L11 Descend(d_z)"),
-                       phase_nodes=[find_node(root, n) for n in PHASE_NODES] if print_phases else (),
+                       phase_nodes=phase_nodes(root) if print_phases else (),
                        repeat_node=find_node(root, "L12 MeasureFz"), phase_print=print_fn if print_phases else None)
     if cell.scoring is not None:
         cell.scoring.reset_peak()
     t_wall = time.perf_counter()
     result = run(root, cell.clock, period_s=period_s, max_ticks=max_ticks, arm=cell.arm,
-                 show_tree_every=show_tree_every, on_tick=probe, print_fn=print_fn)
+                 show_tree_every=show_tree_every, on_tick=probe, print_fn=print_fn, render_svg=render_svg)
     wall = time.perf_counter() - t_wall
+    result.raise_if_interrupted()  # Ctrl-C / SIGTERM: no record, the trial is neither a success nor a failure
     pred = bb.get(keys.PI_TAC_GRASP) if bb.exists(keys.PI_TAC_GRASP) else None
     attempts = int(bb.get(keys.ATTEMPTS)) if bb.exists(keys.ATTEMPTS) else 0
     descents = int(bb.get(KEY_DESCENTS)) if bb.exists(KEY_DESCENTS) else 0
@@ -157,4 +173,6 @@ def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis,
         "teach_grasp_sim": list(setup.teach_grasp) if setup.teach_grasp is not None else None,
         "driver": cell.name,
     }
+    if approach != DEFAULT_APPROACH:
+        record["approach"] = approach
     return record, probe.trace

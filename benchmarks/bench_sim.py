@@ -3,7 +3,7 @@
     python benchmarks/bench_sim.py [--repeats N]
 
 Rows: sim seconds per wall second in free motion and in contact, ms per wrist render at 96, 128 and
-224 px, ms per tactile frame (320x240), ms per 1 kHz control step (controller + physics + sensors).
+224 px and of the realsense-roi camera model, ms per tactile frame (320x240), ms per 1 kHz control step (controller + physics + sensors).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import numpy as np
 from drivers import frames
 from drivers.protocol import Frame, MotionStatus, WrenchLimit
 from drivers.sim import make_sim_cell
-from drivers.sim.config import SimConfig
+from drivers.sim.config import SimConfig, with_camera_model
 
 PERIOD_S = 0.01
 
@@ -58,6 +58,11 @@ def main() -> None:
         c = make_sim_cell(seed=0, config=cfg)
         rows.append((f"ms per wrist render {px}x{px}", _ms_per_call(c.camera.read, args.repeats)))
         c.close()
+    c = make_sim_cell(seed=0, config=with_camera_model(SimConfig(), "realsense-roi"))
+    k = c.camera.intrinsics
+    rows.append((f"ms per wrist render realsense-roi {k.width}x{k.height} ({c.camera.config.supersampling}x"
+                 f"{c.camera.config.supersampling} supersampled, nist board)", _ms_per_call(c.camera.read, args.repeats)))
+    c.close()
     width = max(len(r[0]) for r in rows)
     print(f"{'measure'.ljust(width)} | value")
     print(f"{'-' * width}-|-------")

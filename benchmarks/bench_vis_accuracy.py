@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from recordings.trial import with_pose_inputs  # noqa: E402
 from trees import evaluate  # noqa: E402
 
 
@@ -34,13 +35,13 @@ def truth_wrap(sigma_m: float, rng: np.random.Generator):
             out[:2] = true + rng.normal(0.0, sigma_m, 2)
             log.record(out)
             return tuple(float(v) for v in out)
-        return answered
+        return with_pose_inputs(answered, pi_vis)
     return wrap
 
 
 def run_level(sigma_mm: float, out: Path, evaluate_args: list, seed: int) -> dict:
     """One evaluate.py run with the truth-answered pi_vis; its summary, marked diagnostic in the file too."""
-    rc = evaluate.main([*evaluate_args, "--no-progress", "--out", str(out)],
+    rc = evaluate.main([*evaluate_args, "--no-progress", "--overwrite", "--out", str(out)],
                        answer_pi_vis=truth_wrap(sigma_mm * 1e-3, np.random.default_rng(seed)))
     if rc not in (0, 1):
         raise SystemExit(f"evaluate.py exited {rc} at sigma {sigma_mm} mm")

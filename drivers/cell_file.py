@@ -263,14 +263,23 @@ def load_cell_file(path: str | Path) -> CellSettings:
 def _robot(r: _Reader) -> RobotSettings:
     max_force = r.number("robot.max_force_limit_n", 0.0, CEILING_FORCE_N, lo_open=True)
     max_torque = r.number("robot.max_torque_limit_nm", 0.0, CEILING_TORQUE_NM, lo_open=True)
+    collision_force = r.vector("robot.collision_force_thresholds", 6, 0.0, CEILING_FORCE_N, lo_open=True)
+    # The caps must sit below the robot's own Cartesian collision reflex, so that the per-motion Reaction
+    # (force) and the driver's poll (torque) stop a motion before the reflex does: a force of norm L reaches
+    # no axis threshold above L.
+    if max_force >= min(collision_force[:3]):
+        raise r.fail("robot.max_force_limit_n", f"must sit below the collision force thresholds "
+                     f"(robot.collision_force_thresholds fx, fy, fz: {list(collision_force[:3])}), got {max_force:g}")
+    if max_torque >= min(collision_force[3:]):
+        raise r.fail("robot.max_torque_limit_nm", f"must sit below the collision torque thresholds "
+                     f"(robot.collision_force_thresholds tx, ty, tz: {list(collision_force[3:])}), got {max_torque:g}")
     return RobotSettings(
         host=r.text("robot.host"),
         T_flange_tcp=r.transform("robot.T_flange_tcp", MAX_MOUNT_OFFSET_M),
         relative_dynamics_factor=r.vector("robot.relative_dynamics_factor", 3, 0.0, 1.0, lo_open=True),
         collision_torque_thresholds_nm=r.vector("robot.collision_torque_thresholds_nm", 7, 0.0,
                                                 CEILING_TORQUE_NM, lo_open=True),
-        collision_force_thresholds=r.vector("robot.collision_force_thresholds", 6, 0.0, CEILING_FORCE_N,
-                                            lo_open=True),
+        collision_force_thresholds=collision_force,
         max_force_limit_n=max_force,
         max_torque_limit_nm=max_torque,
         max_translational_stiffness_n_per_m=r.number("robot.max_translational_stiffness_n_per_m", 0.0,

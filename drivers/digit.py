@@ -76,9 +76,12 @@ def set_led_intensity(digit, intensity: int) -> None:
                            f"register to {got!r}, expected {led_register(intensity)}")
 
 
-def open_digit(settings: DigitSettings) -> DigitTactile:
-    """Find the DIGIT by serial, connect, set QVGA at 60 fps and the LED intensity."""
-    from digit_interface import Digit
+def open_digit(settings: DigitSettings, digit_interface=None) -> DigitTactile:
+    """Find the DIGIT by serial, connect, set QVGA at 60 fps and the LED intensity (``digit_interface``: the
+    module whose ``Digit`` is used, default the installed one; the dry run hands in its own)."""
+    if digit_interface is None:
+        import digit_interface
+    Digit = digit_interface.Digit
 
     digit = None
     try:

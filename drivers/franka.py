@@ -144,10 +144,13 @@ class FrankaArm:
     """``drivers.protocol.Arm`` on a franky ``Robot`` (injected, so tests pass a fake).
 
     ``desk``: an open franky Desk session the arm owns (pilot-button confirm); ``close`` closes it.
+    ``franky``: the module the arm builds its motions, conditions and Reactions from (default the installed
+    franky; the dry run, drivers/dry_run.py, passes one whose Reactions it can watch fire).
     """
 
     def __init__(self, robot, settings: RobotSettings, workspace: WorkspaceBox, clock: Clock,
-                 confirm: Callable[[], None] = confirm_by_enter, desk=None):
+                 confirm: Callable[[], None] = confirm_by_enter, desk=None, franky=None):
+        self._fk = fk if franky is None else franky
         self._robot = robot
         self._settings = settings
         self._workspace = workspace
@@ -224,7 +227,7 @@ class FrankaArm:
         try:
             state = self._robot.state
             motion, stop, signal, hold = self._motion(T_R_G, state, speed_scale, stiffness)
-            reaction = fk.Reaction(force_limit_condition(force_n, self._offset_R[:3]), stop)
+            reaction = self._fk.Reaction(force_limit_condition(force_n, self._offset_R[:3]), stop)
             self._generation += 1
             generation = self._generation
             reaction.register_callback(
@@ -252,17 +255,17 @@ class FrankaArm:
         """(motion, the motion its Reaction switches to, its control signal type, its hold stiffness)."""
         T_EE_G = self._T_EE_G(state)
         if stiffness is None:
-            motion = fk.CartesianMotion(affine_from_matrix(T_R_G), fk.ReferenceType.Absolute,
-                                        fk.RelativeDynamicsFactor(speed_scale),
-                                        ee_frame=affine_from_matrix(T_EE_G))
-            return motion, fk.CartesianStopMotion(), fk.ControlSignalType.CartesianPose, self._hold
+            motion = self._fk.CartesianMotion(affine_from_matrix(T_R_G), self._fk.ReferenceType.Absolute,
+                                              self._fk.RelativeDynamicsFactor(speed_scale),
+                                              ee_frame=affine_from_matrix(T_EE_G))
+            return motion, self._fk.CartesianStopMotion(), self._fk.ControlSignalType.CartesianPose, self._hold
         k_t = min(stiffness.translational_n_per_m, self._settings.max_translational_stiffness_n_per_m)
         k_r = min(stiffness.rotational_nm_per_rad, self._settings.max_rotational_stiffness_nm_per_rad)
-        motion = fk.CartesianImpedanceMotion(affine_from_matrix(T_R_G @ frames.inv(T_EE_G)),
-                                             translational_stiffness=k_t, rotational_stiffness=k_r)
+        motion = self._fk.CartesianImpedanceMotion(affine_from_matrix(T_R_G @ frames.inv(T_EE_G)),
+                                                   translational_stiffness=k_t, rotational_stiffness=k_r)
         hold = Stiffness(min(k_t, HOLD_STIFFNESS.translational_n_per_m),
                          min(k_r, HOLD_STIFFNESS.rotational_nm_per_rad))
-        return motion, hold_motion(hold), fk.ControlSignalType.Torques, hold
+        return motion, hold_motion(hold, self._fk), self._fk.ControlSignalType.Torques, hold
 
     def _on_reflex(self, robot_state, rel_time, abs_time, generation: Optional[int] = None) -> None:
         """Reaction callback (franky's callback thread): keep the wrench at the moment it fired."""
@@ -286,11 +289,11 @@ class FrankaArm:
         if not self._robot.is_in_control:
             return None
         signal = self._robot.current_control_signal_type
-        if signal == fk.ControlSignalType.Torques:
-            self._robot.move(fk.TorqueStopMotion(ramp_duration=TORQUE_STOP_RAMP_S, max_duration=TORQUE_STOP_MAX_S),
-                             asynchronous=True)
-        elif signal == fk.ControlSignalType.CartesianPose:
-            self._robot.move(fk.CartesianStopMotion(), asynchronous=True)
+        if signal == self._fk.ControlSignalType.Torques:
+            self._robot.move(self._fk.TorqueStopMotion(ramp_duration=TORQUE_STOP_RAMP_S,
+                                                       max_duration=TORQUE_STOP_MAX_S), asynchronous=True)
+        elif signal == self._fk.ControlSignalType.CartesianPose:
+            self._robot.move(self._fk.CartesianStopMotion(), asynchronous=True)
         else:
             self._robot.stop()
         try:
@@ -314,10 +317,10 @@ class FrankaArm:
         """Preempt the running motion in its control type: a pose motion with ``CartesianStopMotion``, a
         torque motion with the hold (it keeps running), anything else with libfranka's stop."""
         signal = self._robot.current_control_signal_type
-        if signal == fk.ControlSignalType.Torques:
-            self._robot.move(hold_motion(self._hold), asynchronous=True)
-        elif signal == fk.ControlSignalType.CartesianPose:
-            self._robot.move(fk.CartesianStopMotion(), asynchronous=True)
+        if signal == self._fk.ControlSignalType.Torques:
+            self._robot.move(hold_motion(self._hold, self._fk), asynchronous=True)
+        elif signal == self._fk.ControlSignalType.CartesianPose:
+            self._robot.move(self._fk.CartesianStopMotion(), asynchronous=True)
         elif signal is not None:
             self._robot.stop()
 
@@ -406,12 +409,12 @@ class FrankaArm:
         self._desk = None
 
 
-def hold_motion(stiffness: Stiffness):
+def hold_motion(stiffness: Stiffness, franky=fk):
     """A compliant hold at the pose where it starts: a ``CartesianImpedanceMotion`` with the identity as a
     *relative* target (franky resolves it against ``O_T_EE`` when the motion starts; it never ends)."""
-    return fk.CartesianImpedanceMotion(fk.Affine(), target_type=fk.ReferenceType.Relative,
-                                       translational_stiffness=stiffness.translational_n_per_m,
-                                       rotational_stiffness=stiffness.rotational_nm_per_rad)
+    return franky.CartesianImpedanceMotion(franky.Affine(), target_type=franky.ReferenceType.Relative,
+                                           translational_stiffness=stiffness.translational_n_per_m,
+                                           rotational_stiffness=stiffness.rotational_nm_per_rad)
 
 
 class FrankaGripper:
@@ -445,11 +448,12 @@ class FrankaGripper:
         return bool(self._gripper.is_grasped)
 
 
-def connect_robot(settings: RobotSettings):
-    """A franky Robot at the cell's host, recovered from errors, with the cell's dynamics and thresholds."""
+def connect_robot(settings: RobotSettings, franky=fk):
+    """A franky Robot at the cell's host, recovered from errors, with the cell's dynamics and thresholds
+    (``franky``: the module whose ``Robot`` is built; the dry run passes its own)."""
     try:
-        robot = fk.Robot(settings.host,
-                         relative_dynamics_factor=fk.RelativeDynamicsFactor(*settings.relative_dynamics_factor))
+        robot = franky.Robot(settings.host, relative_dynamics_factor=franky.RelativeDynamicsFactor(
+            *settings.relative_dynamics_factor))
         robot.recover_from_errors()
         robot.set_collision_behavior(list(settings.collision_torque_thresholds_nm),
                                      list(settings.collision_force_thresholds))
@@ -461,10 +465,10 @@ def connect_robot(settings: RobotSettings):
     return robot
 
 
-def connect_gripper(settings: RobotSettings):
-    """A franky Gripper (the Franka Hand) at the cell's host."""
+def connect_gripper(settings: RobotSettings, franky=fk):
+    """A franky Gripper (the Franka Hand) at the cell's host (``franky``: as in ``connect_robot``)."""
     try:
-        return fk.Gripper(settings.host)
+        return franky.Gripper(settings.host)
     except FRANKY_ERRORS as e:
         raise ConnectionError(f"Franka Hand at robot.host = {settings.host!r}: cannot connect ({e})") from e
 
@@ -475,9 +479,10 @@ def connect_gripper(settings: RobotSettings):
 DESK_CLASSES = {"system5": "Desk", "legacy": "DeskWebSession"}
 
 
-def open_desk(settings: RobotSettings, password: str):
-    """An open franky Desk session for the pilot buttons; ConnectionError (nothing left open) if it fails."""
-    cls = getattr(fk, DESK_CLASSES[settings.desk_api])
+def open_desk(settings: RobotSettings, password: str, franky=fk):
+    """An open franky Desk session for the pilot buttons; ConnectionError (nothing left open) if it fails
+    (``franky``: the module whose Desk class is used; the dry run passes its own)."""
+    cls = getattr(franky, DESK_CLASSES[settings.desk_api])
     desk = cls(settings.host, settings.desk_user, password)
     try:
         desk.open()

@@ -123,9 +123,11 @@ class RealSenseCamera:
         self._pipeline.stop()
 
 
-def open_realsense(settings: CameraSettings, T_G_C: np.ndarray) -> RealSenseCamera:
-    """Start the colour stream of the RealSense with the cell's serial, size and rate."""
-    import pyrealsense2 as rs
+def open_realsense(settings: CameraSettings, T_G_C: np.ndarray, rs=None) -> RealSenseCamera:
+    """Start the colour stream of the RealSense with the cell's serial, size and rate (``rs``: the pyrealsense2
+    module, default the installed one; the dry run hands in its own)."""
+    if rs is None:
+        import pyrealsense2 as rs
 
     pipeline = rs.pipeline()
     config = rs.config()

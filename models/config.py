@@ -5,6 +5,8 @@ import argparse
 import dataclasses
 from dataclasses import dataclass
 
+from models.kinds import VIS_POSE_INPUTS
+
 #: Per-channel RGB mean and std used to normalise images in [0, 1] (torchvision's ImageNet values;
 #: the backbone is trained from scratch, these only centre the inputs).
 IMAGE_MEAN_RGB = (0.485, 0.456, 0.406)
@@ -34,6 +36,16 @@ class ModelConfig:
     vis_pooling: str = "avg"
     vis_keypoints: int = 32
     vis_keypoint_stages: int = 0
+    #: pi_vis only: the gripper's pose inputs, relative to its goal, concatenated to the image latent, named
+    #: among "beta", "x", "y" (models.kinds.VIS_POSE_INPUTS), in this order. Paper Sec. IV-C2: ("beta", "x",
+    #: "y"). The paper's Vision Only (No Rot) model (Sec. V-E, Table IV) reads the image and beta only:
+    #: ("beta",), whose (dx, dy) come from the image alone (no pose baseline). The checkpoint records them, and
+    #: behaviours.policies.QueryPiVis passes what it asks for.
+    vis_pose_inputs: tuple = ("beta", "x", "y")
+    #: pi_vis only: train (and validate) on the insertion set's samples without extra gripper rotation only
+    #: (|dbeta| <= 1e-9 rad, one in three of the paper's poses): the paper's Vision Only (No Rot) set
+    #: (Sec. V-E). Off by default (every sample, as Algorithm 1's pi_vis).
+    vis_unrotated_only: bool = False
     #: Image normalisation after scaling to [0, 1]: (x - mean) / std per RGB channel.
     image_mean: tuple = IMAGE_MEAN_RGB
     image_std: tuple = IMAGE_STD_RGB
@@ -97,6 +109,10 @@ class ModelConfig:
         if self.vis_keypoints < 1 or not 0 <= self.vis_keypoint_stages <= 4:
             raise ValueError(f"config vis_keypoints / vis_keypoint_stages: expected >= 1 / 0..4, got "
                              f"{self.vis_keypoints} / {self.vis_keypoint_stages}")
+        p = tuple(self.vis_pose_inputs)
+        if any(n not in VIS_POSE_INPUTS for n in p) or len(set(p)) != len(p):
+            raise ValueError(f"config vis_pose_inputs: expected distinct names among {tuple(VIS_POSE_INPUTS)}, "
+                             f"got {p}")
         c = self.vis_crop
         if c and (len(c) != 4 or min(c) < 0 or min(c[2:]) <= 0 or c[0] + c[2] > 1 or c[1] + c[3] > 1):
             raise ValueError(f"config vis_crop: expected () or (top, left, height, width) as fractions of the image "

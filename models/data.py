@@ -126,12 +126,27 @@ def subset(data: LoadedSet, index: np.ndarray) -> LoadedSet:
 
 
 def split_by_grasp(grasp_ids: np.ndarray, val_fraction: float, seed: int) -> tuple:
-    """(train indices, validation indices) with whole grasps held out; no grasp is in both."""
+    """(train indices, validation indices) with whole grasps held out; no grasp is in both. ``val_fraction`` of
+    the grasps (rounded) are held out, but at least one and at most all but one: a set of two grasps trains on
+    one and validates on the other; a set of one grasp cannot be split (ValueError)."""
     grasps = np.unique(grasp_ids)
-    n_val = int(round(val_fraction * len(grasps)))
-    if not 0 < n_val < len(grasps):
-        raise ValueError(f"split: {len(grasps)} grasps with val_fraction {val_fraction} leave no grasp "
-                         "for training or none for validation")
+    if len(grasps) < 2:
+        raise ValueError(f"split: {len(grasps)} grasps: at least 2 are needed, one to train on and one to hold out")
+    n_val = min(max(int(round(val_fraction * len(grasps))), 1), len(grasps) - 1)
     val_grasps = np.random.default_rng(seed).permutation(grasps)[:n_val]
     is_val = np.isin(grasp_ids, val_grasps)
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+def unrotated_index(ds) -> np.ndarray:
+    """Indices of the insertion set's samples without extra gripper rotation: commanded rotation
+    (``offset_cmd``'s 4th value) exactly 0 (one per translation, and every pose of the lowest layer, where the
+    rotation allowed is 0; the paper's Vision Only (No Rot) set, Sec. V-E). ValueError when the store has no
+    ``offset_cmd`` or none of its samples is unrotated."""
+    if "offset_cmd" not in ds.specs:
+        raise ValueError(f"{ds.path}: no offset_cmd array (the commanded offset of each sample): cannot tell the "
+                         "samples without extra rotation (vis_unrotated_only)")
+    index = np.flatnonzero(np.asarray(ds.read("offset_cmd"), dtype=float)[:, 3] == 0.0)
+    if len(index) == 0:
+        raise ValueError(f"{ds.path}: none of its {len(ds)} samples is without extra rotation (vis_unrotated_only)")
+    return index

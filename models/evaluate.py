@@ -15,8 +15,8 @@ import torch
 
 from models.augment import noisy_pose_columns
 from models.checkpoint import load_checkpoint
-from models.data import LoadedSet, load_set, subset
-from models.kinds import kind_for_dataset
+from models.data import LoadedSet, load_set, subset, unrotated_index
+from models.kinds import configured_kind, kind_for_dataset
 from models.normalisation import Normalisation
 from recordings import open_dataset
 
@@ -112,19 +112,22 @@ def evaluate_checkpoint(checkpoint, data_path, pose_noise_m: float = 0.0, seed: 
 
     ``pose_noise_m`` (pi_vis): the goal-relative x and y inputs are perturbed by uniform +-this, the targets
     kept: an error of the goal given to the policy (the execution's --target-noise-mm), which only the image
-    can correct. A policy that ignores its image scores about the noise's mean norm (0.77 R)."""
+    can correct. A policy that ignores its image scores about the noise's mean norm (0.77 R); one without x, y
+    inputs (``vis_pose_inputs`` ("beta",)) is unaffected. With ``vis_unrotated_only``, its own dataset's held-out
+    grasps are read without their rotated samples, as it was trained; another dataset is read whole."""
     ds = open_dataset(data_path)
-    kind = kind_for_dataset(ds.kind)
-    model, meta = load_checkpoint(checkpoint, kind.name)
+    model, meta = load_checkpoint(checkpoint, kind_for_dataset(ds.kind).name)
+    kind = configured_kind(kind_for_dataset(ds.kind), meta["config"])
     norm = Normalisation.from_json(meta["normalisation"])
     data = load_set(ds, kind, norm.input_hw, norm.crop)
     if ds.dataset_id == meta["dataset"]["id"]:
+        if kind.name == "vis" and meta["config"].get("vis_unrotated_only"):  # the samples it was trained on
+            data = subset(data, unrotated_index(ds))
         data = subset(data, np.flatnonzero(np.isin(data.grasp_ids, meta["dataset"]["val_grasp_ids"])))
-    if pose_noise_m:
-        cols = list(noisy_pose_columns(tuple(meta["pose_keys"])))
-        if not cols or not (np.isfinite(pose_noise_m) and pose_noise_m > 0):
-            raise ValueError(f"pose_noise_m: expected a number > 0 for a policy with x, y pose inputs, got "
-                             f"{pose_noise_m!r} for pose inputs {meta['pose_keys']}")
+    cols = list(noisy_pose_columns(tuple(meta["pose_keys"])))
+    if pose_noise_m and (kind.name != "vis" or not (np.isfinite(pose_noise_m) and pose_noise_m > 0)):
+        raise ValueError(f"pose_noise_m: expected a number > 0 for pi_vis, got {pose_noise_m!r} for pi_{kind.name}")
+    if pose_noise_m and cols:  # a policy without x, y inputs (vis_pose_inputs) never sees the goal's error
         poses = data.poses.copy()
         poses[:, cols] += np.random.default_rng(seed).uniform(-pose_noise_m, pose_noise_m, (len(data), len(cols)))
         data = replace(data, poses=poses)

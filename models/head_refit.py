@@ -24,9 +24,9 @@ import torch
 
 from models.augment import noisy_pose_columns, pose_noise
 from models.checkpoint import load_checkpoint, round_to_float16, save_checkpoint
-from models.data import LoadedSet, load_set, subset
+from models.data import LoadedSet, load_set, subset, unrotated_index
 from models.evaluate import error_report, predict_si, write_report
-from models.kinds import kind_for_dataset
+from models.kinds import configured_kind, kind_for_dataset
 from models.normalisation import Normalisation
 from recordings import open_dataset
 
@@ -109,14 +109,16 @@ def refit_checkpoint(checkpoint: Path, data_path: Path, out: Path, lambdas: tupl
     """Refit the head of a saved checkpoint on the training split of the dataset it was trained on, save it to
     ``out`` with the refit recorded in its metadata, write its held-out evaluation next to it; the report."""
     ds = open_dataset(data_path)
-    kind = kind_for_dataset(ds.kind)
-    model, meta = load_checkpoint(checkpoint, kind.name)
+    model, meta = load_checkpoint(checkpoint, kind_for_dataset(ds.kind).name)
+    kind = configured_kind(kind_for_dataset(ds.kind), meta["config"])
     if ds.dataset_id != meta["dataset"]["id"]:
         raise ValueError(f"{data_path}: dataset {ds.dataset_id}, but {checkpoint} was trained on "
                          f"{meta['dataset']['id']} ({meta['dataset']['path']}); the refit needs its training split")
     cfg = meta["config"]
     norm = Normalisation.from_json(meta["normalisation"])
     data = load_set(ds, kind, norm.input_hw, norm.crop)
+    if kind.name == "vis" and cfg.get("vis_unrotated_only"):  # the samples it was trained on
+        data = subset(data, unrotated_index(ds))
     if len(data) != meta["dataset"]["n_samples"]:
         raise ValueError(f"{data_path}: {len(data)} samples now, {meta['dataset']['n_samples']} when {checkpoint} "
                          "was trained; the refit needs the same training split")

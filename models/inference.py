@@ -10,6 +10,7 @@ from torch.fx.experimental import optimization as fx_optimization
 
 from models.checkpoint import load_checkpoint
 from models.data import resize_uint8
+from models.kinds import DEFAULT_VIS_POSE_INPUTS
 from models.normalisation import Normalisation
 
 #: Intra-op threads for batch-of-one inference: all cores up to 4 (more only adds overhead).
@@ -67,12 +68,39 @@ class TacPolicy(_Policy):
 
 
 class VisPolicy(_Policy):
-    """pi_vis: wrist image and the gripper's (beta, x, y) relative to its goal (behaviours.policies.
-    gripper_from_goal) -> action (dx_m, dy_m, dbeta_rad) in F_R."""
+    """pi_vis: wrist image and the gripper's pose relative to its goal (behaviours.policies.gripper_from_goal) ->
+    action (dx_m, dy_m, dbeta_rad) in F_R. ``pose_inputs`` names the pose values the checkpoint reads, in order:
+    ("beta", "x", "y") (Algorithm 1's pi_vis, and any checkpoint made before the option) or ("beta",) (the
+    paper's Vision Only (No Rot) model, ModelConfig.vis_pose_inputs)."""
 
     kind = "vis"
 
-    def predict(self, camera_rgb_uint8: np.ndarray, beta_rad: float, x_m: float, y_m: float) -> tuple:
-        """(dx_m, dy_m, dbeta_rad) in F_R from one camera frame uint8 (H, W, 3) and the goal-relative pose."""
+    def __init__(self, checkpoint, threads: int = DEFAULT_THREADS):
+        super().__init__(checkpoint, threads)
+        self.pose_inputs = tuple(self.meta["config"].get("vis_pose_inputs", DEFAULT_VIS_POSE_INPUTS))
+
+    def predict(self, camera_rgb_uint8: np.ndarray, beta_rad: float, x_m: float | None = None,
+                y_m: float | None = None) -> tuple:
+        """(dx_m, dy_m, dbeta_rad) in F_R from one camera frame uint8 (H, W, 3) and the goal-relative pose: each
+        value the checkpoint reads (``pose_inputs``) must be given, and one it does not read must not be (a
+        pose-free policy handed x, y is a caller that thinks they count: ValueError)."""
         image = self._check_image(camera_rgb_uint8, "camera_rgb_uint8")
-        return self._query(image, (float(beta_rad), float(x_m), float(y_m)))
+        given = {"beta": beta_rad, "x": x_m, "y": y_m}
+        missing = [n for n in self.pose_inputs if given[n] is None]
+        extra = [n for n, v in given.items() if v is not None and n not in self.pose_inputs]
+        if missing or extra:
+            raise ValueError(f"pi_vis reads the pose inputs {self.pose_inputs}: "
+                             + "; ".join(([f"missing {missing}"] if missing else [])
+                                         + ([f"not read: {extra}"] if extra else [])))
+        return self._query(image, tuple(float(given[n]) for n in self.pose_inputs))
+
+    def predict_inputs(self, camera_rgb_uint8: np.ndarray, pose: tuple) -> tuple:
+        """``predict`` with the pose values given in ``pose_inputs``' order (what behaviours.policies.QueryPiVis
+        hands a policy)."""
+        if len(pose) != len(self.pose_inputs):
+            raise ValueError(f"pi_vis reads the pose inputs {self.pose_inputs}, got {len(pose)} values")
+        return self.predict(camera_rgb_uint8, **{POSE_ARGUMENTS[n]: v for n, v in zip(self.pose_inputs, pose)})
+
+
+#: The argument of ``VisPolicy.predict`` that carries each pose input.
+POSE_ARGUMENTS = {"beta": "beta_rad", "x": "x_m", "y": "y_m"}

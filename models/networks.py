@@ -6,6 +6,7 @@ import torchvision
 from torch import nn
 
 from models.config import POOLINGS, ModelConfig
+from models.kinds import DEFAULT_VIS_POSE_INPUTS
 
 
 class SpatialSoftmax(nn.Module):
@@ -65,7 +66,8 @@ class PiTac(nn.Module):
 
 
 class PiVis(nn.Module):
-    """Wrist image latent concatenated with the gripper's (beta, x, y) in F_h -> normalised action."""
+    """Wrist image latent concatenated with the gripper's pose inputs (``pose_dim`` of them: (beta, x, y) relative
+    to its goal, or beta only, ModelConfig.vis_pose_inputs) -> normalised action."""
 
     def __init__(self, backbone: str, pose_dim: int = 3, **pooling):
         super().__init__()
@@ -79,13 +81,15 @@ class PiVis(nn.Module):
 def build_network(kind: str, backbone: str, config: dict | None = None) -> nn.Module:
     """The network of policy ``kind`` ('tac' or 'vis') on ``backbone``; pi_vis pools as ``config`` (a
     ModelConfig as a dict: ``vis_pooling``, ``vis_keypoints``, ``vis_keypoint_stages``, ``input_hw``) says,
-    by global average when it does not (checkpoints made before the option)."""
+    by global average when it does not (checkpoints made before the option), with one pose input per name of
+    ``vis_pose_inputs`` (all three, beta, x, y, when it has none)."""
     if kind == "tac":
         return PiTac(backbone)
     if kind == "vis":
         c = config or {}
+        pose_dim = len(c.get("vis_pose_inputs", DEFAULT_VIS_POSE_INPUTS))
         if c.get("vis_pooling", "avg") == "avg":
-            return PiVis(backbone)
-        return PiVis(backbone, pooling=c["vis_pooling"], keypoints=c["vis_keypoints"],
+            return PiVis(backbone, pose_dim)
+        return PiVis(backbone, pose_dim, pooling=c["vis_pooling"], keypoints=c["vis_keypoints"],
                      stages=c["vis_keypoint_stages"], input_hw=tuple(c["input_hw"]))
     raise ValueError(f"policy kind {kind!r}: expected 'tac' or 'vis'")

@@ -7,11 +7,24 @@ import torch
 from models.data import Standardiser, normalise_images, to_unit
 
 
+def pose_baseline(poses_si: np.ndarray, baseline_from_pose) -> np.ndarray | float:
+    """``-poses[:, baseline_from_pose[i]]`` per target column i (N, len(baseline_from_pose)), 0 in a column whose
+    entry is None; 0 for no baseline (None or empty)."""
+    if not baseline_from_pose:
+        return 0.0
+    poses = np.asarray(poses_si, dtype=float)
+    out = np.zeros((poses.shape[0], len(baseline_from_pose)))
+    for i, j in enumerate(baseline_from_pose):
+        if j is not None:
+            out[:, i] = -poses[:, j]
+    return out
+
+
 class Normalisation:
     """Image crop (top, left, height, width as fractions of the image; () for none) and resize size, image
     normalisation, pose-input and target standardisers of one trained policy, and the pose baseline: with
-    ``baseline_from_pose`` (one pose column per target), target column i is ``-pose[:, baseline_from_pose[i]]``
-    plus what the network predicts (models/kinds.py)."""
+    ``baseline_from_pose`` (one pose column per target, or None for a target without one), target column i is
+    ``-pose[:, baseline_from_pose[i]]`` (0 where None) plus what the network predicts (models/kinds.py)."""
 
     def __init__(self, input_hw: tuple, image_mean: tuple, image_std: tuple, pose: Standardiser,
                  target: Standardiser, baseline_from_pose: tuple | None = None, crop: tuple = ()):
@@ -19,13 +32,12 @@ class Normalisation:
         self.crop = tuple(float(v) for v in crop)
         self.image_mean, self.image_std = tuple(image_mean), tuple(image_std)
         self.pose, self.target = pose, target
-        self.baseline_from_pose = tuple(int(i) for i in baseline_from_pose) if baseline_from_pose else None
+        self.baseline_from_pose = (tuple(None if i is None else int(i) for i in baseline_from_pose)
+                                   if baseline_from_pose else None)
 
     def baseline_si(self, poses_si: np.ndarray) -> np.ndarray | float:
         """The targets the pose inputs alone give (N, 3) in SI units; 0 without a baseline."""
-        if not self.baseline_from_pose:
-            return 0.0
-        return -np.asarray(poses_si, dtype=float)[:, list(self.baseline_from_pose)]
+        return pose_baseline(poses_si, self.baseline_from_pose)
 
     def images(self, images_u8: torch.Tensor) -> torch.Tensor:
         """Resized uint8 (N, 3, h, w) -> normalised float network input."""

@@ -110,6 +110,29 @@ def state_mismatch(checkpoint_dir: Path, state) -> str | None:
             f"relative to the target, so they carry the difference")
 
 
+def dataset_target_mismatch(meta: dict, state, name: str = "policy") -> str | None:
+    """None when the target a checkpoint's training set is relative to (its metadata's ``dataset.collection_target``,
+    recorded by models/train.py; else read from the dataset when it is still there) is the refined target of
+    ``state`` (a recordings.cell_state.CellState), or when neither is known; else what differs."""
+    if state.refined is None:
+        return None
+    dataset = meta.get("dataset") or {}
+    target = dataset.get("collection_target")
+    if target is None and dataset.get("path") and (Path(dataset["path"]) / "zarr.json").is_file():
+        from recordings import open_dataset
+
+        target = collection_target(open_dataset(dataset["path"]).metadata)
+    if target is None:
+        return None
+    d_m, a_rad = frames.distance(np.asarray(target["T_R_h"], dtype=float), np.asarray(state.refined.T_R_h))
+    if d_m <= STATE_TOLERANCE_M and a_rad <= STATE_TOLERANCE_RAD:
+        return None
+    return (f"the training set of this {name} ({dataset.get('path')}) has its labels relative to a "
+            f"target ({target.get('source')}) {d_m * 1e3:.3f} mm and {np.degrees(a_rad):.3f} deg from the cell state's "
+            "refined T~_R_h, to which the execution applies the predictions: the set and the state disagree, and "
+            "the predictions carry the difference")
+
+
 def ship(tac: Path, vis: Path, state: Path, commands: Path, to: Path, execution: list) -> dict:
     to.mkdir(parents=True, exist_ok=True)
     entries = {}

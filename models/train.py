@@ -35,12 +35,13 @@ from models.augment import jitter, noisy_pose_columns, pose_noise, shift_grasp
 from models.checkpoint import FORMAT_VERSION, file_sha256, load_checkpoint, round_to_float16, save_checkpoint
 from models.config import ModelConfig, add_config_args, config_from_args
 from models.curve import plot_learning_curve
-from models.data import LoadedSet, Standardiser, load_set, split_by_grasp, subset, to_unit
+from models.data import LoadedSet, Standardiser, load_set, split_by_grasp, subset, to_unit, unrotated_index
 from models.evaluate import error_report, predict_si, write_report
 from models.head_refit import refit_head
-from models.kinds import get_kind
+from models.kinds import configured_kind, get_kind
 from models.networks import build_network
-from models.normalisation import Normalisation
+from models.normalisation import Normalisation, pose_baseline
+from models.ship import collection_target
 from recordings import open_dataset
 from recordings.versions import software_versions
 
@@ -73,6 +74,23 @@ def tactile_pad_hw_m(ds, cfg: ModelConfig) -> tuple:
                      f"{cfg.tactile_shift_m}; pass --tactile-pad-hw-m H_M,W_M or --tactile-shift-m 0")
 
 
+def camera_of(ds, kind) -> dict | None:
+    """The camera pi_vis's images came from, as the insertion set records it (``recordings.collection_metadata.
+    camera_record``: class, model, intrinsics, mount); None for pi_tac. A store without a ``model`` (made before the
+    sim's camera models) was made with the legacy camera, and the trees read a missing model so."""
+    return ds.metadata.get("camera") if kind.name == "vis" else None
+
+
+def training_samples(data: LoadedSet, kind, cfg, ds) -> LoadedSet:
+    """The samples a training uses: all of them, or with ``vis_unrotated_only`` (pi_vis) those without extra gripper
+    rotation (``models.data.unrotated_index``); ValueError when that leaves none. ``cfg``: a ModelConfig or its
+    dict (a checkpoint's ``meta["config"]``)."""
+    only = cfg.get("vis_unrotated_only", False) if isinstance(cfg, dict) else cfg.vis_unrotated_only
+    if not (kind.name == "vis" and only):
+        return data
+    return subset(data, unrotated_index(ds))
+
+
 def validation_loss(model, norm: Normalisation, data: LoadedSet, cfg: ModelConfig) -> float:
     """Mean MSE over at most ``cfg.eval_curve_max_samples`` evenly spread validation samples (no jitter)."""
     index = np.unique(np.linspace(0, len(data) - 1, min(len(data), cfg.eval_curve_max_samples)).astype(int))
@@ -92,7 +110,7 @@ def fit_normalisation(train_set: LoadedSet, kind, cfg: ModelConfig, seed: int) -
     if kind.baseline_from_pose:
         noisy = pose_noise(train_set.poses, noisy_pose_columns(kind.pose_keys), cfg.pose_xy_noise_m,
                            torch.Generator().manual_seed(seed))
-        targets = targets + noisy[:, list(kind.baseline_from_pose)]
+        targets = targets - pose_baseline(noisy, kind.baseline_from_pose)
     return Normalisation(cfg.input_hw, cfg.image_mean, cfg.image_std, pose_std,
                          Standardiser.fit(targets, cfg.standardise_targets), kind.baseline_from_pose or None,
                          image_crop(kind, cfg))
@@ -147,10 +165,10 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
           init_from: Path | None = None) -> dict:
     """Train (from scratch, or on from checkpoint ``init_from``), save the checkpoint, its learning curve and
     its evaluation; return the evaluation report."""
-    kind = get_kind(kind_name)
+    kind = configured_kind(get_kind(kind_name), cfg)
     torch.manual_seed(seed)
     ds = open_dataset(data_path)
-    data = load_set(ds, kind, cfg.input_hw, image_crop(kind, cfg))
+    data = training_samples(load_set(ds, kind, cfg.input_hw, image_crop(kind, cfg)), kind, cfg, ds)
     train_idx, val_idx = split_by_grasp(data.grasp_ids, cfg.val_fraction, seed)
     train_set, val_set = subset(data, train_idx), subset(data, val_idx)
     steps_before, init = 0, None
@@ -219,7 +237,10 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
         "dataset": {"path": str(data_path), "id": ds.dataset_id, "kind": ds.kind, "n_samples": len(data),
                     "n_train": len(train_set), "n_val": len(val_set),
                     "n_grasps_train": int(len(np.unique(train_set.grasp_ids))),
-                    "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids))},
+                    "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids)),
+                    # the target the labels are offsets from: the execution compares it with the cell state's
+                    "collection_target": collection_target(ds.metadata)},
+        "camera": camera_of(ds, kind),
         "tactile_pad_hw_m": list(pad_hw_m) or None, "head_refit": refit,
         "steps": steps_done, "steps_planned": cfg.steps, "stopped_by": stop["signal"], "seed": seed,
         "init_from": init, "steps_total": steps_before + steps_done,

@@ -69,14 +69,12 @@ def stored_target(store) -> Optional[np.ndarray]:
 def insert_metadata(cell, p, *, seed: int, calibration: Calibration) -> dict:
     """The insertion set's metadata; ``calibration``: the one every label refers to."""
     cam = cell.camera
-    k = getattr(cam, "intrinsics", None)
     where = _cell(cell)
     return {
         "procedure": "collect_insert (paper Sec. IV-B-3)",
         "refine": p.refine, "paper_name": PAPER_NAMES[p.refine],
         "cell": where,
-        "camera": {"class": type(cam).__name__, "intrinsics": jsonable(dataclasses.asdict(k)) if k else None,
-                   "T_G_C": jsonable(getattr(cam, "T_G_C", None))},
+        "camera": camera_record(cam),
         "gripper": {"class": type(cell.gripper).__name__, "grasp_force_n": float(p.grasp_force_n)},
         "parameters": p.to_json(),
         "seeds": {"collection": int(seed), "cell": where["seed"],
@@ -87,6 +85,36 @@ def insert_metadata(cell, p, *, seed: int, calibration: Calibration) -> dict:
         "frames": insert_frames_doc(),
         "units": UNITS,
     }
+
+
+def camera_record(cam) -> dict:
+    """The wrist camera an insertion set is made with: its class, its model (the sim's ``CameraConfig.model``, None
+    on hardware), the intrinsics of the images it delivers, those of the full frame they are a window of, and its
+    mount T_G_C. ``models/train.py`` copies it into the checkpoint, and the trees render the sim camera it names."""
+    k = getattr(cam, "intrinsics", None)
+    sensor = getattr(cam, "sensor_intrinsics", None)
+    return {"class": type(cam).__name__, "model": getattr(cam, "model", None),
+            "intrinsics": jsonable(dataclasses.asdict(k)) if k else None,
+            "sensor_intrinsics": jsonable(dataclasses.asdict(sensor)) if sensor else None,
+            "T_G_C": jsonable(getattr(cam, "T_G_C", None))}
+
+
+def sim_config_as_current(stored: dict) -> dict:
+    """Stored metadata as this code writes it: a sim store from before the named camera models (drivers/sim/config.py
+    ``CAMERA_MODELS``) was made with the legacy camera in front of the plain board, and reads so."""
+    cell = stored.get("cell") or {}
+    config = cell.get("config")
+    if not isinstance(config, dict) or not isinstance(config.get("camera"), dict) or "model" in config["camera"]:
+        return stored
+    from drivers.sim.config import BoardConfig, CameraConfig
+
+    camera = {**jsonable(CameraConfig()), **config["camera"]}
+    out = dict(stored, cell=dict(cell, config={**config, "camera": camera,
+                                               "board": config.get("board", jsonable(BoardConfig()))}))
+    record = out.get("camera")
+    if isinstance(record, dict) and record.get("class") == "SimCamera" and "model" not in record:
+        out["camera"] = {**record, "model": camera["model"], "sensor_intrinsics": record.get("intrinsics")}
+    return out
 
 
 def stored_calibration(store) -> Optional[Calibration]:
@@ -118,7 +146,9 @@ _T_R_UNPLUG_BEFORE_MARGIN = "T~_R_h(g) translated by +z_min along z of F_R"
 
 
 def insert_metadata_as_current(stored: dict) -> dict:
-    """Stored insertion metadata as this code writes it: a store from before ``unplug_margin_m`` reads as margin 0."""
+    """Stored insertion metadata as this code writes it: a store from before ``unplug_margin_m`` reads as margin 0,
+    one from before the camera models as made with the legacy camera (``sim_config_as_current``)."""
+    stored = sim_config_as_current(stored)
     params = stored.get("parameters") or {}
     if "unplug_margin_m" in params or stored.get("frames", {}).get("T_R_unplug") != _T_R_UNPLUG_BEFORE_MARGIN:
         return stored

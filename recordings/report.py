@@ -14,6 +14,24 @@ from typing import List, Optional, Sequence
 import numpy as np
 
 
+#: The paper's noisy-target ablation (Sec. V-E, Table IV: the paper45 set, uniform +-1 mm on the target's x and y):
+#: approach (``--approach``, behaviours/approaches.py) -> (its column in the table, the paper's Success/Total).
+TABLE_IV = {
+    "tactile-only": ("Tactile Only", "21/45"),
+    "vision-only": ("Vision Only (No Rot)", "8/45 (11/45 with all data)"),
+    "combined": ("Tactile + Vision (No Rot)", "40/45"),
+}
+#: Each approach's name in the paper.
+APPROACH_TITLES = {"algorithm1": "Algorithm 1", **{k: v[0] for k, v in TABLE_IV.items()}}
+#: The setting of Table IV: the grasp set and the target noise (mm).
+TABLE_IV_SETTING = ("paper45", 1.0)
+
+
+def approach_of(meta: dict) -> str:
+    """The approach a results file's meta names; a file from before the approaches ran Algorithm 1."""
+    return meta.get("approach") or "algorithm1"
+
+
 def summarise(trials: list, policy_results: bool) -> dict:
     n = len(trials)
     errs = [t["tactile_error"] for t in trials if t.get("tactile_error")]
@@ -65,9 +83,10 @@ def _fmt(v, f="{:.2f}"):
     return "n/a" if v is None else f.format(v)
 
 
-def summary_line(s: dict) -> str:
-    """The summary in one line: successes, the paper's criterion, median times, peak forces."""
-    return (f"{s['successes']}/{s['trials']} inserted (paper criterion {s['paper_criterion_successes']}/"
+def summary_line(s: dict, approach: Optional[str] = None) -> str:
+    """The summary in one line: successes, the paper's criterion, median times, peak forces; prefixed with the
+    ``approach`` when given."""
+    return ((f"{approach}: " if approach else "") + f"{s['successes']}/{s['trials']} inserted (paper criterion {s['paper_criterion_successes']}/"
             f"{s['trials']}); median wall {_fmt(s['median_wall_s'])} s, robot {_fmt(s['median_robot_s'])} s; peak "
             f"{_fmt(s['peak_force_n_max'])} N ({_fmt(s['peak_force_outside_seating_check_n_max'])} N outside the final "
             "seating check)")
@@ -132,14 +151,24 @@ def write_report(md_path: Path, results: dict, traces: dict, success_grid: Optio
 def _summary_lines(s: dict, meta: dict) -> List[str]:
     """The title, the run's provenance and the Table II form."""
     lines = [f"# Insertion evaluation: {meta['grasps']} ({s['trials']} trials)", ""]
+    stop = meta.get("interrupted")
+    if meta.get("status") == "interrupted" and stop:
+        lines += [f"> **INTERRUPTED** ({stop['signal']}) at trial {stop['at_trial']}: {stop['trials_finished']} of "
+                  f"{stop['trials_planned']} trials finished, all below; the interrupted trial is not counted. "
+                  "Continue with the same command and `--resume`.", ""]
     if not s["policy_results"]:
         lines += ["> **DRY RUN with stand-in policies** (image-blind; `--policy standin`). These numbers test the",
                   "> harness and the tree; they are **not** results of the method and must not be reported as such.", ""]
-    lines += [f"Command: `{meta['command']}`  ", f"Policy: {meta['policy']}  ", f"Driver: {meta['driver']}; target noise "
-              f"+-{meta['target_noise_mm']:g} mm; seed {meta['seed']}; {meta['utc']}", ""]
+    approach = approach_of(meta)
+    title = APPROACH_TITLES.get(approach, approach)
+    lines += [f"Command: `{meta['command']}`  ", f"Approach: `{approach}` ({title})  ", f"Policy: {meta['policy']}  ",
+              f"Driver: {meta['driver']}; target noise +-{meta['target_noise_mm']:g} mm; seed {meta['seed']}; "
+              f"{meta['utc']}", ""]
     if meta.get("note"):
         lines += [f"Note: {meta['note']}", ""]
-    lines += ["## Table II form", "", "| Algorithms | Proposed Approach (this run) |", "|---|---|",
+    lines += _table_iv_lines(s, meta)
+    column = "Proposed Approach (this run)" if approach == "algorithm1" else f"{title} (this run)"
+    lines += ["## Table II form", "", f"| Algorithms | {column} |", "|---|---|",
               f"| Success/Total | {s['successes']}/{s['trials']} |",
               f"| Paper criterion (within 5 mm of the target in H iterations) | {s['paper_criterion_successes']}/{s['trials']} |",
               "", "| metric | value |", "|---|---|",
@@ -159,6 +188,30 @@ def _summary_lines(s: dict, meta: dict) -> List[str]:
                      f"{_fmt(e.get('median'), '{:.3f}')} median ({e.get('n', 0)} queries) |")
     lines.append("")
     return lines
+
+
+def _table_iv_lines(s: dict, meta: dict) -> List[str]:
+    """This run beside the paper's Table IV (the noisy-target ablation) when it ran in the table's setting (paper45,
+    +-1 mm); for a Table IV approach in another setting, a line saying that the table's figure does not apply."""
+    approach = approach_of(meta)
+    setting = (meta.get("grasps"), float(meta.get("target_noise_mm") or 0.0))
+    this = f"{s['successes']}/{s['trials']}"
+    if setting != TABLE_IV_SETTING:
+        if approach not in TABLE_IV:
+            return []
+        return [f"Table IV (the paper's noisy-target ablation, Sec. V-E) gives {TABLE_IV[approach][0]} "
+                f"{TABLE_IV[approach][1]} on paper45 with +-1 mm of target noise; this run ({meta.get('grasps')}, "
+                f"+-{setting[1]:g} mm) is not that setting.", ""]
+    cols = list(TABLE_IV)
+    extra = approach not in TABLE_IV  # Algorithm 1 is not a column of Table IV: its own column beside them
+    head = [TABLE_IV[c][0] for c in cols] + ([f"{APPROACH_TITLES.get(approach, approach)} (not in Table IV)"]
+                                             if extra else [])
+    paper = [TABLE_IV[c][1] for c in cols] + (["-"] if extra else [])
+    run_row = [this if c == approach else "-" for c in cols] + ([this] if extra else [])
+    return ["## Table IV form (noisy target: paper45, +-1 mm on the target's x, y)", "",
+            "| Success/Total | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|",
+            "| Paper (Table IV) | " + " | ".join(paper) + " |",
+            f"| This run (`{approach}`) | " + " | ".join(run_row) + " |", ""]
 
 
 def _grid_lines(trials: list, grid: Optional[Grid]) -> List[str]:

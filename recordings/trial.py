@@ -74,6 +74,15 @@ class TrialProbe:
             self.at_termination["robot_s"] = t
 
 
+def with_pose_inputs(wrapper, pi_vis):
+    """``wrapper`` (a function standing in for ``pi_vis``) reading the pose inputs ``pi_vis`` reads: its
+    ``pose_inputs`` attribute when it has one (behaviours.policies.pose_inputs_of), so that the query leaf
+    passes the wrapped policy what it asks for."""
+    if hasattr(pi_vis, "pose_inputs"):
+        wrapper.pose_inputs = tuple(pi_vis.pose_inputs)
+    return wrapper
+
+
 class PiVisTruthLog:
     """Wraps pi_vis so that each query's (dx, dy) is logged against the true one (sim scoring only): the move
     in F_R that puts the TCP over the pose that seats the part, with the TCP's height above that pose. The
@@ -105,4 +114,4 @@ class PiVisTruthLog:
                 self.record(out)
             return out
 
-        return observed
+        return with_pose_inputs(observed, pi_vis)

@@ -26,3 +26,24 @@ def test_the_shipped_checkpoint_folder_is_the_policies_default():
     from trees import _policies
 
     assert SHIPPED_CHECKPOINT_DIR == _policies.DEFAULT_CHECKPOINT_DIR
+
+
+def test_ctrl_c_in_the_first_use_calibration_is_an_interruption_not_a_failed_calibration(tmp_path, monkeypatch):
+    """Issue 25 item 9: Ctrl-C during the first-run calibration was a CalibrationFailed, which the procedures turn
+    into exit 2 ("bad usage"); now it is Interrupted (exit 130 through cli.main_entry), and nothing is saved."""
+    import pytest
+
+    from behaviours import calibration
+    from behaviours.runner import Interrupted, run
+
+    def ctrl_c_at_tick_3(root, clock, **kw):
+        def hook(n, _root):
+            if n == 3:
+                raise KeyboardInterrupt
+        return run(root, clock, on_tick=hook, **kw)
+
+    monkeypatch.setattr(calibration, "run", ctrl_c_at_tick_3)
+    with pytest.raises(Interrupted) as e:
+        calibration.ensure_sim_state(str(tmp_path / "state"), print_fn=lambda s: None)
+    assert not isinstance(e.value, calibration.CalibrationFailed) and e.value.exit_code == 130
+    assert not (tmp_path / "state" / "cell_state.json").exists()

@@ -6,7 +6,8 @@ from py_trees.common import Status
 
 from behaviours import keys
 from behaviours.policies import (ConstantTactilePolicy, ProportionalVisualPolicy, QueryPiTac, QueryPiVis,
-                                 TactilePolicy, VisualPolicy, gripper_from_goal, gripper_in_h)
+                                 TactilePolicy, VisualPolicy, gripper_from_goal, gripper_in_h, pose_inputs_of,
+                                 reads_goal_xy)
 from drivers import frames
 from drivers.fake import make_fake_cell
 
@@ -85,6 +86,42 @@ def test_query_pi_vis_feeds_the_pose_relative_to_the_goal_and_writes_action(put)
     assert once(leaf) == S
     assert seen[0] == pytest.approx((0.0, 0.002, 0.001))
     assert py_trees.blackboard.Blackboard.get(keys.PI_VIS_ACTION) == (-0.001, 0.0005, 0.0)
+
+
+def test_query_pi_vis_passes_a_policy_the_pose_inputs_it_names(put):
+    """A pi_vis that reads the image and beta only (the paper's Vision Only model: ``pose_inputs`` ("beta",)) gets
+    beta alone; one without the attribute all three (beta, x, y), as Algorithm 1's."""
+    cell = make_fake_cell()
+    T_R_G = cell.arm.pose()
+    goal = T_R_G @ frames.rot_y(-0.03) @ frames.translation(0.002, 0.001, 0.0)
+    put(keys.CAMERA_IMAGE, IMG)
+    put(keys.TARGET_T_R_H, T_R_G)
+    put(keys.GOAL_T_R_G, goal)
+    full = gripper_from_goal(T_R_G, goal, T_R_G)
+    for names, expected in ((("beta",), full[:1]), (("y", "beta"), (full[2], full[0])), ((), ())):
+        seen = []
+
+        def policy(img, g):
+            seen.append(tuple(g))
+            return (0.0, 0.0, 0.0)
+
+        policy.pose_inputs = names
+        assert pose_inputs_of(policy) == names and reads_goal_xy(policy) == bool({"x", "y"} & set(names))
+        assert once(QueryPiVis("PiVis", policy, cell.arm)) == S
+        assert seen == [pytest.approx(expected)]
+    assert pose_inputs_of(lambda img, g: (0, 0, 0)) == ("beta", "x", "y")
+    bad = ProportionalVisualPolicy()
+    bad.pose_inputs = ("z",)
+    with pytest.raises(ValueError, match="pose_inputs"):
+        QueryPiVis("PiVis", bad, cell.arm)
+    with pytest.raises(ValueError, match="pose_inputs"):
+        ProportionalVisualPolicy(pose_inputs=("beta", "beta"))
+
+
+def test_the_pose_free_stand_in_has_no_x_y_to_servo():
+    blind = ProportionalVisualPolicy(0.5, pose_inputs=("beta",))
+    assert blind(IMG, (0.1,)) == pytest.approx((0.0, 0.0, -0.05)) and not reads_goal_xy(blind)
+    assert ProportionalVisualPolicy(0.5)(IMG, (0.1, 0.002, -0.004)) == pytest.approx((-0.001, 0.002, -0.05))
 
 
 def test_query_pi_vis_bad_target_pose(put):

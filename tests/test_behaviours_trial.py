@@ -74,3 +74,22 @@ def test_target_noise_is_uniform_within_r_on_x_y_of_f_h_and_seeded():
     assert max(abs(d) for o in offs for d in o) > 0.0007  # spreads over the range
     T, off = noisy_target(T_R_H, 0.0, 5)
     assert off == (0.0, 0.0) and np.array_equal(T, T_R_H)
+
+
+def test_a_trial_runs_the_approach_asked_for_and_its_record_names_it():
+    """behaviours/approaches.py through the trial harness: the record of an approach other than Algorithm 1 names
+    it; Algorithm 1's record is as before (no such field)."""
+    from behaviours.policies import ProportionalVisualPolicy
+
+    rec = _trial(contact_cell(0.004), ScriptedVis([(0.0, 0.0, 0.0)]))
+    assert "approach" not in rec and rec["outcome"] == "seating_force"
+    rec = _trial(contact_cell(0.004), None, approach="tactile-only")
+    assert rec["approach"] == "tactile-only" and rec["success"] and rec["outcome"] == "seating_force"
+    assert rec["predicted_grasp"]["x_mm"] == pytest.approx(GRASP[0] * 1e3) and rec["pi_vis_queries"] == []
+    assert rec["iterations"] == 0 and rec["descents"] >= 1
+    free = ProportionalVisualPolicy(pose_inputs=("beta",))
+    rec = _trial(contact_cell(0.004), free, approach="vision-only")
+    assert rec["approach"] == "vision-only" and rec["predicted_grasp"] is None and rec["tactile_error"] is None
+    assert rec["outcome"] == "seating_force"
+    rec = _trial(contact_cell(0.004), free, approach="combined")
+    assert rec["approach"] == "combined" and rec["predicted_grasp"] is not None and rec["outcome"] == "seating_force"

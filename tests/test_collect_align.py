@@ -17,7 +17,7 @@ from recordings import cell_state, open_dataset
 from recordings.cell_state import SIM_TEACH_GRASP
 from recordings.specs import ALIGN, align_arrays
 from recordings.store import MemoryStore, ZarrStore
-from tests.collection_runs import REPO, kill_when_committed, resume
+from tests.collection_runs import REPO, kill_when_committed, resume, signal_when_committed
 from trees import collect_align
 from trees.collect_align import AlignCollectionParams
 
@@ -95,7 +95,7 @@ def test_fake_cell_blocked_approach_is_rejected_and_the_collection_goes_on():
 
 def test_cli_on_the_fake_cell_exit_codes_store_and_resume(tmp_path, capsys):
     out = str(tmp_path / "align")
-    common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3"]
+    common = ["--driver", "fake", "--out", out, "--quiet", "--seed", "3", "--state", str(tmp_path / "no_state")]
     assert collect_align.main(common + ["--samples", "3"]) == 0
     ds = open_dataset(out)
     assert len(ds) == 3 and ds.kind == "align"
@@ -119,6 +119,71 @@ def test_cli_on_the_fake_cell_exit_codes_store_and_resume(tmp_path, capsys):
     assert [float(v) for v in ds.read("x_m")] == [draw_offset(3, i, AlignCollectionParams())[0] for i in range(5)]
     assert len(ds.attrs["resumes"]) == 1
     assert "5 samples" in capsys.readouterr().out
+
+
+def test_cli_sigint_stops_the_collection_keeping_its_samples_and_resume_continues(tmp_path):
+    """Issue 25 item 3: Ctrl-C mid-collection: exit 130 within seconds, the store readable with every committed
+    sample, the interruption no rejected sample; --resume continues the very sequence."""
+    import signal
+
+    out = tmp_path / "align"
+    cmd = [sys.executable, str(REPO / "trees" / "collect_align.py"), "--driver", "fake", "--out", str(out),
+           "--quiet", "--seed", "3", "--samples", "100000"]
+    n, rc, text, stop_s = signal_when_committed(cmd, out, 5, signal.SIGINT, timeout_s=120, poll_s=0.02)
+    assert rc == 130 and stop_s < 20, text[-2000:]
+    assert "interrupted (SIGINT)" in text and "failure:" not in text and "Traceback" not in text
+    ds = open_dataset(out)
+    assert len(ds) == n >= 5 and list(ds.read("grasp_id")) == list(range(n))
+    assert ds.attrs.get("rejected_committed", 0) == 0  # the sample in flight is not logged as a rejected grasp
+    done = resume(cmd[:-1] + [str(n + 2)], timeout_s=120)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert list(open_dataset(out).read("grasp_id")) == list(range(n + 2))
+
+
+@pytest.mark.parametrize("case", ["out is a file", "state is a file", "resume without a dataset", "seed"])
+def test_cli_bad_paths_and_options_are_refused_before_anything_moves(tmp_path, capsys, case):
+    """Issue 25 items 2, 6 and 9: --out FILE seated the part before it opened the store; --resume with a mistyped
+    path started a new collection; --seed -5 ended in a numpy traceback."""
+    f = tmp_path / "f"
+    f.write_text("")
+    args = {"out is a file": ["--out", str(f)],
+            "state is a file": ["--out", str(tmp_path / "a"), "--target-from", "state", "--state", str(f)],
+            "resume without a dataset": ["--out", str(tmp_path / "typo"), "--resume"],
+            "seed": ["--out", str(tmp_path / "a"), "--seed=-5"]}[case]
+    with pytest.raises(SystemExit) as e:
+        collect_align.main(["--driver", "fake", "--quiet", "--samples", "2", *args])
+    captured = capsys.readouterr()
+    assert e.value.code == 2 and ("--seed" if case == "seed" else args[-1] if case != "resume without a dataset"
+                                  else str(tmp_path / "typo")) in captured.err
+    assert "collect_align:" not in captured.out and not (tmp_path / "typo").exists()
+
+
+def test_cli_the_target_defaults_to_the_refined_one_of_the_cell_state(tmp_path, capsys):
+    """Issue 25 item 10: run on its own, collect_align took the unrefined taught pose (--target-from teach) while
+    execute_insert applies pi_tac's prediction to the refined T~_R_h: now the state's refined target when there is
+    one; teach with a refined state warns; a resumed set whose target the state has moved away from warns."""
+    out, state_dir = tmp_path / "align", tmp_path / "state"
+    common = ["--driver", "fake", "--quiet", "--samples", "2", "--state", str(state_dir)]
+    T_taught = frames.translation(0.5, 0.01, 0.2) @ frames.rot_x(math.pi)
+    T_ref = T_taught @ frames.translation(0.001, 0.0, 0.0)
+    st = cell_state.CellState(cell="fake")
+    ob = cell_state.Obtained("test", {}, "fake", None, 0.0)
+    st.set_taught(T_taught, ob)
+    st.set_refined(T_ref, T_ref, [cell_state.GridPoint(0, 0, 0, 0.1, [0, 0, 0], [0, 0, 0])], 0, ob)
+    cell_state.save_state(st, cell_state.state_path(state_dir))
+    assert collect_align.main(common + ["--out", str(out)]) == 0
+    md = open_dataset(out).metadata["target"]
+    assert np.allclose(md["T_R_h"], T_ref) and md["source"].startswith("state")
+    assert "refined T~_R_h of the cell state file (auto)" in capsys.readouterr().out
+    assert collect_align.main(common + ["--out", str(tmp_path / "taught"), "--target-from", "teach"]) == 0
+    assert "WARNING: --target-from teach while the cell state holds a refined target" in capsys.readouterr().out
+    st.set_refined(T_ref @ frames.translation(0.0, 0.001, 0.0), T_ref, [cell_state.GridPoint(0, 0, 0, 0.1, [0, 0, 0],
+                                                                                             [0, 0, 0])], 0, ob)
+    cell_state.save_state(st, cell_state.state_path(state_dir))
+    assert collect_align.main(["--driver", "fake", "--quiet", "--samples", "3", "--state", str(state_dir),
+                               "--out", str(out), "--resume"]) == 0
+    assert f"WARNING: the target stored in {out} is 1.000 mm" in capsys.readouterr().out
+    assert np.allclose(open_dataset(out).metadata["target"]["T_R_h"], T_ref)  # one meaning per set
 
 
 def test_cli_target_from_the_cell_state_file(tmp_path):

@@ -23,7 +23,7 @@ from recordings.cell_state import Calibration
 from recordings.collection_metadata import insert_metadata, insert_metadata_as_current, insertions_summary
 from recordings.specs import INSERT, insert_arrays
 from recordings.store import MemoryStore, ZarrStore
-from tests.collection_runs import REPO, kill_when_committed, resume
+from tests.collection_runs import REPO, kill_when_committed, resume, signal_when_committed
 from trees import collect_insert
 from trees.collect_insert import InsertCollectionParams
 
@@ -264,6 +264,36 @@ def test_cli_resume_after_sigkill_loses_at_most_one_and_duplicates_none(tmp_path
     p = InsertCollectionParams(grasps=n_grasps, poses_per_grasp=n_poses)
     order = grasp_order(4, p)
     assert [int(v) for v in ds.read("grasp_id")] == [order[0]] * n_poses + [order[1]] * n_poses
+
+
+def test_cli_sigterm_stops_the_collection_keeping_its_samples_and_resume_completes_it(tmp_path):
+    """Issue 25 item 3: SIGTERM mid-grasp: exit 143, no failed re-insertion logged, every committed sample kept;
+    --resume then completes the set with every (grasp, pose) once."""
+    import signal
+
+    out, n_grasps, n_poses = tmp_path / "insert", 2, 60
+    cmd = [sys.executable, str(REPO / "trees" / "collect_insert.py"), "--driver", "fake", "--grasps", str(n_grasps),
+           "--poses-per-grasp", str(n_poses), "--refine", "once", "--out", str(out), "--state", str(tmp_path / "s"),
+           *CALIBRATION_GRID_2X2X1, "--seed", "4", "--quiet"]
+    n, rc, text, stop_s = signal_when_committed(cmd, out, n_poses + 10, signal.SIGTERM, timeout_s=120, poll_s=0.02)
+    assert rc == 143 and stop_s < 20, text[-2000:]
+    assert "interrupted (SIGTERM)" in text and "failure:" not in text and "Traceback" not in text
+    ds = open_dataset(out)
+    assert n_poses + 10 <= len(ds) == n < n_grasps * n_poses
+    log = json.loads((out / INSERT.log_file).read_text())["entries"]
+    assert [e["success"] for e in log] == [True]  # grasp 0's re-insertion; nothing recorded as failed
+    done = resume(cmd, timeout_s=300)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    ds = open_dataset(out)
+    pairs = list(zip((int(v) for v in ds.read("grasp_order")), (int(v) for v in ds.read("pose_index"))))
+    assert pairs == [(k, j) for k in range(n_grasps) for j in range(n_poses)]
+
+
+def test_cli_resume_with_a_mistyped_out_is_refused(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        collect_insert.main(["--driver", "fake", "--out", str(tmp_path / "typo"), "--quiet", "--resume",
+                             "--state", str(tmp_path / "s")])
+    assert e.value.code == 2 and "no dataset in" in capsys.readouterr().err
 
 
 # --- simulated cell ------------------------------------------------------------------------------------

@@ -19,6 +19,18 @@ def test_no_checkpoints_exit_2(tmp_path, capsys):
     assert "pi_tac.pt" in capsys.readouterr().err
 
 
+def test_swapped_checkpoints_exit_2_in_one_line(tmp_path, capsys):
+    """Issue 25 item 1: CheckpointError no longer escapes main() with a traceback and exit 1."""
+    pytest.importorskip("torch")
+    from tests.test_execute_insert import _bad_checkpoints
+
+    d, says = _bad_checkpoints(tmp_path, "swapped")
+    assert evaluate.main(["--grasps", "random:1", "--driver", "fake", "--checkpoints", str(d),
+                          "--out", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err
+    assert says in err and len(err.strip().splitlines()) == 1
+
+
 def test_random_3_writes_a_well_formed_results_file_and_report(tmp_path):
     out = tmp_path / "eval" / "results.json"
     rc = evaluate.main(["--grasps", "random:3", "--seed", "2", "--driver", "fake", "--policy", "standin", "--no-progress",
@@ -70,9 +82,11 @@ def test_start_and_limit_split_a_set_keeping_each_trials_index_and_grasp(tmp_pat
     assert [t["index"] for t in runs["b"]["trials"]] == [2, 3] and runs["b"]["meta"]["trial_indices"] == [2, 3]
     split = runs["a"]["trials"] + runs["b"]["trials"]
     assert [(t["grasp"], t["seed"]) for t in split] == [(t["grasp"], t["seed"]) for t in runs["whole"]["trials"]]
-    for bad in ("-1", "4"):
-        assert evaluate.main(["--grasps", "random:4", "--driver", "fake", "--policy", "standin", "--start", bad,
-                        "--out", str(tmp_path / "x.json")]) == 2
+    bad = ["--grasps", "random:4", "--driver", "fake", "--policy", "standin", "--out", str(tmp_path / "x.json")]
+    with pytest.raises(SystemExit) as e:  # argparse: not an index
+        evaluate.main(bad + ["--start", "-1"])
+    assert e.value.code == 2
+    assert evaluate.main(bad + ["--start", "4"]) == 2  # past the set's end
     md = (tmp_path / "b" / "results.md").read_text()
     rows = [ln for ln in md.split("## Trials")[1].splitlines() if ln.startswith("| ") and ln[2].isdigit()]
     assert [int(r.split("|")[1]) for r in rows] == [2, 3]  # the trials' own indices
@@ -129,3 +143,208 @@ def test_evaluate_takes_the_parameters_of_execute_insert(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         evaluate.main(["--params", str(f), "--print-params"])
     assert e.value.code == 0 and "horizon = 9" in capsys.readouterr().out
+
+
+# --- issue 25: outputs, resume, interruption ---------------------------------------------------------------
+FAKE = ["--driver", "fake", "--policy", "standin", "--no-progress"]
+
+
+def test_an_existing_out_is_refused_unless_resume_or_overwrite(tmp_path, capsys):
+    """Item 4: a second run with the same --out no longer empties the first one's .trials.jsonl."""
+    out = tmp_path / "results.json"
+    run = FAKE + ["--grasps", "random:3", "--seed", "2", "--out", str(out)]
+    assert evaluate.main(run) in (0, 1)
+    lines = out.with_suffix(".trials.jsonl").read_text()
+    capsys.readouterr()
+    assert evaluate.main(run) == 2
+    err = capsys.readouterr().err
+    assert str(out) in err and "--resume" in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
+    assert out.with_suffix(".trials.jsonl").read_text() == lines  # untouched
+    assert evaluate.main(run + ["--resume", "--seed", "3"]) == 2  # another run's trials are not kept
+    assert "seed (stored 2, now 3)" in capsys.readouterr().err
+    assert evaluate.main(run + ["--resume", "--horizon", "7"]) == 2
+    assert "params.horizon" in capsys.readouterr().err
+    assert evaluate.main(run + ["--overwrite"]) in (0, 1)
+    assert len(out.with_suffix(".trials.jsonl").read_text().splitlines()) == 3
+    with pytest.raises(SystemExit):
+        evaluate.main(run + ["--overwrite", "--resume"])
+
+
+def test_resume_keeps_the_finished_trials_and_runs_the_rest(tmp_path, capsys):
+    out = tmp_path / "results.json"
+    run = FAKE + ["--grasps", "random:4", "--seed", "5", "--out", str(out)]
+    assert evaluate.main(run) in (0, 1)
+    whole = json.loads(out.read_text())
+    # as a run killed after its second trial leaves it: results.json still "running", two lines and a cut one
+    jsonl = out.with_suffix(".trials.jsonl")
+    first = jsonl.read_text().splitlines()[:2]
+    jsonl.write_text("\n".join(first) + "\n" + first[0][:40])
+    out.write_text(json.dumps(dict(whole, trials=[], meta=dict(whole["meta"], status="running"))))
+    assert evaluate.main(run + ["--resume"]) in (0, 1)
+    d = json.loads(out.read_text())
+    assert [t["index"] for t in d["trials"]] == [0, 1, 2, 3] and d["meta"]["status"] == "complete"
+    assert d["meta"]["resumed_trials"] == [0, 1]
+    assert d["trials"][:2] == [json.loads(ln) for ln in first]  # kept as they were, not run again
+    assert [(t["grasp"], t["seed"]) for t in d["trials"]] == [(t["grasp"], t["seed"]) for t in whole["trials"]]
+    assert [json.loads(ln)["index"] for ln in jsonl.read_text().splitlines()] == [0, 1, 2, 3]
+    assert "2 of 4 trials finished earlier" in capsys.readouterr().out
+    assert evaluate.main(FAKE + ["--grasps", "random:4", "--out", str(tmp_path / "typo.json"), "--resume"]) == 2
+    assert "no results file" in capsys.readouterr().err  # a mistyped path does not start a new run
+
+
+@pytest.mark.parametrize("where", ["folder", "under a file"])
+def test_an_out_that_cannot_be_written_is_refused_before_anything_runs(tmp_path, capsys, where):
+    """Item 5: checked before the first trial, not after the run."""
+    (tmp_path / "f").write_text("")
+    out = tmp_path if where == "folder" else tmp_path / "f" / "results.json"
+    assert evaluate.main(FAKE + ["--grasps", "random:1", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert str(out) in captured.err and "DRY RUN" not in captured.out  # refused before the policies were made
+
+
+def test_a_state_folder_that_is_a_file_is_refused_before_the_calibration(tmp_path, capsys):
+    """Item 6: --state FILE no longer starts a 5-minute calibration whose save then fails."""
+    f = tmp_path / "state"
+    f.write_text("")
+    assert evaluate.main(["--grasps", "random:1", "--policy", "standin", "--state", str(f),
+                          "--out", str(tmp_path / "r.json")]) == 2
+    captured = capsys.readouterr()
+    assert "--state" in captured.err and "is a file" in captured.err and "phase 0" not in captured.out
+
+
+def test_ctrl_c_ends_the_set_keeping_the_finished_trials_and_not_counting_the_interrupted_one(tmp_path, capsys):
+    """Item 3: Ctrl-C in trial 2 (here from pi_vis's call): exit 130, trials 0 and 1 kept and reported, the run
+    marked interrupted, trial 2 neither a success nor a failure; --resume then finishes the set."""
+    out = tmp_path / "results.json"
+    calls = {"n": 0}
+
+    def ctrl_c_in_trial_2(log, pi_vis):
+        def answer(image, pose):
+            if calls["trial"] == 2:
+                raise KeyboardInterrupt
+            return pi_vis(image, pose)
+        calls["trial"] = calls["n"]
+        calls["n"] += 1
+        return answer
+
+    run = FAKE + ["--grasps", "random:4", "--seed", "1", "--out", str(out)]
+    assert evaluate.main(run, answer_pi_vis=ctrl_c_in_trial_2) == 130
+    d = json.loads(out.read_text())
+    assert [t["index"] for t in d["trials"]] == [0, 1] and d["summary"]["trials"] == 2
+    assert d["meta"]["status"] == "interrupted"
+    assert d["meta"]["interrupted"] == {"signal": "SIGINT", "at_trial": 2, "trials_finished": 2, "trials_planned": 4}
+    assert len(out.with_suffix(".trials.jsonl").read_text().splitlines()) == 2
+    md = out.with_suffix(".md").read_text()
+    assert "INTERRUPTED" in md and "2 of 4 trials finished" in md
+    assert "INTERRUPTED (SIGINT) at trial 2" in capsys.readouterr().out
+    assert evaluate.main(run + ["--resume"]) in (0, 1)
+    assert [t["index"] for t in json.loads(out.read_text())["trials"]] == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_signal_stops_a_running_evaluation_at_once_and_keeps_its_trials(tmp_path, sig, code):
+    """Item 3 on the command line: SIGINT / SIGTERM to `trees/evaluate.py --driver fake`: the run ends within
+    a second, exit 130 / 143, with a readable partial results file holding every trial its jsonl holds."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    out = tmp_path / "results.json"
+    jsonl = out.with_suffix(".trials.jsonl")
+    proc = subprocess.Popen([sys.executable, "trees/evaluate.py", *FAKE, "--grasps", "random:2000", "--out", str(out)],
+                            cwd=repo, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 120
+        while (not jsonl.exists() or len(jsonl.read_text().splitlines()) < 3) and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.stdout.read().decode()[-2000:]
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        proc.send_signal(getattr(signal, sig))
+        rc = proc.wait(60)
+        stopped_s = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = proc.stdout.read().decode()
+    assert rc == code, text[-2000:]
+    d = json.loads(out.read_text())
+    lines = [json.loads(ln) for ln in jsonl.read_text().splitlines()]
+    assert d["meta"]["status"] == "interrupted" and d["meta"]["interrupted"]["signal"] == sig
+    assert 3 <= len(d["trials"]) < 2000 and [t["index"] for t in d["trials"]] == [t["index"] for t in lines]
+    assert f"**INTERRUPTED** ({sig})" in out.with_suffix(".md").read_text()
+    assert "Traceback" not in text
+    assert stopped_s < 20, stopped_s  # the report is written within that; the trial itself stops at once
+
+
+@pytest.mark.parametrize("option, value", [("--max-ticks", "0"), ("--period", "0"), ("--seed", "-5"),
+                                           ("--limit", "0")])
+def test_options_out_of_bounds_are_bad_usage_before_anything_runs(tmp_path, capsys, option, value):
+    """Item 2: --max-ticks 0 ran 0 ticks and wrote a "0/2 inserted" report."""
+    out = tmp_path / "r.json"
+    with pytest.raises(SystemExit) as e:
+        evaluate.main(FAKE + ["--grasps", "random:2", "--out", str(out), f"{option}={value}"])
+    assert e.value.code == 2 and option in capsys.readouterr().err and not out.exists()
+
+
+def test_default_outputs_are_in_the_project_folder_whatever_the_working_directory():
+    """Item 9: the default outputs followed the working directory while the checkpoints and the cell state are
+    found from the project folder; now every default path is the project's."""
+    from pathlib import Path
+
+    from recordings import cell_state
+    from trees import collect_align, collect_insert
+
+    project = Path(evaluate.__file__).resolve().parents[1]
+    for default in (evaluate.DEFAULT_OUT, collect_align.DEFAULT_OUT, collect_insert.DEFAULT_OUT,
+                    cell_state.default_state_dir("sim")):
+        assert Path(default).is_absolute() and Path(default).is_relative_to(project), default
+
+
+def test_a_target_noise_beyond_pi_vis_training_is_warned_about(tmp_path, capsys):
+    """Item 8."""
+    assert evaluate.main(FAKE + ["--grasps", "random:1", "--out", str(tmp_path / "r.json"),
+                                 "--target-noise-mm", "50"]) in (0, 1)
+    assert "WARNING: --target-noise-mm 50 lies outside pi_vis's training distribution" in capsys.readouterr().out
+
+
+# --- issue 24: the noisy-target ablation's approaches (behaviours/approaches.py) -----------------------------
+def test_approach_runs_and_is_recorded_in_the_meta_the_trials_and_the_report(tmp_path, capsys):
+    out = tmp_path / "results.json"
+    run = FAKE + ["--grasps", "paper45", "--limit", "2", "--target-noise-mm", "1", "--out", str(out)]
+    assert evaluate.main(run + ["--approach", "tactile-only"]) in (0, 1)
+    d = json.loads(out.read_text())
+    assert d["meta"]["approach"] == "tactile-only" and all(t["approach"] == "tactile-only" for t in d["trials"])
+    assert all(t["pi_vis_queries"] == [] and t["iterations"] == 0 for t in d["trials"])
+    md = out.with_suffix(".md").read_text()
+    assert "Approach: `tactile-only` (Tactile Only)" in md and "| Paper (Table IV) | 21/45 |" in md
+    assert "tactile-only: " in capsys.readouterr().out  # the summary line names it
+    # a resume with another approach is another run
+    assert evaluate.main(run + ["--resume", "--approach", "combined"]) == 2
+    assert "approach (stored 'tactile-only', now 'combined')" in capsys.readouterr().err
+    # Algorithm 1, the default: the meta says so, its trials as before (no approach field)
+    assert evaluate.main(run + ["--overwrite"]) in (0, 1)
+    d = json.loads(out.read_text())
+    assert d["meta"]["approach"] == "algorithm1" and not any("approach" in t for t in d["trials"])
+    # a results file from before the approaches ran Algorithm 1: its resume is the default approach's
+    old = dict(d, meta={k: v for k, v in d["meta"].items() if k != "approach"})
+    out.write_text(json.dumps(old))
+    assert evaluate.main(run + ["--resume"]) in (0, 1)
+
+
+def test_vision_approaches_need_the_vision_only_pi_vis_else_exit_2(tmp_path, capsys):
+    for approach in ("vision-only", "combined"):
+        (tmp_path / "pi_tac.pt").write_bytes(b"")  # found; the missing vision-only pi_vis is refused first
+        assert evaluate.main(["--grasps", "random:1", "--driver", "fake", "--approach", approach, "--checkpoints",
+                              str(tmp_path), "--out", str(tmp_path / "r.json")]) == 2
+        err = capsys.readouterr().err
+        assert "needs the vision-only pi_vis" in err and "pi_vis_nopose.pt" in err and "--vis-checkpoint" in err
+        assert len(err.strip().splitlines()) == 1 and not (tmp_path / "r.json").exists()
+    assert evaluate.main(["--grasps", "random:1", "--driver", "fake", "--approach", "vision-only", "--vis-checkpoint",
+                          str(tmp_path / "none.pt"), "--out", str(tmp_path / "r.json")]) == 2
+    assert "--vis-checkpoint" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        evaluate.main(["--approach", "vision", "--driver", "fake"])
+    assert e.value.code == 2

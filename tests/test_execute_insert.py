@@ -423,3 +423,197 @@ def test_a_misspelt_key_in_the_params_file_is_bad_usage_naming_it(tmp_path, caps
     with pytest.raises(SystemExit) as e:
         execute_insert.main(["--params", str(f), "--print-params"])
     assert e.value.code == 2 and "move_limit.torque_n" in capsys.readouterr().err
+
+
+# --- issue 25: bad input refused before anything moves ------------------------------------------------------
+def _bad_checkpoints(tmp_path, how: str):
+    """A checkpoint folder made bad in one way from the shipped pair."""
+    import shutil
+
+    if not _policies.has_checkpoints():
+        pytest.skip("no shipped checkpoints")
+    tac, vis = _policies.checkpoint_paths()
+    d = tmp_path / "ck"
+    d.mkdir()
+    if how == "swapped":
+        shutil.copy(tac, d / "pi_vis.pt")
+        shutil.copy(vis, d / "pi_tac.pt")
+        return d, "a pi_vis checkpoint, expected pi_tac"
+    shutil.copy(tac, d / "pi_tac.pt")
+    shutil.copy(vis, d / "pi_vis.pt")
+    f = d / "pi_tac.pt"
+    data = bytearray(f.read_bytes())
+    if how == "flipped":
+        data[len(data) // 2] ^= 0xFF
+    f.write_bytes(bytes(data[:len(data) // 2]) if how == "truncated" else b"" if how == "empty" else bytes(data))
+    return d, str(f)
+
+
+@pytest.mark.parametrize("how", ["swapped", "flipped", "truncated", "empty"])
+def test_cli_a_bad_checkpoint_is_bad_input_exit_2_in_one_line(tmp_path, capsys, how):
+    """Item 1: CheckpointError no longer escapes main() with a traceback and exit 1."""
+    pytest.importorskip("torch")
+    d, says = _bad_checkpoints(tmp_path, how)
+    assert execute_insert.main(["--driver", "fake", "--seed", "1", "--checkpoints", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert says in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+@pytest.mark.parametrize("option, value", [("--period", "0"), ("--period", "nan"), ("--max-ticks", "0"),
+                                           ("--seed", "-5"), ("--show-tree", "-1")])
+def test_cli_common_options_out_of_bounds_are_bad_usage(capsys, option, value):
+    """Item 2: refused by the parser, naming the option, before anything is set up."""
+    with pytest.raises(SystemExit) as e:
+        execute_insert.main(["--driver", "fake", "--policy", "standin", f"{option}={value}"])
+    assert e.value.code == 2 and option in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("option, kind", [("--out", "folder"), ("--out", "under a file"), ("--state", "file"),
+                                          ("--render-tree", "folder")])
+def test_cli_an_output_or_state_path_that_cannot_be_used_is_refused_before_the_trial(tmp_path, capsys, option, kind):
+    """Items 5 and 6: checked before anything moves (the record was lost after the run before)."""
+    (tmp_path / "f").write_text("")
+    path = {"folder": tmp_path, "under a file": tmp_path / "f" / "r.json", "file": tmp_path / "f"}[kind]
+    with pytest.raises(SystemExit) as e:
+        execute_insert.main(["--driver", "fake", "--policy", "standin", "--seed", "1", option, str(path)])
+    captured = capsys.readouterr()
+    assert e.value.code == 2 and f"{option} {path}" in captured.err and "[insert] seed" not in captured.out
+
+
+def test_cli_render_tree_renders_the_tree_it_runs(tmp_path, capsys):
+    """Item 9: --render-tree was accepted and ignored."""
+    assert execute_insert.main(["--driver", "fake", "--policy", "standin", "--seed", "1", "--grasp", "0,-4,0",
+                                "--render-tree", str(tmp_path / "tree.svg")]) == 0
+    assert (tmp_path / "tree.svg").exists() or (tmp_path / "tree.dot").exists()
+    assert "L6 WhileTrue" in ((tmp_path / "tree.dot").read_text() if (tmp_path / "tree.dot").exists() else
+                              (tmp_path / "tree.svg").read_text())
+
+
+def test_cli_warns_outside_the_trained_distribution(capsys):
+    """Item 8: a grasp outside the training ranges, a target noise beyond pi_vis's training: a warning; --help says
+    how to write a negative grasp."""
+    assert execute_insert.main(["--driver", "fake", "--policy", "standin", "--seed", "1", "--grasp=5.5,-11,0.3",
+                                "--target-noise-mm", "50"]) in (0, 1)
+    out = capsys.readouterr().out
+    assert "WARNING: the grasp lies outside the training ranges" in out
+    assert "x +5.5 mm not in [-3, 3] mm" in out and "z -11 mm not in [-8, -2] mm" in out and "beta" in out
+    assert "WARNING: --target-noise-mm 50" in out
+    assert execute_insert.main(["--driver", "fake", "--policy", "standin", "--seed", "1", "--grasp", "1,-4,0.1"]) == 0
+    assert "WARNING" not in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        execute_insert.main(["--help"])
+    assert "--grasp=-1,-4,0" in capsys.readouterr().out.replace("\n", " ").replace("  ", " ")
+
+
+def test_cli_ctrl_c_is_exit_130_not_a_failed_insertion(tmp_path, capsys, monkeypatch):
+    """Item 9: an interrupt exited 1, as "not inserted"; now the trial is stopped, no record, exit 130."""
+    from trees import cli
+
+    def ctrl_c(image, pose):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_policies, "standin_policies",
+                        lambda gain=0.5: (ConstantTactilePolicy(0, 0, 0), ctrl_c, _policies.STANDIN_LABEL))
+    out = tmp_path / "r.json"
+    rc = cli.main_entry(lambda: execute_insert.main(["--driver", "fake", "--policy", "standin", "--seed", "1",
+                                                     "--out", str(out)]), "execute_insert")
+    assert rc == 130 and not out.exists()
+    assert "execute_insert: interrupted (SIGINT)" in capsys.readouterr().err
+
+
+# --- issue 24: --approach (behaviours/approaches.py, the noisy-target ablation of Sec. V-E) -------------------
+@pytest.mark.parametrize("approach, root", [("algorithm1", "Algorithm1"), ("tactile-only", "TactileOnly"),
+                                            ("vision-only", "VisionOnly"), ("combined", "Combined")])
+def test_cli_approach_dry_run_on_the_fake_cell(tmp_path, capsys, approach, root):
+    out = tmp_path / "r.json"
+    rc = execute_insert.main(["--driver", "fake", "--policy", "standin", "--seed", "5", "--grasp", "0,0,0",
+                              "--approach", approach, "--out", str(out)])
+    assert rc == 0
+    rec = json.loads(out.read_text())
+    assert rec["success"] and rec["outcome"] == "seating_force" and "standin" in rec["policy"]
+    assert rec.get("approach") == (None if approach == "algorithm1" else approach)
+    text = capsys.readouterr().out
+    assert f"{{-}} {root}" in text and "outcome: INSERTED" in text
+    assert ("L2 QueryPiTac" in text) == (approach != "vision-only")
+    assert ("L5 QueryPiVis" in text) == (approach != "tactile-only")
+
+
+def test_build_tree_default_is_algorithm_1s_unchanged_tree():
+    from tests.test_behaviours_approaches import ALGORITHM1_TREE
+
+    assert py_trees.display.unicode_tree(execute_insert.build_tree(make_fake_cell()), show_status=False) == ALGORITHM1_TREE
+
+
+def test_cli_vision_approaches_without_the_vision_only_pi_vis_exit_2(tmp_path, capsys):
+    (tmp_path / "pi_tac.pt").write_bytes(b"")
+    for approach in ("vision-only", "combined"):
+        rc = execute_insert.main(["--driver", "fake", "--seed", "1", "--approach", approach,
+                                  "--checkpoints", str(tmp_path)])
+        assert rc == 2
+        err = capsys.readouterr().err
+        assert "needs the vision-only pi_vis" in err and str(tmp_path / "pi_vis_nopose.pt") in err
+    rc = execute_insert.main(["--driver", "fake", "--seed", "1", "--approach", "combined", "--checkpoints",
+                              str(tmp_path / "none")])
+    assert rc == 2 and "no checkpoint folder" in capsys.readouterr().err
+
+
+def test_cli_vision_approaches_refuse_a_pi_vis_that_reads_x_y(tmp_path, capsys):
+    shipped = _policies.DEFAULT_CHECKPOINT_DIR / _policies.VIS_FILENAME
+    if not shipped.is_file():
+        pytest.skip("no shipped pi_vis")
+    rc = execute_insert.main(["--driver", "fake", "--seed", "1", "--approach", "vision-only", "--vis-checkpoint",
+                              str(shipped)])
+    assert rc == 2 and "needs the vision-only one" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # ~15-40 s on the 2-core CPU: trains one tiny RegNet
+def test_the_vision_only_checkpoint_runs_the_tree_through_models_inference(tmp_path):
+    """A tiny pose-free pi_vis (--vis-pose-inputs beta, 2 steps) -> --vis-checkpoint -> VisAdapter -> QueryPiVis,
+    which hands it beta alone. Checks the plumbing only."""
+    from models import train as train_module
+    from recordings import DatasetWriter, insert_spec
+
+    cell = make_fake_cell()
+    cam_hw = (cell.camera.intrinsics.height, cell.camera.intrinsics.width)
+    rng = np.random.default_rng(0)
+    with DatasetWriter(tmp_path / "insert", insert_spec(cam_hw), {"cell": "test"}, kind="insert") as w:
+        for g in range(8):
+            w.append(dict(camera_rgb=rng.integers(0, 255, (*cam_hw, 3), dtype=np.uint8), T_R_G=np.eye(4),
+                          x_h_m=0.001, y_h_m=0.0, z_h_m=-0.001, beta_h_rad=0.0, dx_m=-0.001, dy_m=0.0, dbeta_rad=0.0,
+                          grasp_id=g))
+    ck = tmp_path / "pi_vis_nopose.pt"
+    train_module.main(["vis", "--data", str(tmp_path / "insert"), "--out", str(ck), "--steps", "2", "--batch-size", "4",
+                       "--input-hw", "32,32", "--eval-every-steps", "1", "--val-fraction", "0.25",
+                       "--vis-pose-inputs", "beta"])
+    out = tmp_path / "r.json"
+    rc = execute_insert.main(["--driver", "fake", "--approach", "vision-only", "--checkpoints", str(tmp_path),
+                              "--seed", "0", "--grasp", "0,-4,0", "--horizon", "3", "--out", str(out)])
+    assert rc in (0, 1)
+    rec = json.loads(out.read_text())
+    assert rec["approach"] == "vision-only" and rec["policy"] == f"checkpoints {ck}"
+    assert rec["predicted_grasp"] is None and rec["outcome"] in ("seating_force", "horizon")
+
+
+def test_tactile_only_inserts_a_paper45_grasp_on_the_sim_without_noise(tmp_path):
+    """Tactile Only (pi_tac aligns, then straight down) with the shipped pi_tac on one paper45 grasp (x 3 mm,
+    z -2 mm, beta pi/40), from the cell state the checkpoints were trained against: with an exact target, the
+    alignment alone inserts (the paper's Tactile Only fails only under target noise, Table IV). About 8 s."""
+    pytest.importorskip("pybullet")
+    import shutil
+
+    from behaviours.grasp_sets import paper45
+    from models import ship
+
+    grasp = (0.003, -0.002, math.pi / 40)
+    assert any(np.allclose(grasp, g) for g in paper45())
+    state = tmp_path / "state"
+    state.mkdir()
+    shutil.copyfile(_policies.DEFAULT_CHECKPOINT_DIR / ship.CELL_STATE, state / "cell_state.json")
+    out = tmp_path / "r.json"
+    rc = execute_insert.main(["--approach", "tactile-only", "--seed", "0", f"--grasp={3},{-2},{math.pi / 40}",
+                              "--state", str(state), "--policy-threads", "1", "--out", str(out)])
+    rec = json.loads(out.read_text())
+    assert rc == 0 and rec["success"], rec["failure_reason"]
+    assert rec["approach"] == "tactile-only" and rec["iterations"] == 0 and rec["pi_vis_queries"] == []
+    assert rec["policy"] == f"checkpoints {_policies.DEFAULT_CHECKPOINT_DIR / _policies.TAC_FILENAME}"
+    assert rec["peak_force_outside_seating_check_n"] <= 15.0

@@ -173,6 +173,15 @@ def test_split_never_shares_a_grasp():
         split_by_grasp(np.zeros(10, int), 0.2, 0)
 
 
+@pytest.mark.parametrize("n_grasps, fraction, n_val", [(2, 0.2, 1), (3, 0.2, 1), (5, 0.95, 4), (10, 0.2, 2)])
+def test_split_keeps_at_least_one_grasp_on_each_side(n_grasps, fraction, n_val):
+    """Issue 25 item 0: 2 grasps at the default 0.2 left none to validate on (round(0.4) = 0) and stopped the smoke
+    pipeline at train_vis; the rounded fraction is now kept within [1, n - 1]."""
+    ids = np.repeat(np.arange(n_grasps), 6)
+    tr, va = split_by_grasp(ids, fraction, 0)
+    assert len(set(ids[va])) == n_val and len(set(ids[tr])) == n_grasps - n_val
+
+
 def test_mismatched_or_tampered_checkpoints_are_refused(tac_ckpt, tmp_path):
     with pytest.raises(CheckpointError, match="a pi_tac checkpoint, expected pi_vis"):
         load_checkpoint(tac_ckpt, "vis")
@@ -337,6 +346,25 @@ def test_the_manifest_names_each_collection_target_and_its_offset_from_the_shipp
     assert ship.collection_target({"cell": "sim"}) is None
     off = ship.target_offset(T, frames.translation(0.0, 2.5e-4, 0.0) @ T)
     assert off["mm"] == pytest.approx(0.25) and off["deg"] == pytest.approx(0.0)
+
+
+def test_a_training_set_relative_to_another_target_than_the_cell_states_is_named(tmp_path):
+    """Issue 25 item 10: the execution warns when the set a checkpoint was trained on and the cell state it runs
+    with disagree (the target is recorded in the checkpoint's metadata by models/train.py)."""
+    import math
+
+    from drivers import frames
+    from models import ship
+
+    st, _ = _cell_state(tmp_path)
+    T = frames.translation(0.5, 0.0, 0.1) @ frames.rot_x(math.pi)
+    same = {"dataset": {"path": "gone", "collection_target": {"T_R_h": T.tolist(), "source": "state"}}}
+    assert ship.dataset_target_mismatch(same, st) is None
+    taught = {"dataset": {"path": "gone", "collection_target": {
+        "T_R_h": (frames.translation(-0.0012, 0, 0) @ T).tolist(), "source": "teach"}}}
+    why = ship.dataset_target_mismatch(taught, st, "pi_tac")
+    assert why is not None and "pi_tac" in why and "1.200 mm" in why and "teach" in why
+    assert ship.dataset_target_mismatch({"dataset": {"path": str(tmp_path / "gone")}}, st) is None  # unknown
 
 
 def test_ship_refuses_a_checkpoint_of_the_wrong_kind(tac_ckpt, tmp_path):
@@ -508,3 +536,92 @@ def test_a_training_continues_from_a_checkpoint_and_refuses_another_setting(vis_
             train_module.main(["vis", "--data", str(insert_store), "--out", str(tmp_path / "no.pt"), *TINY, *change,
                                "--init-from", str(vis_ckpt)])
         assert refused.value.code == 2 and not (tmp_path / "no.pt").exists(), named
+
+
+# --- the pose-free pi_vis (ModelConfig.vis_pose_inputs; the paper's Vision Only (No Rot) model, Sec. V-E) -------
+def _insert_store_with_rotations(path, n_grasps=4, per_grasp=6, seed=2):
+    """An insertion set whose image spot encodes the label (dx, dy); every third sample unrotated (offset_cmd's
+    rotation 0), the others with an extra rotation, as the collection's poses (behaviours/insert_plan.py)."""
+    from recordings.specs import ArraySpec
+
+    spec = dict(insert_spec(HW), offset_cmd=ArraySpec((4,), "float64", "m, m, m, rad", "F_R, F_G", "commanded offset"))
+    rng = np.random.default_rng(seed)
+    with DatasetWriter(path, spec, {"cell": "test"}, kind="insert") as w:
+        for g in range(n_grasps):
+            for j in range(per_grasp):
+                x, y, z = *rng.uniform(-5e-3, 5e-3, 2), rng.uniform(-5e-3, 0)
+                rot = 0.0 if j % 3 == 0 else rng.uniform(-0.2, 0.2)
+                w.append(dict(camera_rgb=_image(rng, x / 5e-3, y / 5e-3), T_R_G=np.eye(4), x_h_m=x, y_h_m=y,
+                              z_h_m=z, beta_h_rad=rot, dx_m=-x, dy_m=-y, dbeta_rad=-rot, grasp_id=g,
+                              offset_cmd=np.array([x, y, -z, rot])))
+    return path
+
+
+def test_a_pose_free_pi_vis_reads_the_image_and_beta_only_and_its_checkpoint_says_so(tmp_path, vis_ckpt):
+    from models.kinds import configured_kind, get_kind
+
+    store = _insert_store_with_rotations(tmp_path / "insert")
+    out = tmp_path / "pi_vis_nopose.pt"
+    train_module.main(["vis", "--data", str(store), "--out", str(out), *TINY, "--vis-pose-inputs", "beta"])
+    model, meta = load_checkpoint(out, "vis")
+    assert meta["config"]["vis_pose_inputs"] == ["beta"] and meta["pose_keys"] == ["dbeta_rad"]
+    # (dx, dy) have no pose baseline (no x, y input): the network answers them from the image; dbeta keeps its own
+    assert meta["normalisation"]["baseline_from_pose"] == [None, None, 0]
+    assert model.head.in_features == 440 + 1  # the RegNetY-400MF latent and beta
+    vis = VisPolicy(out, threads=1)
+    assert vis.pose_inputs == ("beta",) and VisPolicy(vis_ckpt, threads=1).pose_inputs == ("beta", "x", "y")
+    image = _image(np.random.default_rng(0), 0.3, -0.4)
+    out_beta = vis.predict(image, 0.1)
+    assert len(out_beta) == 3 and all(isinstance(v, float) and np.isfinite(v) for v in out_beta)
+    assert vis.predict_inputs(image, (0.1,)) == out_beta
+    with pytest.raises(ValueError, match=r"not read: \['x', 'y'\]"):
+        vis.predict(image, 0.1, 1e-3, 0.0)  # a caller that thinks the goal's x, y count
+    with pytest.raises(ValueError, match=r"missing \['x', 'y'\]"):
+        VisPolicy(vis_ckpt, threads=1).predict(image, 0.1)
+    with pytest.raises(ValueError, match="reads the pose inputs"):
+        vis.predict_inputs(image, (0.1, 0.0, 0.0))
+    # an evaluation with noise on the goal's x, y leaves it as it is: the noise cannot reach it
+    assert evaluate_checkpoint(out, store, pose_noise_m=1e-3)["overall"] == evaluate_checkpoint(out, store)["overall"]
+    # the kinds: the default reads all three (checkpoints made before the option too), the variant beta only
+    assert configured_kind(get_kind("vis"), {}).pose_keys == ("dbeta_rad", "dx_m", "dy_m")
+    assert configured_kind(get_kind("vis"), get_config("default", vis_pose_inputs=("beta",))).baseline_from_pose == (
+        None, None, 0)
+    with pytest.raises(ValueError, match="vis_pose_inputs"):
+        get_config("default", vis_pose_inputs=("beta", "z"))
+    norm = Normalisation.from_json(meta["normalisation"])
+    assert Normalisation.from_json(norm.to_json()).baseline_from_pose == (None, None, 0)
+
+
+def test_vis_unrotated_only_trains_on_the_samples_without_extra_rotation(tmp_path):
+    store = _insert_store_with_rotations(tmp_path / "insert", n_grasps=4, per_grasp=6)
+    out = tmp_path / "norot.pt"
+    report = train_module.train("vis", store, out, get_config(
+        "default", steps=1, batch_size=4, input_hw=(32, 32), val_fraction=0.25, vis_pose_inputs=("beta",),
+        vis_unrotated_only=True), "default", 0)
+    _, meta = load_checkpoint(out, "vis")
+    assert meta["dataset"]["n_samples"] == 4 * 2  # a third of the 24: one in three poses is unrotated
+    assert report["n_samples"] == 2 and evaluate_checkpoint(out, store)["n_samples"] == 2  # one held-out grasp
+    with pytest.raises(ValueError, match="offset_cmd"):  # a store that cannot tell them apart
+        train_module.train("vis", _insert_store_without_offsets(tmp_path / "plain"), tmp_path / "x.pt",
+                           get_config("default", steps=1, batch_size=4, input_hw=(32, 32), vis_unrotated_only=True),
+                           "default", 0)
+
+
+def _insert_store_without_offsets(path):
+    rng = np.random.default_rng(3)
+    with DatasetWriter(path, insert_spec(HW), {"cell": "test"}, kind="insert") as w:
+        for g in range(2):
+            w.append(dict(camera_rgb=_image(rng, 0.0, 0.0), T_R_G=np.eye(4), x_h_m=0.0, y_h_m=0.0, z_h_m=0.0,
+                          beta_h_rad=0.0, dx_m=0.0, dy_m=0.0, dbeta_rad=0.0, grasp_id=g))
+    return path
+
+
+def test_a_pose_free_pi_vis_learns_the_offset_from_the_image(tmp_path):
+    """On images whose bright spot encodes the label (dx, dy), and no x, y input to lean on, a short training of
+    the pose-free pi_vis on held-out grasps beats predicting the mean by 2x."""
+    store = _insert_store_with_rotations(tmp_path / "insert", n_grasps=100, per_grasp=3, seed=7)
+    report = train_module.train("vis", store, tmp_path / "p.pt", get_config(
+        "default", steps=300, batch_size=16, input_hw=(32, 32), lr_decay_every_steps=10, vis_crop=(),
+        vis_pose_inputs=("beta",)), "default", 0)
+    assert report["overall"]["dx_mm"]["mean"] < 0.5 * 2.5  # mean |dx - mean(dx)| of U[-5, 5] mm is 2.5 mm
+    assert report["overall"]["dy_mm"]["mean"] < 0.5 * 2.5

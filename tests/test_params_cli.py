@@ -77,6 +77,22 @@ def test_the_help_is_the_fields_comment_and_default(capsys):
     assert "guard of every move: force_n; default 20" in " ".join(out.split()) and "--inner-depth-m" in out
 
 
+@dataclass(frozen=True)
+class Outer:
+    #: paper: the inner settings, here with another depth.
+    inner: Inner = field(default_factory=lambda: Inner(depth_m=0.005))
+
+
+def test_a_nested_default_the_parent_changes_is_labelled_a_project_default(capsys):
+    """Issue 25 item 10: a nested field whose class comment says "paper" but whose default this procedure changes
+    (collect_insert's refine_params.z_align) is labelled as the project's choice."""
+    parser = argparse.ArgumentParser(prog="outer")
+    params_cli.add_params_options(parser, Outer)
+    text = " ".join(parser.format_help().split())
+    assert "a nested length (m) [here a project default; Inner alone defaults to 0.002]; default 0.005" in text
+    assert "count; default 3" in text and "Inner alone defaults to 3" not in text
+
+
 def test_print_params_then_params_round_trips(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         parse(["--horizon", "9", "--margin-m", "none", "--stiffness", "300,10", "--print-params"])

@@ -51,3 +51,38 @@ def test_the_success_grid_shows_only_a_grid_set(tmp_path):
     assert files == [md, tmp_path / "r_slowest_wrench.png"] and "DRY RUN" not in text
     write_report(md, results, {})
     assert "Only for `--grasps paper45`" in md.read_text()
+
+
+def _results(approach, noise_mm, grasps="paper45", n=45, successes=21):
+    trials = [trial(i, i < successes) for i in range(n)]
+    meta = {"grasps": grasps, "command": "x", "policy": "p", "driver": "sim", "target_noise_mm": noise_mm, "seed": 5,
+            "utc": "now"}
+    if approach is not None:
+        meta["approach"] = approach
+    return {"summary": summarise(trials, policy_results=True), "trials": trials, "meta": meta}
+
+
+def test_the_report_names_the_approach_and_sets_it_beside_the_papers_table_iv(tmp_path):
+    md = tmp_path / "r.md"
+    write_report(md, _results("tactile-only", 1.0, successes=19), {})
+    text = md.read_text()
+    assert "Approach: `tactile-only` (Tactile Only)" in text
+    assert "| Success/Total | Tactile Only | Vision Only (No Rot) | Tactile + Vision (No Rot) |" in text
+    assert "| Paper (Table IV) | 21/45 | 8/45 (11/45 with all data) | 40/45 |" in text
+    assert "| This run (`tactile-only`) | 19/45 | - | - |" in text
+    assert "| Algorithms | Tactile Only (this run) |" in text
+    write_report(md, _results("combined", 1.0, successes=40), {})
+    assert "| This run (`combined`) | - | - | 40/45 |" in md.read_text()
+    # Algorithm 1 in the table's setting: its own column beside the paper's three; a file without an approach is it
+    for approach in ("algorithm1", None):
+        write_report(md, _results(approach, 1.0, successes=17), {})
+        text = md.read_text()
+        assert "| This run (`algorithm1`) | - | - | - | 17/45 |" in text and "Algorithm 1 (not in Table IV)" in text
+        assert "Approach: `algorithm1` (Algorithm 1)" in text and "| Algorithms | Proposed Approach (this run) |" in text
+    # another setting: no table, but a Table IV approach says what the paper's figure was measured on
+    write_report(md, _results("vision-only", 0.0), {})
+    text = md.read_text()
+    assert "## Table IV form" not in text and "gives Vision Only (No Rot) 8/45 (11/45 with all data)" in text
+    write_report(md, _results("algorithm1", 0.0), {})
+    assert "Table IV" not in md.read_text()
+    assert summary_line(_results(None, 0.0)["summary"], "tactile-only").startswith("tactile-only: 21/45 inserted")

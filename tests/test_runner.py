@@ -64,6 +64,30 @@ def test_keyboard_interrupt_stops_the_tree_and_the_arm():
     assert all(n.status == Status.INVALID for n in root.iterate())
 
 
+def test_an_interruption_is_an_outcome_of_its_own_with_its_signal():
+    """Issue 25 item 3: a SIGTERM (turned into Interrupted by a procedure's main) stops the run like Ctrl-C, at
+    once on the cell clock, is no success or failure, and is handed on with its signal and exit code."""
+    from behaviours.runner import Interrupted
+
+    cell = make_fake_cell(arm=dict(motion_ticks=1000))
+    root = long_move_tree(cell)
+
+    def sigterm(n, _root):
+        if n == 5:
+            raise Interrupted("SIGTERM")
+
+    result = run(root, cell.clock, arm=cell.arm, on_tick=sigterm, period_s=0.01)
+    assert result.interrupted and result.signal == "SIGTERM" and not result.succeeded
+    assert not result.budget_exhausted and result.failed_node is None and "SIGTERM" in result.message
+    assert result.cell_time_s == pytest.approx(0.04)  # no cell time after the tick it came in
+    assert cell.arm.motion_state().status == MotionStatus.STOPPED
+    with pytest.raises(Interrupted) as e:
+        result.raise_if_interrupted()
+    assert e.value.signal_name == "SIGTERM" and e.value.exit_code == 143
+    assert isinstance(e.value, KeyboardInterrupt)  # no `except Exception` swallows it
+    assert Interrupted.of(KeyboardInterrupt()).exit_code == 130
+
+
 def test_runner_stops_a_motion_no_leaf_owns():
     cell = make_fake_cell(arm=dict(motion_ticks=1000))
     root = long_move_tree(cell)

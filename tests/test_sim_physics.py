@@ -307,3 +307,24 @@ def test_a_part_let_go_of_is_not_felt_at_the_wrist_but_still_scored():
         assert cell.scoring.peak_contact_force_n() > ETA_N
     finally:
         cell.close()
+
+
+def test_the_sim_leaves_no_urdf_in_the_temp_folder(tmp_path):
+    """Issue 25 item 9: the sim's Panda URDF lives in one folder per process, reused by every cell of the
+    process and removed when it exits (an evaluation once left one vtinsert_panda_*.urdf per trial)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from drivers.sim import make_sim_cell\n"
+            "from drivers.sim import panda_urdf\n"
+            "import glob, os, tempfile\n"
+            "for seed in (0, 1):\n"
+            "    make_sim_cell(seed=seed).close()\n"
+            "print(len(glob.glob(os.path.join(tempfile.gettempdir(), 'vtinsert_panda_*', '*.urdf'))))\n")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, env={**os.environ, "TMPDIR": str(tmp_path)},
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "1"  # two cells, one URDF
+    assert not list(tmp_path.glob("vtinsert_panda_*")), "left behind after the process exited"

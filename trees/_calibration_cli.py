@@ -53,6 +53,7 @@ def run_procedure(root, cell, args: argparse.Namespace, log: logging.Logger) -> 
                  show_tree_every=args.show_tree, render_svg=args.render_tree)
     wall = time.perf_counter() - t0
     log.info(f"{root.name}: {result}; wall time {wall:.1f} s")
+    result.raise_if_interrupted()  # Ctrl-C / SIGTERM: nothing is saved; cli.main_entry exits 130 / 143
     return result, wall
 
 
@@ -77,6 +78,8 @@ def main(argv, *, description: str, name: str, tag: str, params_cls: type, needs
     params_cli.add_params_options(parser, params_cls, skip=SKIP)
     args = parser.parse_args(argv)
     p = params_cli.resolve(parser, args, params_cls, skip=SKIP)
+    if args.state:  # before anything moves: a file there would fail the save after the whole step
+        cli.check_output(args.state, "--state", folder=True)
     cell = cli.make_cell(args)
     try:
         path = state_file(args, cell)
@@ -108,6 +111,7 @@ def reseat_on_fresh_sim(cell, args) -> None:
     from behaviours.teach import teach_tree
 
     result = run(teach_tree(cell), cell.clock, period_s=args.period, arm=cell.arm)
+    result.raise_if_interrupted()
     if not result.succeeded:
         raise RuntimeError(f"re-seating the part on the fresh sim cell failed: {result}")
     py_trees.blackboard.Blackboard.clear()

@@ -22,7 +22,7 @@ import py_trees
 
 from behaviours.base import BadInput
 from behaviours.insert_collection import KEY_CALIBRATION, calibration_keys, progress
-from behaviours.runner import RunResult, run
+from behaviours.runner import Interrupted, RunResult, run
 from recordings import cell_state
 from recordings.collection_metadata import insert_metadata_as_current, insertions_summary
 from trees import params_cli
@@ -74,7 +74,21 @@ def parse(parser: argparse.ArgumentParser, argv, params_cls, name: str, skip: Se
         p = p.validated()
     except (ValueError, TypeError) as e:
         parser.error(str(e))
+    check_paths(parser, args)
     return args, p, params_cli.setup_logging(name, Path(args.out).resolve().parent)
+
+
+def check_paths(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Bad usage (exit 2) before anything moves: --out (and --state) not a folder that can be written, or
+    --resume without a dataset in --out (a mistyped path no longer starts a new collection)."""
+    from trees import cli
+
+    cli.check_output(args.out, "--out", folder=True)
+    if getattr(args, "state", None):
+        cli.check_output(args.state, "--state", folder=True)
+    if args.resume and not (Path(args.out) / "zarr.json").is_file():
+        parser.error(f"--resume: no dataset in {args.out} to resume (check the path, or leave --resume out "
+                     "to start a new collection)")
 
 
 def make_cell(args: argparse.Namespace):
@@ -208,6 +222,14 @@ def run_monitored(root, cell, args: argparse.Namespace, monitor: Monitor, min_ti
     return result
 
 
+def exit_code(result: RunResult, complete: bool) -> int:
+    """A collection's exit status: 0 complete, 1 failed (or incomplete), 130 / 143 interrupted by Ctrl-C / SIGTERM
+    (the store keeps what was stored; not a failure)."""
+    if result.interrupted:
+        return Interrupted(result.signal or "SIGINT").exit_code
+    return 0 if result.succeeded and complete else 1
+
+
 def log_summary(log: logging.Logger, name: str, result: RunResult, out: str, store, monitor: Monitor, *,
                   reasons: Optional[dict] = None, extra: Sequence[str] = (), per: int = 1) -> None:
     """The end-of-run report: the result, the store's counts (``reasons``: rejects by reason), ``extra``
@@ -219,7 +241,10 @@ def log_summary(log: logging.Logger, name: str, result: RunResult, out: str, sto
              f"({rejected} this run" + "".join(f"; {n} {r!r}" for r, n in sorted((reasons or {}).items())) + ")")
     for line in extra:
         log.info(line)
-    if not result.succeeded:
+    if result.interrupted:
+        log.info(f"  interrupted ({result.signal}): the tree and the arm stopped; every stored sample is kept; "
+                 f"continue with the same command and --resume")
+    elif not result.succeeded:
         log.info(f"  failure: {result.failed_node}: {result.message}")
     if monitor.peak_n is not None:
         log.info(f"  peak part contact force {monitor.peak_n:.2f} N; max part slip in the grasp "

@@ -8,8 +8,11 @@ trees/execute_insert.py and trees/evaluate.py share.
 ``f(camera_image, (beta_rad, x_m, y_m))`` (the gripper relative to its goal, ``behaviours.policies.gripper_from_goal``). :class:`TacAdapter` and :class:`VisAdapter` bridge the two.
 
 Checkpoints are looked up in a folder (default ``models/checkpoints/``): ``pi_tac.pt`` and ``pi_vis.pt``
-(the names models/README.md uses). A missing folder or file is :class:`NoCheckpoints`, whose message
-says what is missing and how to make it; the command-line tools turn it into exit status 2.
+(the names models/README.md uses), and for ``--approach vision-only`` / ``combined`` (behaviours/approaches.py)
+the vision-only pi_vis ``pi_vis_nopose.pt`` (image and beta, no x, y: ``--vis-pose-inputs beta``) or the file of
+``--vis-checkpoint``; an approach loads only the policies it uses (Tactile Only no pi_vis, Vision Only no pi_tac).
+A missing folder or file is :class:`NoCheckpoints`, whose message says what is missing and how to make it; the
+command-line tools turn it into exit status 2.
 
 The stand-ins (``behaviours.policies.ConstantTactilePolicy`` predicting the zero grasp and
 ``ProportionalVisualPolicy`` servoing the gripper's (x, y) in F_h to zero) ignore the images: they
@@ -25,19 +28,33 @@ from typing import Callable, Optional, Tuple
 import numpy as np
 
 from behaviours.calibration import SHIPPED_CHECKPOINT_DIR, calibration_refine_params, ensure_sim_state
-from behaviours.policies import ConstantTactilePolicy, ProportionalVisualPolicy
+from behaviours.approaches import APPROACHES, DEFAULT_APPROACH, get_approach
+from behaviours.policies import POSE_INPUTS, ConstantTactilePolicy, ProportionalVisualPolicy, pose_inputs_of
 
 #: The shipped checkpoints' folder (models/checkpoints).
 DEFAULT_CHECKPOINT_DIR = SHIPPED_CHECKPOINT_DIR
 #: File names inside that folder.
 TAC_FILENAME = "pi_tac.pt"
 VIS_FILENAME = "pi_vis.pt"
+#: The vision-only pi_vis (image and beta, no x, y: the paper's Vision Only (No Rot) model, Sec. V-E) that the
+#: approaches vision-only and combined look for in the folder when no --vis-checkpoint is given.
+VIS_NOPOSE_FILENAME = "pi_vis_nopose.pt"
 #: How a record names the policy that produced it.
 STANDIN_LABEL = "standin (dry run: ConstantTactilePolicy(0, 0, 0) + ProportionalVisualPolicy; ignores images)"
+#: The same for the Tactile Only approach, which queries no pi_vis.
+STANDIN_TAC_LABEL = "standin (dry run: ConstantTactilePolicy(0, 0, 0); ignores images)"
+#: The same for the approaches with the vision-only pi_vis: a stand-in without x, y that answers (0, 0).
+STANDIN_NOPOSE_LABEL = ("standin (dry run: ConstantTactilePolicy(0, 0, 0) + ProportionalVisualPolicy(pose_inputs=beta), "
+                        "which answers dx = dy = 0; ignores images)")
 
 
 class NoCheckpoints(FileNotFoundError):
     """The checkpoint folder or one of its two checkpoints is missing."""
+
+
+class BadCheckpoint(ValueError):
+    """A checkpoint that cannot be used: unreadable, truncated, tampered with, or of the other policy
+    (``models.checkpoint.CheckpointError``'s message, which names the file)."""
 
 
 class TacAdapter:
@@ -54,16 +71,18 @@ class TacAdapter:
 
 
 class VisAdapter:
-    """A ``models.inference.VisPolicy`` as a ``behaviours.policies.VisualPolicy``."""
+    """A ``models.inference.VisPolicy`` as a ``behaviours.policies.VisualPolicy``: it reads the pose inputs its
+    checkpoint reads (``pose_inputs``: (beta, x, y), or beta only for the paper's vision-only model), which
+    ``QueryPiVis`` hands it in that order."""
 
     def __init__(self, policy):
         self.policy = policy
+        self.pose_inputs = tuple(getattr(policy, "pose_inputs", POSE_INPUTS))
         self.calls = 0
 
     def __call__(self, camera_image: np.ndarray, gripper_pose) -> Tuple[float, float, float]:
         self.calls += 1
-        beta, x, y = gripper_pose
-        dx, dy, db = self.policy.predict(camera_image, float(beta), float(x), float(y))
+        dx, dy, db = self.policy.predict_inputs(camera_image, tuple(float(v) for v in gripper_pose))
         return float(dx), float(dy), float(db)
 
 
@@ -96,14 +115,83 @@ def load_policies(directory=None, threads=None):
     tac_path, vis_path = checkpoint_paths(directory)
     from models.inference import DEFAULT_THREADS, TacPolicy, VisPolicy  # torch only when real policies are asked for
 
+    from models.checkpoint import CheckpointError
+
     n = DEFAULT_THREADS if threads is None else threads
-    return (TacAdapter(TacPolicy(tac_path, threads=n)), VisAdapter(VisPolicy(vis_path, threads=n)),
-            f"checkpoints {tac_path} + {vis_path}")
+    try:
+        return (TacAdapter(TacPolicy(tac_path, threads=n)), VisAdapter(VisPolicy(vis_path, threads=n)),
+                f"checkpoints {tac_path} + {vis_path}")
+    except CheckpointError as e:
+        raise BadCheckpoint(str(e)) from None
 
 
-def standin_policies(gain: float = 0.5):
-    """(pi_tac, pi_vis, description): the image-blind stand-ins (dry runs and tests only)."""
-    return ConstantTactilePolicy(0.0, 0.0, 0.0), ProportionalVisualPolicy(gain), STANDIN_LABEL
+def standin_policies(gain: float = 0.5, approach: str = DEFAULT_APPROACH):
+    """(pi_tac, pi_vis, description): the image-blind stand-ins (dry runs and tests only); for an approach with the
+    vision-only pi_vis (vision-only, combined) a pi_vis that reads beta only and so answers dx = dy = 0."""
+    a = get_approach(approach)
+    if a.pose_free_pi_vis:
+        return (ConstantTactilePolicy(0.0, 0.0, 0.0), ProportionalVisualPolicy(gain, pose_inputs=("beta",)),
+                STANDIN_NOPOSE_LABEL)
+    return (ConstantTactilePolicy(0.0, 0.0, 0.0), ProportionalVisualPolicy(gain),
+            STANDIN_LABEL if a.uses_pi_vis else STANDIN_TAC_LABEL)
+
+
+def nopose_vis_path(args: argparse.Namespace) -> Path:
+    """The vision-only pi_vis of --approach vision-only / combined: --vis-checkpoint, else pi_vis_nopose.pt in
+    --checkpoints; NoCheckpoints saying how to make it when it is missing."""
+    if args.vis_checkpoint:
+        path = Path(args.vis_checkpoint)
+        where = f"--vis-checkpoint {path}"
+    else:
+        d = Path(args.checkpoints) if args.checkpoints is not None else DEFAULT_CHECKPOINT_DIR
+        path, where = d / VIS_NOPOSE_FILENAME, f"{d / VIS_NOPOSE_FILENAME} (the folder's vision-only pi_vis)"
+    if not path.is_file():
+        raise NoCheckpoints(
+            f"--approach {args.approach} needs the vision-only pi_vis (image and beta, no x, y inputs; paper Sec. V-E), "
+            f"and {where} does not exist: train one with models/train.py vis --vis-pose-inputs beta "
+            "[--vis-unrotated-only true] (models/README.md) and pass it with --vis-checkpoint FILE or put it in "
+            f"--checkpoints DIR as {VIS_NOPOSE_FILENAME}; for a dry run of the tree use --policy standin")
+    return path
+
+
+def load_approach_policies(args: argparse.Namespace):
+    """(pi_tac or None, pi_vis or None, description) of the checkpoints --approach uses: Algorithm 1 pi_tac.pt and
+    pi_vis.pt (or --vis-checkpoint), Tactile Only pi_tac.pt alone, Vision Only the vision-only pi_vis alone,
+    Combined pi_tac.pt and the vision-only pi_vis. NoCheckpoints when one is missing, BadCheckpoint when one cannot
+    be used (the vision approaches' pi_vis must not read x, y)."""
+    a = get_approach(args.approach)
+    if a.name == DEFAULT_APPROACH and not args.vis_checkpoint:
+        return load_policies(args.checkpoints, args.policy_threads)
+    d = Path(args.checkpoints) if args.checkpoints is not None else DEFAULT_CHECKPOINT_DIR
+    tac_path = vis_path = None
+    if a.uses_pi_tac:
+        tac_path = d / TAC_FILENAME
+        if not tac_path.is_file():
+            raise NoCheckpoints(f"{d}: no {TAC_FILENAME} (found: {sorted(q.name for q in d.glob('*.pt')) or 'no .pt files'}"
+                                f"): --approach {a.name} needs pi_tac; train it with models/train.py tac (see "
+                                "models/README.md), or pass --checkpoints DIR; for a dry run use --policy standin"
+                                if d.is_dir() else f"no checkpoint folder {d}: pass --checkpoints DIR, or --policy standin "
+                                "for a dry run")
+    if a.uses_pi_vis:
+        if a.pose_free_pi_vis:
+            vis_path = nopose_vis_path(args)
+        else:
+            vis_path = Path(args.vis_checkpoint)
+            if not vis_path.is_file():
+                raise NoCheckpoints(f"--vis-checkpoint {vis_path} does not exist")
+    from models.checkpoint import CheckpointError
+    from models.inference import DEFAULT_THREADS, TacPolicy, VisPolicy
+
+    n = DEFAULT_THREADS if args.policy_threads is None else args.policy_threads
+    try:
+        pi_tac = TacAdapter(TacPolicy(tac_path, threads=n)) if tac_path is not None else None
+        pi_vis = VisAdapter(VisPolicy(vis_path, threads=n)) if vis_path is not None else None
+    except CheckpointError as e:
+        raise BadCheckpoint(str(e)) from None
+    if pi_vis is not None and a.pose_free_pi_vis and {"x", "y"} & set(pose_inputs_of(pi_vis)):
+        raise BadCheckpoint(f"{vis_path}: this pi_vis reads the pose inputs {pose_inputs_of(pi_vis)}; --approach "
+                            f"{a.name} needs the vision-only one, trained with --vis-pose-inputs beta (no x, y)")
+    return pi_tac, pi_vis, "checkpoints " + " + ".join(str(q) for q in (tac_path, vis_path) if q is not None)
 
 
 # --- the procedures' policy options (trees/execute_insert.py, trees/evaluate.py) ------------------------------
@@ -124,8 +212,18 @@ def positive_int(text: str) -> int:
 
 def add_policy_args(parser: argparse.ArgumentParser) -> None:
     """The options of the policies, the cell state they run against and the target noise given to them."""
+    parser.add_argument("--approach", choices=tuple(APPROACHES), default=DEFAULT_APPROACH,
+                        help="the insertion approach (behaviours/approaches.py): algorithm1 (default, paper Sec. IV-D), "
+                             "or one of the noisy-target ablation's (Sec. V-E, Table IV): tactile-only (pi_tac aligns, "
+                             "then straight down), vision-only (no tactile; the vision-only pi_vis, image and beta), "
+                             "combined (pi_tac aligns, then the vision-only pi_vis inserts)")
     parser.add_argument("--checkpoints", metavar="DIR", default=None,
-                        help="folder with pi_tac.pt and pi_vis.pt (default models/checkpoints)")
+                        help="folder with pi_tac.pt and pi_vis.pt, and pi_vis_nopose.pt for --approach vision-only / "
+                             "combined (default models/checkpoints)")
+    parser.add_argument("--vis-checkpoint", metavar="FILE", default=None,
+                        help="the pi_vis checkpoint to use instead of the folder's (for vision-only / combined: the "
+                             "vision-only pi_vis, trained with --vis-pose-inputs beta; default pi_vis_nopose.pt in "
+                             "--checkpoints)")
     parser.add_argument("--policy-threads", type=positive_int, default=None, metavar="N",
                         help="torch intra-op threads of the policies (default: the cores, at most 4); give 1 to each "
                              "of several processes sharing the cores, which otherwise slow each other down")
@@ -136,9 +234,16 @@ def add_policy_args(parser: argparse.ArgumentParser) -> None:
                         help="folder of the cell state file (default recordings/<cell>/)")
     parser.add_argument("--teach-grasp", metavar="X_MM,Z_MM,BETA_RAD", default=None,
                         help="sim only, when the cell state must be computed: the grasp (from the sim's reference "
-                             "grasp) at which the target is taught (default: recordings.cell_state.SIM_TEACH_GRASP)")
+                             "grasp) at which the target is taught (default: recordings.cell_state.SIM_TEACH_GRASP); "
+                             "a negative first value needs the = form: --teach-grasp=-1,-4,0")
     parser.add_argument("--target-noise-mm", type=float, default=0.0, metavar="R",
-                        help="uniform +-R mm noise on x and y of the target given to the policies (Sec. VI-B)")
+                        help="uniform +-R mm noise on x and y of the target given to the policies (Sec. VI-B: 1 mm); "
+                             f"above {TRAINED_TARGET_OFFSET_MM:g} mm, outside pi_vis's training, a warning")
+
+
+#: The largest offset (mm) of the gripper from its target in x and y that pi_vis was trained on: the insertion
+#: set's poses span +-5 mm around the target (trees/collect_insert.py x_range_m, y_range_m; paper [-5, 5] mm).
+TRAINED_TARGET_OFFSET_MM = 5.0
 
 
 def check_target_noise(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
@@ -147,14 +252,41 @@ def check_target_noise(parser: argparse.ArgumentParser, args: argparse.Namespace
         parser.error(f"--target-noise-mm: expected a number >= 0, got {args.target_noise_mm}")
 
 
+def target_noise_warning(args: argparse.Namespace) -> Optional[str]:
+    """A warning when --target-noise-mm puts the target further off than pi_vis was ever trained on, else None."""
+    if args.target_noise_mm > TRAINED_TARGET_OFFSET_MM:
+        return (f"WARNING: --target-noise-mm {args.target_noise_mm:g} lies outside pi_vis's training distribution "
+                f"(its insertion set spans +-{TRAINED_TARGET_OFFSET_MM:g} mm around the target; the paper's "
+                "ablation uses +-1 mm): the outcome says nothing about the method")
+    return None
+
+
+def trained_camera_model(pi_vis) -> Optional[str]:
+    """The sim camera model pi_vis's checkpoint was trained on (its dataset's camera record; a checkpoint from before
+    the camera models: the legacy one), or None for a policy without a checkpoint (the stand-ins)."""
+    from drivers.sim.config import DEFAULT_CAMERA_MODEL
+
+    meta = getattr(getattr(pi_vis, "policy", None), "meta", None)
+    if not isinstance(meta, dict):
+        return None
+    return (meta.get("camera") or {}).get("model") or DEFAULT_CAMERA_MODEL
+
+
 def sim_camera_mismatch(args: argparse.Namespace, pi_vis) -> Optional[str]:
-    """Why pi_vis cannot read the sim camera's images (its training images had another size), or None.
-    Without --sim-camera-px, the sim camera is set to render the size pi_vis was trained on."""
+    """Why pi_vis cannot read the sim camera's images (its training images came from another camera model or had
+    another size), or None. Without --sim-camera the sim renders the model pi_vis was trained on, and without
+    --sim-camera-px the size it was trained on."""
     from trees import cli
 
     trained = getattr(getattr(pi_vis, "policy", None), "image_shape", None)
     if args.driver != "sim" or trained is None:
         return None
+    model = trained_camera_model(pi_vis)
+    if getattr(args, "sim_camera", None) is None:
+        args.sim_camera = model
+    elif model is not None and args.sim_camera != model:
+        return (f"pi_vis was trained on the {model} camera; the sim camera is {args.sim_camera}: pass --sim-camera "
+                f"{model}")
     if getattr(args, "sim_camera_px", None) is None:
         args.sim_camera_px = (int(trained[1]), int(trained[0]))
     rendered = cli.sim_camera_shape(args)
@@ -164,28 +296,44 @@ def sim_camera_mismatch(args: argparse.Namespace, pi_vis) -> Optional[str]:
             f"{rendered[1]}x{rendered[0]}: pass --sim-camera-px {trained[1]},{trained[0]}")
 
 
+#: What get_policies raises for a bad input (the procedures exit 2 with its message).
+POLICY_ERRORS = (NoCheckpoints, BadCheckpoint, CameraMismatch)
+
+
 def get_policies(args: argparse.Namespace):
-    """(pi_tac, pi_vis, description) as --policy, --checkpoints and --policy-threads ask; NoCheckpoints when they
-    are missing, CameraMismatch when pi_vis cannot read the sim camera's images (see sim_camera_mismatch)."""
+    """(pi_tac, pi_vis, description) as --approach, --policy, --checkpoints, --vis-checkpoint and --policy-threads
+    ask (a policy the approach does not use is None); NoCheckpoints when they are missing, BadCheckpoint when one
+    cannot be used, CameraMismatch when pi_vis cannot read the sim camera's images (see sim_camera_mismatch):
+    ``POLICY_ERRORS``."""
+    approach = getattr(args, "approach", DEFAULT_APPROACH)
     if args.policy == "standin":
-        pi_tac, pi_vis, desc = standin_policies()
+        pi_tac, pi_vis, desc = standin_policies() if approach == DEFAULT_APPROACH else standin_policies(approach=approach)
     else:
-        pi_tac, pi_vis, desc = load_policies(args.checkpoints, args.policy_threads)
+        pi_tac, pi_vis, desc = load_approach_policies(args)
+    a = get_approach(approach)
+    pi_tac, pi_vis = (pi_tac if a.uses_pi_tac else None), (pi_vis if a.uses_pi_vis else None)
     mismatch = sim_camera_mismatch(args, pi_vis)
     if mismatch:
         raise CameraMismatch(mismatch)
     return pi_tac, pi_vis, desc
 
 
-def warn_if_state_differs(args: argparse.Namespace, state, warn: Callable[[str], None]) -> None:
-    """``warn`` when the checkpoints are shipped with another refined target than the cell state's."""
+def warn_if_state_differs(args: argparse.Namespace, state, warn: Callable[[str], None], policies=()) -> None:
+    """``warn`` when the checkpoints are shipped with another refined target than the cell state's, or when the
+    set a policy of ``policies`` (TacAdapter, VisAdapter) was trained on has its labels relative to another target
+    than the cell state's refined one (models.ship.dataset_target_mismatch)."""
     if args.policy != "checkpoints":
         return
-    from models.ship import state_mismatch
+    from models.ship import dataset_target_mismatch, state_mismatch
 
-    why = state_mismatch(Path(args.checkpoints) if args.checkpoints else DEFAULT_CHECKPOINT_DIR, state)
-    if why:
-        warn(f"WARNING: {why}")
+    whys = [state_mismatch(Path(args.checkpoints) if args.checkpoints else DEFAULT_CHECKPOINT_DIR, state)]
+    for pol in policies:
+        meta = getattr(getattr(pol, "policy", None), "meta", None)
+        if isinstance(meta, dict):
+            whys.append(dataset_target_mismatch(meta, state, "pi_tac" if isinstance(pol, TacAdapter) else "pi_vis"))
+    for why in whys:
+        if why:
+            warn(f"WARNING: {why}")
 
 
 def sim_cell_state(args: argparse.Namespace, teach_grasp: Optional[tuple], say: Callable[[str], None]):

@@ -46,15 +46,22 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
 Where the target comes from (``--target-from``): ``teach`` asks the operator (``arm.teach()``; on the
 sim the simulated operator seats the held part and reports its pose with about 1 mm / 1 deg error);
 ``state`` reads the refined target T~_R_h from the cell state file that ``trees/refine_target.py``
-writes (``recordings.cell_state``, ``--state DIR``). On the sim the part must then be held at the grasp
-the state was taught with (``--sim-initial-grasp``), and the paper's ranges assume that grasp is the low
-reference grasp (``recordings.cell_state.SIM_TEACH_GRASP``). On ``--resume`` the target is the one stored
-in the dataset's metadata, so every label of the store keeps one meaning; the part is (re)seated by
+writes (``recordings.cell_state``, ``--state DIR``); ``auto`` (the default) is ``state`` when that file
+holds a refined target (on the sim: one taught at ``--sim-initial-grasp``), else ``teach``, and says which.
+The labels are offsets from this target and trees/execute_insert.py applies pi_tac's prediction to the
+state's refined T~_R_h: a set collected from the unrefined taught pose carries the refinement's correction
+(about 1 mm) as a bias, so ``teach`` with a refined state present is warned about. On the sim the part must
+be held at the grasp the state was taught with (``--sim-initial-grasp``), and the paper's ranges assume
+that grasp is the low reference grasp (``recordings.cell_state.SIM_TEACH_GRASP``). On ``--resume`` the
+target is the one stored in the dataset's metadata, so every label of the store keeps one meaning (a
+warning when the cell state's refined target has moved away from it); the part is (re)seated by
 ``--seat`` (``auto``: the sim's operator re-seats it, hardware assumes it is still seated).
 
 Run: ``python trees/collect_align.py [--params FILE.toml] [--samples N] [--seed S] [--out DIR] [--resume]``;
 exit 0 when the collection is complete, 1 when it failed (the store keeps every sample stored so far:
-resume it), 2 on bad usage.
+resume it), 2 on bad usage (``--out`` or ``--state`` not a folder, ``--resume`` without a dataset in ``--out``:
+checked before anything moves), 130 / 143 when Ctrl-C / SIGTERM stopped it (the tree and the arm stopped,
+every stored sample kept, nothing logged as rejected: ``--resume`` continues).
 """
 from __future__ import annotations
 
@@ -88,16 +95,17 @@ from behaviours.teach import Teach
 from drivers import frames
 from drivers.protocol import Frame, WrenchLimit
 from recordings import cell_state
-from recordings.collection_metadata import align_metadata, stored_target
+from recordings.collection_metadata import align_metadata, sim_config_as_current, stored_target
 from recordings.jsonio import jsonable
 from recordings.specs import ALIGN, align_arrays
 from recordings.store import MemoryStore, ZarrStore
 from trees import cli
-from trees._collection import (Monitor, add_run_args, add_store_args, check_motion_fields, log_summary, make_cell,
-                               parse, refuse_other_settings, run_monitored)
+from trees._collection import (Monitor, add_run_args, add_store_args, check_motion_fields, exit_code, log_summary,
+                               make_cell, parse, refuse_other_settings, run_monitored)
 
-#: Default store location (relative to the working directory).
-DEFAULT_OUT = "recordings/align"
+#: Default store location: recordings/align in the project folder, whatever the working directory (as the cell
+#: state and the checkpoints).
+DEFAULT_OUT = str(cell_state.RECORDINGS_ROOT / "align")
 
 
 @dataclass(frozen=True)
@@ -241,6 +249,7 @@ def build_tree(cell, params: Optional[AlignCollectionParams] = None, *, store=No
         ]),
         OpenGripper("Release", gripper, width_m=p.open_width_m),
     ])
+    approach_failed.grasp = grasp_and_record  # its failure names the grasp's own cause
     # The fingers met the board or the rim on the way in (or the pose was refused): log the sample as
     # rejected, back out compliantly along -z of F_G, guarded, and go on with the next sample.
     blocked = py_trees.composites.Sequence("ApproachBlocked", memory=True, children=[
@@ -276,23 +285,44 @@ def build_tree(cell, params: Optional[AlignCollectionParams] = None, *, store=No
     return checked(root, p.safety.max_guard_limit)
 
 
-def load_refined_target(cell, state_dir=None) -> np.ndarray:
-    """The refined target T~_R_h of the cell state file (``state_dir``, default ``recordings/<cell name>/``);
-    ``recordings.cell_state.CellStateError`` (a ValueError) naming the file when it holds none."""
-    path = cell_state.state_path(Path(state_dir) if state_dir else cell_state.default_state_dir(cell.name))
-    state = cell_state.load_state(path)
-    if state.refined is None:
-        raise cell_state.CellStateError(f"{path}: no refined target T~_R_h (run trees/refine_target.py first)")
-    return np.asarray(state.refined.T_R_h, dtype=float)
+def state_target(cell, args: argparse.Namespace) -> tuple:
+    """(the cell state's refined target for this run, None) or (None, why there is none); ValueError when the
+    state file exists but cannot be read. On the sim the state must have been taught at --sim-initial-grasp."""
+    path = cell_state.state_path(Path(args.state) if args.state else cell_state.default_state_dir(cell.name))
+    if not path.exists():
+        return None, f"no cell state file {path}"
+    st = cell_state.load_state(path)
+    if st.refined is None:
+        return None, f"{path}: no refined target T~_R_h (run trees/refine_target.py first)"
+    if args.driver == "sim":
+        taught_at = cell_state.teach_grasp_of(st)
+        if not np.allclose(taught_at, args.sim_initial_grasp, atol=1e-9):
+            return None, (f"{path} was taught at the sim grasp {taught_at}, this run holds the part at "
+                          f"{tuple(args.sim_initial_grasp)} (--sim-initial-grasp)")
+    return np.asarray(st.refined.T_R_h, dtype=float), None
+
+
+def warn_if_targets_differ(log, T_set, T_state, what: str) -> None:
+    """A loud warning when the set's target and the cell state's refined target differ beyond the tolerance the
+    shipped checkpoints are held to (models.ship.STATE_TOLERANCE_M / _RAD)."""
+    from models.ship import STATE_TOLERANCE_M, STATE_TOLERANCE_RAD
+
+    d_m, a_rad = frames.distance(np.asarray(T_set, dtype=float), np.asarray(T_state, dtype=float))
+    if d_m > STATE_TOLERANCE_M or a_rad > STATE_TOLERANCE_RAD:
+        log.info(f"[align] WARNING: {what} is {d_m * 1e3:.3f} mm and {np.degrees(a_rad):.3f} deg from the cell state's "
+                 "refined T~_R_h: the set's labels are offsets from its own target, and execute_insert applies the "
+                 "predictions to the state's; the set and the state disagree by that much")
 
 
 def main(argv=None) -> int:
     parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
     add_store_args(parser, DEFAULT_OUT)
-    parser.add_argument("--target-from", choices=("teach", "state"), default="teach",
-                        help="target pose: ask the operator (teach) or the refined T~_R_h of the cell state file")
+    parser.add_argument("--target-from", choices=("auto", "teach", "state"), default="auto",
+                        help="target pose the labels are offsets from: ask the operator (teach), the refined T~_R_h "
+                             "of the cell state file (state, what execute_insert applies the predictions to), or "
+                             "state when the file holds one, else teach (auto, the default)")
     parser.add_argument("--state", metavar="DIR", default=None,
-                        help="folder of the cell state file for --target-from state (default recordings/<cell name>/)")
+                        help="folder of the cell state file (default recordings/<cell name>/)")
     parser.add_argument("--seat", choices=("auto", "none", "teach", "insert"), default="auto",
                         help="how the part gets seated before the first sample (auto: teach seats it; "
                              "with a stored or state target, the sim's operator re-seats it, hardware: none)")
@@ -307,20 +337,33 @@ def main(argv=None) -> int:
         cell.close()
         parser.error(str(e))
     target, source = None, "teach"
-    if args.target_from == "state" and resumed_target is None:
-        try:
-            T_state = load_refined_target(cell, args.state)
-        except ValueError as e:
+    try:
+        T_state, why_not = state_target(cell, args)
+    except ValueError as e:  # a state file that cannot be read: never guessed around
+        cell.close()
+        parser.error(f"--target-from {args.target_from}: {e}")
+    if resumed_target is not None:
+        if T_state is not None:
+            warn_if_targets_differ(log, resumed_target, T_state, f"the target stored in {args.out}")
+    elif args.target_from == "state" or (args.target_from == "auto" and T_state is not None):
+        if T_state is None:
             cell.close()
-            parser.error(f"--target-from state: {e}")
+            parser.error(f"--target-from state: {why_not}")
         target, source = (lambda: T_state), "state (refined T~_R_h)"
+        log.info(f"[align] target: the refined T~_R_h of the cell state file ({args.target_from})")
+    elif args.target_from == "auto":
+        log.info(f"[align] target: taught by the operator now ({why_not})")
+    elif T_state is not None:
+        log.info("[align] WARNING: --target-from teach while the cell state holds a refined target: the labels will "
+                 "be offsets from the unrefined taught pose, but execute_insert applies pi_tac's prediction to the "
+                 "refined T~_R_h; the set carries the refinement's correction as a bias (--target-from state)")
     seat = args.seat
     if seat == "auto":
         uses_teach = target is None and resumed_target is None
         seat = "none" if uses_teach or args.driver == "hardware" else "teach"
     if resumed_target is not None:
         differ = store.differences(align_metadata(cell, p, seed=args.seed, T_R_h=resumed_target,
-                                                  target_source="stored"))
+                                                  target_source="stored"), upgrade=sim_config_as_current)
         refuse_other_settings(parser, cell, args.out, differ)
     root = build_tree(cell, p, store=store, seed=args.seed, target=target, target_source=source, seat=seat)
 
@@ -333,8 +376,8 @@ def main(argv=None) -> int:
         store.close()
         cell.close()
     log_summary(log, "collect_align", result, args.out, store, monitor, reasons=store.reasons)
-    return 0 if result.succeeded and len(store) >= p.samples else 1
+    return exit_code(result, len(store) >= p.samples)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.main_entry(main, "collect_align"))

@@ -18,6 +18,11 @@ plan (the grid, the poses and their order: ``behaviours/insert_plan.py``):
        T_unplug(g) (pi_vis's input is minus it)
     6  re-insert at T~_R_h(g) (15 N), open: the part is reset   MoveToUnplug, Reinsert, ResetPart
 
+The per-grasp refinement (``--refine per-grasp``) is RefineParams under ``--refine-params-*``: its grid is the
+paper's, and x, y and the rotation of T~_R_h(g) come by default from the project's wrench fit, as
+trees/refine_target.py's do; ``--refine-params-centre-estimate argmin`` takes the argmin of Eq. (1) instead, the
+paper's pick (``--calibration-refine-centre-estimate argmin`` likewise for the in-tree calibration's refinement).
+
 A failed re-insertion (the TCP stopped further than ``reached_tolerance_m`` from T~_R_h(g) along the axis)
 is logged and ends the run, as in the paper's ablation (Sec. VI-A, Table II): the successful
 re-insertions before the first failure are the ZA / ZAWF / ZAWFG figure, kept in the store's root
@@ -62,7 +67,8 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
 Run: ``python trees/collect_insert.py [--params FILE.toml] [--refine per-grasp|once|none] [--grasps N]
 [--poses-per-grasp N] [--seed S] [--out DIR] [--resume]``; exit 0 when the collection is complete, 1 when
 it failed (a failed re-insertion, a guard trip; the store keeps what was stored), 2 on bad usage or a bad
-state file.
+state file (paths checked before anything moves), 130 / 143 when Ctrl-C / SIGTERM stopped it (the tree and
+the arm stopped, every stored sample kept, no failed re-insertion logged: ``--resume`` continues).
 """
 from __future__ import annotations
 
@@ -109,11 +115,12 @@ from recordings.store import MemoryStore, ZarrStore
 from trees import cli
 from trees._calibration_cli import add_state_args, state_file
 from trees._collection import (PARAMS_SKIP, Monitor, add_run_args, add_store_args, calibration_of_state_file,
-                               check_motion_fields, log_summary, make_cell, parse, resumable, run_monitored,
-                               save_in_tree_calibration)
+                               check_motion_fields, exit_code, log_summary, make_cell, parse, resumable,
+                               run_monitored, save_in_tree_calibration)
 
-#: Default store location (relative to the working directory).
-DEFAULT_OUT = "recordings/insert"
+#: Default store location: recordings/insert in the project folder, whatever the working directory (as the cell
+#: state and the checkpoints).
+DEFAULT_OUT = str(cell_state.RECORDINGS_ROOT / "insert")
 #: Parameter fields without an option: the safety settings, and the grasp force the refinements take from
 #: ``grasp_force_n`` (a --params file may still set the safety settings).
 SKIP = PARAMS_SKIP + ("refine_params.safety", "refine_params.grasp_force_n", "calibration_refine.safety",
@@ -419,8 +426,8 @@ def main(argv=None) -> int:
                 + (f"; first failure: grasp {failure['grasp_order']} (id {failure['grasp_id']}): {failure['why']}"
                    if failure else ""))
     log_summary(log, "collect_insert", result, args.out, store, monitor, extra=[ablation], per=100)
-    return 0 if result.succeeded and summary["complete"] else 1
+    return exit_code(result, summary["complete"])
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.main_entry(main, "collect_insert"))

@@ -100,4 +100,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from trees import cli
+
+    sys.exit(cli.main_entry(main, "demo_cell"))

@@ -15,6 +15,13 @@ Each trial is one fresh sim cell (seed ``seed * 1000 + i``) running the tree of 
 below; the cell state (T~_R_h, z_min) is computed once and cached as there. ``--target-noise-mm R`` adds
 uniform +-R mm on x and y of the target given to the policies (Sec. VI-B).
 
+``--approach tactile-only|vision-only|combined`` runs the noisy-target ablation's approaches instead
+(behaviours/approaches.py, Sec. V-E); the meta records the approach (``meta.approach``, also each trial's
+``approach`` when it is not Algorithm 1), and with ``--grasps paper45 --target-noise-mm 1`` the report sets the
+result beside the paper's Table IV (Tactile Only 21/45, Vision Only (No Rot) 8/45 (11/45 with all data),
+Tactile + Vision (No Rot) 40/45). vision-only and combined read the vision-only pi_vis (image and beta):
+``--vis-checkpoint FILE`` or ``pi_vis_nopose.pt`` in ``--checkpoints`` (exit 2 when it is missing).
+
 Writes ``--out results.json``::
 
     {"summary": {"trials", "successes", "paper_criterion_successes",
@@ -25,8 +32,16 @@ Writes ``--out results.json``::
 
 and next to it ``results.md`` (the paper's Table II form, a success grid over beta x x x z, the tactile
 error histogram and the wrench traces of the two slowest trials as PNGs; recordings/report.py) and the
-run's log ``evaluate.log``. Exit 0 when every trial succeeded, 1 otherwise, 2 on bad usage or input (e.g.
-no checkpoints).
+run's log ``evaluate.log``. ``meta.status`` is ``running`` while the set runs (each finished trial is also a
+line of ``results.trials.jsonl`` as it ends), then ``complete`` or ``interrupted``.
+
+An existing ``--out`` is refused (exit 2, before anything runs) unless ``--overwrite`` (replace it) or
+``--resume`` (keep its finished trials and run the rest; refused when the set, seed, policy, target noise or
+parameters differ). Ctrl-C or SIGTERM stops the trial in flight (tree and arm stopped) and ends the run:
+the finished trials are kept and written, with the report, marked ``interrupted``; the interrupted trial is
+not counted, neither as a success nor as a failure; ``--resume`` continues. Exit 0 when every trial
+succeeded, 1 otherwise, 2 on bad usage or input (e.g. no checkpoints, an unusable checkpoint, an existing
+``--out``), 130 / 143 when interrupted by Ctrl-C / SIGTERM.
 
 ``--policy standin`` is a DRY RUN / TEST AID: image-blind stand-in policies (behaviours.policies) that
 exercise the harness and the tree; their numbers are not policy results, and the files say so in the
@@ -37,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 import time
@@ -48,43 +64,113 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 
 from behaviours import params as bp
 from behaviours.algorithm1 import Algorithm1Params
+from behaviours.approaches import DEFAULT_APPROACH
 from behaviours.calibration import CalibrationFailed
 from behaviours.grasp_sets import (PAPER45_BETAS, PAPER45_XS, PAPER45_ZS, paper45, parse_grasp, parse_grasps,
                                    random_grasps, sim_grasp)
+from behaviours.runner import Interrupted
 from behaviours.trial import TrialSetup, run_trial
 from drivers.fake import make_fake_insertion_cell
 from recordings import cell_state
 from recordings.jsonio import jsonable
-from recordings.report import merge_results, summarise, summary_line, write_report
+from recordings.report import approach_of, merge_results, summarise, summary_line, write_report
+from recordings.writer import metadata_differences
 from trees import _policies, cli, params_cli
 
-DEFAULT_OUT = "out/eval/results.json"
+#: Default results file: in the project folder, whatever the working directory (as recordings/ and the checkpoints).
+DEFAULT_OUT = str(Path(__file__).resolve().parents[1] / "out" / "eval" / "results.json")
+
+
+#: The meta fields that make two runs the same evaluation: --resume keeps the finished trials only when they match.
+RUN_IDENTITY = ("grasps", "seed", "driver", "approach", "policy", "target_noise_mm", "set_size", "trial_indices",
+                "teach_grasp_sim", "sim_camera", "sim_camera_px", "params")
 
 
 def command_line_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grasps", default="paper45", help="'paper45' (default) or 'random:N'")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random grasps and of each trial's cell")
-    parser.add_argument("--out", default=DEFAULT_OUT, metavar="results.json", help=f"results file (default {DEFAULT_OUT})")
+    parser.add_argument("--seed", type=cli.seed_int, default=0,
+                        help="seed of the random grasps and of each trial's cell (0 to 2^31 - 1)")
+    parser.add_argument("--out", default=DEFAULT_OUT, metavar="results.json",
+                        help="results file (default out/eval/results.json in the project folder); an existing one "
+                             "is refused unless --resume or --overwrite")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out (interrupted or killed): keep its finished trials and run the "
+                             "rest; refused (exit 2) when its set, seed, policy or parameters differ from this run's")
+    parser.add_argument("--overwrite", action="store_true", help="replace the results in --out")
     parser.add_argument("--driver", choices=("sim", "fake"), default="sim",
                         help="sim (default) or fake (harness tests only: no physics, no ground truth)")
     parser.add_argument("--gui", action="store_true", help="pybullet GUI (sim)")
-    parser.add_argument("--limit", type=int, default=None, metavar="N", help="run only the first N trials")
-    parser.add_argument("--start", type=int, default=0, metavar="I",
+    parser.add_argument("--limit", type=cli.positive_int, default=None, metavar="N", help="run only the first N trials")
+    parser.add_argument("--start", type=cli.non_negative_int, default=0, metavar="I",
                         help="begin at trial I (each trial keeps its index, grasp and seed: a set can be split "
                              "over processes, e.g. --limit 100 and --start 100 for random:200; give each "
                              "--policy-threads 1 when they share the cores, and do not time such runs)")
-    parser.add_argument("--period", type=float, default=bp.TICK_PERIOD_S, help="tick period on the cell clock, s")
-    parser.add_argument("--max-ticks", type=int, default=200_000, help="tick budget per trial")
+    parser.add_argument("--period", type=cli.positive_float, default=bp.TICK_PERIOD_S,
+                        help="tick period on the cell clock, s")
+    parser.add_argument("--max-ticks", type=cli.positive_int, default=200_000, help="tick budget per trial (>= 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     cli.add_sim_camera_arg(parser)
     _policies.add_policy_args(parser)
     params_cli.add_params_options(parser, Algorithm1Params, skip=("safety",),
-                                  title="Algorithm 1 (defaults are the paper's unless marked project)")
+                                  title="Algorithm 1 (each option says whether its default is the paper's or the project's)")
     parser.add_argument("--merge", nargs="+", metavar=("OUT.json", "PART"), default=None,
                         help="write OUT.json from the parts of one set run in several processes (results.json or "
                              ".trials.jsonl files), then exit; runs nothing")
     return parser
+
+
+def _refuse(message: str) -> int:
+    """Bad usage or input, before anything ran: one line, exit status 2."""
+    print(f"evaluate: {message}", file=sys.stderr)
+    return 2
+
+
+def run_files(out: Path) -> list:
+    """The files a run with ``--out out`` writes (besides its log)."""
+    stem = out.with_suffix("")
+    return [out, out.with_suffix(".trials.jsonl"), out.with_suffix(".md"), Path(f"{stem}_tactile_errors.png"),
+            Path(f"{stem}_slowest_wrench.png")]
+
+
+def previous_run(out: Path, args: argparse.Namespace):
+    """(the results of the run in ``out`` to resume or None, why this run may not start or None)."""
+    why = cli.output_problem(out, folder=False)
+    if why:
+        return None, f"--out {out}: {why}"
+    jsonl = out.with_suffix(".trials.jsonl")
+    if args.resume:
+        if not out.is_file():
+            return None, (f"--resume: no results file {out} to resume"
+                          + (f" ({jsonl} alone does not say how it was run: --merge it, or --overwrite)"
+                             if jsonl.exists() else " (check the path)"))
+        try:
+            prev = json.loads(out.read_text())
+            prev["meta"]["trial_indices"]
+        except (ValueError, KeyError, TypeError) as e:
+            return None, f"--resume: {out} is not a results file of trees/evaluate.py ({type(e).__name__}: {e})"
+        return prev, None
+    existing = [str(f) for f in (out, jsonl) if f.exists()]
+    if existing and not args.overwrite:
+        return None, (f"--out {out}: an earlier run's results exist ({', '.join(existing)}); pass --resume to "
+                      "continue it, --overwrite to replace it, or choose another --out")
+    return None, None
+
+
+def finished_trials(out: Path, prev: dict, indices: list) -> dict:
+    """index -> record of the trials the run in ``out`` finished (its .trials.jsonl, else its results file),
+    those of this run's ``indices``; a line cut short by a kill is dropped."""
+    jsonl, found = out.with_suffix(".trials.jsonl"), []
+    if jsonl.is_file():
+        for line in jsonl.read_text().splitlines():
+            try:
+                found.append(json.loads(line))
+            except ValueError:
+                pass  # the line in flight when the run was killed
+    else:
+        found = list(prev.get("trials", []))
+    wanted = set(indices)
+    return {int(t["index"]): t for t in found if isinstance(t, dict) and t.get("index") in wanted}
 
 
 def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
@@ -99,15 +185,26 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
         kind, n = parse_grasps(args.grasps)
     except ValueError as e:
         parser.error(str(e))
+    if args.resume and args.overwrite:
+        parser.error("--resume and --overwrite exclude each other")
     p = params_cli.resolve(parser, args, Algorithm1Params)
     _policies.check_target_noise(parser, args)
     out = Path(args.out)
+    # the outputs and the state folder are checked before anything calibrates or moves
+    prev, why = previous_run(out, args)
+    if why is None and args.state:
+        problem = cli.output_problem(args.state, folder=True)
+        why = f"--state {args.state}: {problem}" if problem else None
+    if why:
+        return _refuse(why)
     log = params_cli.setup_logging("evaluate", out.parent)
+    noise_warning = _policies.target_noise_warning(args)
+    if noise_warning:
+        log.info(f"evaluate: {noise_warning}")
     try:
         pi_tac, pi_vis, policy_desc = _policies.get_policies(args)
-    except (_policies.NoCheckpoints, _policies.CameraMismatch) as e:
-        print(f"evaluate: {e}", file=sys.stderr)
-        return 2
+    except _policies.POLICY_ERRORS as e:
+        return _refuse(str(e))
     standin = args.policy == "standin"
     if standin:
         log.info("evaluate: DRY RUN with stand-in policies: the numbers test the harness, they are not policy results")
@@ -117,82 +214,125 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
             tg = parse_grasp(args.teach_grasp, "--teach-grasp") if args.teach_grasp is not None else None
             st, _ = _policies.sim_cell_state(args, tg, log.info)
         except (ValueError, CalibrationFailed) as e:  # a bad --teach-grasp or cell state, a failed calibration
-            print(f"evaluate: {e}", file=sys.stderr)
-            return 2
+            return _refuse(str(e))
         T_R_h, z_min, teach_g = st.refined.T_R_h, st.z_min.z_min_m, cell_state.teach_grasp_of(st)
-        _policies.warn_if_state_differs(args, st, lambda m: log.info(f"evaluate: {m}"))
+        _policies.warn_if_state_differs(args, st, lambda m: log.info(f"evaluate: {m}"), (pi_tac, pi_vis))
     else:
         _, T_R_h, z_min = make_fake_insertion_cell()
     grasps, note = (paper45(), "") if kind == "paper45" else random_grasps(n, args.seed, teach_g)
-    if args.start < 0:
-        print(f"evaluate: --start: expected a trial index >= 0, got {args.start}", file=sys.stderr)
-        return 2
     if args.start >= len(grasps):
-        print(f"evaluate: --start {args.start}: the set has {len(grasps)} trials (0..{len(grasps) - 1})", file=sys.stderr)
-        return 2
+        return _refuse(f"--start {args.start}: the set has {len(grasps)} trials (0..{len(grasps) - 1})")
     indexed = list(enumerate(grasps))[args.start:]
     if args.limit is not None:
-        indexed = indexed[:max(0, args.limit)]
+        indexed = indexed[:args.limit]
+    meta = {"grasps": kind if kind == "paper45" else args.grasps, "seed": args.seed, "driver": args.driver,
+            "approach": args.approach, "policy": policy_desc, "target_noise_mm": args.target_noise_mm, "note": note,
+            "trial_indices": [i for i, _ in indexed], "set_size": len(grasps),
+            "teach_grasp_sim": list(teach_g) if teach_g is not None else None,
+            "sim_camera": cli.sim_camera_model(args) if args.driver == "sim" else None,
+            "sim_camera_px": list(args.sim_camera_px) if args.driver == "sim" and args.sim_camera_px else None,
+            "command": command, "params": jsonable(p)}
+    kept = {}
+    if prev is not None:
+        before = {k: prev["meta"].get(k) for k in RUN_IDENTITY}
+        before["approach"] = approach_of(prev["meta"])  # a run from before the approaches ran Algorithm 1
+        differ = metadata_differences(before, {k: meta[k] for k in RUN_IDENTITY})
+        if differ:
+            return _refuse(f"--resume: {out} was run with other settings; differences: " + "; ".join(differ[:6])
+                           + (" ..." if len(differ) > 6 else ""))
+        kept = finished_trials(out, prev, meta["trial_indices"])
+        log.info(f"evaluate: resuming {out}: {len(kept)} of {len(indexed)} trials finished earlier and kept")
+    elif args.overwrite:
+        for f in run_files(out):
+            f.unlink(missing_ok=True)
     out.parent.mkdir(parents=True, exist_ok=True)
+    trials, traces, interrupted, t_all = list(kept.values()), {}, None, time.perf_counter()
+    # one line per finished trial, flushed as it ends: an interrupted or killed evaluation keeps what it measured
+    partial = out.with_suffix(".trials.jsonl")
+    partial.write_text("".join(json.dumps(t, default=float) + "\n" for t in trials))
+    write_results(out, trials, dict(meta, status="running", utc=_utc()), standin, None, kind)
+    bar = _progress_bar(len(indexed), len(kept), args)
+    successes, i = sum(bool(t["success"]) for t in trials), None
+    try:
+        for i, g in indexed:
+            if i in kept:
+                continue
+            seed_i = args.seed * 1000 + i
+            if args.driver == "sim":
+                from drivers.sim import make_sim_cell
+
+                try:
+                    cell = make_sim_cell(seed=seed_i, gui=args.gui, config=cli.sim_config(args),
+                                         initial_grasp=sim_grasp(g, teach_g),
+                                         start_height_m=p.start_height_factor * z_min)
+                except ValueError as e:
+                    return _refuse(f"trial {i}: cannot set up grasp {g} on the sim: {e}")
+            else:
+                cell, _, _ = make_fake_insertion_cell()
+            setup = TrialSetup(T_R_h=T_R_h, z_min_m=z_min, grasp_h=g, seed=seed_i,
+                               target_noise_m=args.target_noise_mm * 1e-3, policy=policy_desc, teach_grasp=teach_g)
+            try:
+                rec, trace = run_trial(cell, setup, p, pi_tac, pi_vis, period_s=args.period,
+                                       max_ticks=args.max_ticks, print_fn=lambda s: None, print_tree=False,
+                                       answer_pi_vis=answer_pi_vis, approach=args.approach)
+            finally:
+                cell.close()
+            rec["index"] = i
+            trials.append(rec)
+            with partial.open("a") as f:
+                f.write(json.dumps(rec, default=float) + "\n")
+            traces[i] = trace
+            successes += bool(rec["success"])
+            if bar is not None:
+                bar.set_postfix_str(f"success {successes}/{len(trials)}")
+                bar.update(1)
+    except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: the trial in flight is dropped, never counted as failed
+        interrupted = Interrupted.of(e)
+    finally:
+        if bar is not None:
+            bar.close()
+    trials.sort(key=lambda t: t["index"])
+    status = {"status": "complete"} if interrupted is None else {
+        "status": "interrupted", "interrupted": {"signal": interrupted.signal_name, "at_trial": i,
+                                                 "trials_finished": len(trials), "trials_planned": len(indexed)}}
+    meta.update(status, utc=_utc(), total_wall_s=time.perf_counter() - t_all,
+                resumed_trials=sorted(kept) if prev is not None else None)
+    s, files = write_results(out, trials, meta, standin, traces, kind)
+    if interrupted is not None:
+        log.info(f"evaluate: INTERRUPTED ({interrupted.signal_name}) at trial {i}: {len(trials)} of {len(indexed)} "
+                 "trials finished and kept; the interrupted trial is not counted; continue with the same command "
+                 "and --resume")
+    named = args.approach if args.approach != DEFAULT_APPROACH else None
+    log.info(f"evaluate: {summary_line(s, named)}" + (" [DRY RUN, stand-in policies]" if standin else "")
+             + (" [INTERRUPTED: partial]" if interrupted is not None else ""))
+    log.info(f"evaluate: wrote {out} and " + ", ".join(str(f) for f in files))
+    if interrupted is not None:
+        return interrupted.exit_code
+    return 0 if s["successes"] == s["trials"] else 1
+
+
+def _utc() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _progress_bar(total: int, done: int, args: argparse.Namespace):
     try:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover
-        tqdm = None
-    bar = tqdm(total=len(indexed), desc=f"evaluate {args.grasps}", unit="trial", disable=args.no_progress) \
-        if tqdm is not None else None
-    t_all = time.perf_counter()
-    trials, traces, successes = [], {}, 0
-    # one line per finished trial, flushed as it ends: an interrupted evaluation keeps what it measured
-    partial = out.with_suffix(".trials.jsonl")
-    partial.write_text("")
-    for i, g in indexed:
-        seed_i = args.seed * 1000 + i
-        if args.driver == "sim":
-            from drivers.sim import make_sim_cell
+        return None
+    return tqdm(total=total, initial=done, desc=f"evaluate {args.grasps}", unit="trial", disable=args.no_progress)
 
-            try:
-                cell = make_sim_cell(seed=seed_i, gui=args.gui, config=cli.sim_config(args),
-                                     initial_grasp=sim_grasp(g, teach_g), start_height_m=p.start_height_factor * z_min)
-            except ValueError as e:
-                print(f"evaluate: trial {i}: cannot set up grasp {g} on the sim: {e}", file=sys.stderr)
-                return 2
-        else:
-            cell, _, _ = make_fake_insertion_cell()
-        setup = TrialSetup(T_R_h=T_R_h, z_min_m=z_min, grasp_h=g, seed=seed_i,
-                           target_noise_m=args.target_noise_mm * 1e-3, policy=policy_desc, teach_grasp=teach_g)
-        try:
-            rec, trace = run_trial(cell, setup, p, pi_tac, pi_vis, period_s=args.period, max_ticks=args.max_ticks,
-                                   print_fn=lambda s: None, print_tree=False, answer_pi_vis=answer_pi_vis)
-        finally:
-            cell.close()
-        rec["index"] = i
-        trials.append(rec)
-        with partial.open("a") as f:
-            f.write(json.dumps(rec, default=float) + "\n")
-        traces[i] = trace
-        successes += bool(rec["success"])
-        if bar is not None:
-            bar.set_postfix_str(f"success {successes}/{len(trials)}")
-            bar.update(1)
-    if bar is not None:
-        bar.close()
-    results = {
-        "summary": summarise(trials, policy_results=not standin),
-        "trials": trials,
-        "meta": {"grasps": kind if kind == "paper45" else args.grasps, "seed": args.seed, "driver": args.driver,
-                 "policy": policy_desc, "target_noise_mm": args.target_noise_mm, "note": note,
-                 "trial_indices": [i for i, _ in indexed], "set_size": len(grasps),
-                 "teach_grasp_sim": list(teach_g) if teach_g is not None else None, "command": command,
-                 "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "total_wall_s": time.perf_counter() - t_all,
-                 "params": jsonable(p)},
-    }
-    out.write_text(json.dumps(results, indent=1, default=float) + "\n")
+
+def write_results(out: Path, trials: list, meta: dict, standin: bool, traces: Optional[dict], kind: str):
+    """The results file (and, given ``traces``, the report beside it); (summary, files written)."""
+    results = {"summary": summarise(trials, policy_results=not standin), "trials": trials, "meta": meta}
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(results, indent=1, default=float) + "\n")
+    os.replace(tmp, out)
+    if traces is None:
+        return results["summary"], [out]
     grid = (PAPER45_BETAS, PAPER45_XS, PAPER45_ZS) if kind == "paper45" else None
-    files = write_report(out.with_suffix(".md"), results, traces, success_grid=grid)
-    s = results["summary"]
-    log.info(f"evaluate: {summary_line(s)}" + (" [DRY RUN, stand-in policies]" if standin else ""))
-    log.info(f"evaluate: wrote {out} and " + ", ".join(str(f) for f in files))
-    return 0 if s["successes"] == s["trials"] else 1
+    return results["summary"], write_report(out.with_suffix(".md"), results, traces, success_grid=grid)
 
 
 def merge(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
@@ -213,4 +353,4 @@ def merge(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.main_entry(main, "evaluate"))

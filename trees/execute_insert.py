@@ -33,6 +33,13 @@ inside the servo loop, so after the first convergence it would descend without e
 the text says "lower the gripper ... and continue to query pi_vis until the force constraint is
 satisfied", so here the query of line 5 runs at the top of every outer iteration.
 
+``--approach`` (behaviours/approaches.py) runs another approach of the paper from the same leaves, under the
+same parameters, guards, budget and retreat: ``tactile-only`` (the Align phase, lines 1-3, then straight down d_z
+at a time until F_z > 15 N; no vision), ``vision-only`` (no tactile: the start above T~_R_h itself, then lines
+4-14 with the vision-only pi_vis, which reads the image and beta only) and ``combined`` (the Align phase, then
+lines 4-14 with that pi_vis): the noisy-target ablation of Sec. V-E / Table IV. The vision-only pi_vis is
+``--vis-checkpoint FILE`` or ``pi_vis_nopose.pt`` in ``--checkpoints`` (exit 2 when it is missing).
+
 Safety: every motion sits under a WrenchGuard (alignment and servo at the paper's 15 N; the descent at
 ``descent_limit`` > 15 N, because F_z > 15 N after a descent is the seating criterion and the descent's
 guard and reflex must let it be reached); the procedure runs under a cell-clock budget and guarded(),
@@ -44,7 +51,11 @@ arguments: the cell state (teach, refine, z_min: behaviours.calibration) is comp
 cached in ``recordings/sim/cell_state.json`` (``--state DIR``); the grasp is drawn from the paper's test
 ranges with a printed seed; the policies come from ``--checkpoints DIR`` (default models/checkpoints;
 exit 2 when they are missing). ``--policy standin`` runs the tree with image-blind stand-ins: a dry run
-of the procedure, never a policy result. Exit status 0 inserted, 1 failed, 2 bad usage or input.
+of the procedure, never a policy result. Exit status 0 inserted, 1 failed, 2 bad usage or input (checked
+before anything moves: the grasp, the common options' bounds, the checkpoints, ``--out``, ``--state``,
+``--render-tree``), 130 / 143 interrupted by Ctrl-C / SIGTERM (the tree and the arm stopped, no record: an
+interruption is not "not inserted"). A grasp outside the training ranges and a ``--target-noise-mm`` beyond
+pi_vis's training draw a warning.
 
 Grasps (x, z, beta) are the paper's, in F_G relative to the grasp at which the target was taught (the
 labels of the alignment set are offsets from T~_R_h). The sim's calibration teaches at
@@ -67,9 +78,10 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 import numpy as np
 import py_trees
 
-from behaviours.algorithm1 import Algorithm1Params, insertion_procedure
+from behaviours.algorithm1 import Algorithm1Params
+from behaviours.approaches import APPROACHES, DEFAULT_APPROACH, approach_procedure
 from behaviours.calibration import CalibrationFailed
-from behaviours.grasp_sets import draw_test_grasp, parse_grasp, sim_grasp
+from behaviours.grasp_sets import draw_test_grasp, outside_training_ranges, parse_grasp, sim_grasp
 from behaviours.trial import TrialSetup, run_trial
 from drivers.fake import make_fake_insertion_cell
 from recordings import cell_state
@@ -77,29 +89,33 @@ from recordings.jsonio import jsonable
 from trees import _policies, cli, params_cli
 
 
-def build_tree(cell, params: Optional[Algorithm1Params] = None, pi_tac=None,
-               pi_vis=None) -> py_trees.behaviour.Behaviour:
-    """Algorithm 1 under a cell-clock budget and guarded(), statically checked (``insertion_procedure``).
+def build_tree(cell, params: Optional[Algorithm1Params] = None, pi_tac=None, pi_vis=None,
+               approach: str = DEFAULT_APPROACH) -> py_trees.behaviour.Behaviour:
+    """Algorithm 1 (or another ``approach`` of behaviours/approaches.py) under a cell-clock budget and guarded(),
+    statically checked (``approach_procedure``; for Algorithm 1 ``insertion_procedure``'s tree).
 
     Reads T~_R_h from /vt/target/T_R_h and z_min from /vt/exec/z_min_m at tick time. Without policies
     the image-blind stand-ins are used (the static check and dry runs).
     """
     if pi_tac is None or pi_vis is None:
-        s_tac, s_vis, _ = _policies.standin_policies()
+        s_tac, s_vis, _ = (_policies.standin_policies() if approach == DEFAULT_APPROACH
+                           else _policies.standin_policies(approach=approach))
         pi_tac, pi_vis = pi_tac or s_tac, pi_vis or s_vis
-    return insertion_procedure(cell, params or Algorithm1Params(), pi_tac, pi_vis)
+    return approach_procedure(approach, cell, params or Algorithm1Params(), pi_tac, pi_vis)
 
 
 def command_line_parser() -> argparse.ArgumentParser:
     parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
     parser.set_defaults(seed=None, max_ticks=200_000)
     parser.add_argument("--grasp", metavar="X_MM,Z_MM,BETA_RAD", default=None,
-                        help="initial grasp relative to the taught grasp (default: drawn from the paper's test ranges)")
+                        help="initial grasp relative to the taught grasp (default: drawn from the paper's test ranges); "
+                             "a negative first value needs the = form: --grasp=-1,-4,0; outside the training ranges "
+                             "(x in [-3, 3] mm, z in [-8, -2] mm, beta in [-pi/15, pi/15]) a warning")
     parser.add_argument("--out", metavar="FILE.json", default=None,
                         help="write the result record here (and the run's log, execute_insert.log, next to it)")
     _policies.add_policy_args(parser)
     params_cli.add_params_options(parser, Algorithm1Params, skip=("safety",),
-                                  title="Algorithm 1 (defaults are the paper's unless marked project)")
+                                  title="Algorithm 1 (each option says whether its default is the paper's or the project's)")
     return parser
 
 
@@ -113,7 +129,15 @@ def main(argv=None) -> int:
     except ValueError as e:
         parser.error(str(e))
     _policies.check_target_noise(parser, args)
+    # every output and the state folder are checked before anything moves or calibrates
+    for path, option, folder in ((args.out, "--out", False), (args.render_tree, "--render-tree", False),
+                                 (args.state, "--state", True)):
+        if path:
+            cli.check_output(path, option, folder=folder)
     log = params_cli.setup_logging("execute_insert", Path(args.out).parent if args.out else None)
+    noise_warning = _policies.target_noise_warning(args)
+    if noise_warning:
+        log.info(f"[insert] {noise_warning}")
     seed = args.seed if args.seed is not None else secrets.randbelow(2 ** 31)
     log.info(f"[insert] seed {seed} (rerun with --seed {seed})")
     if grasp is None:
@@ -122,14 +146,20 @@ def main(argv=None) -> int:
                  "beta in [-pi/20, pi/20])")
     log.info(f"[insert] grasp x={grasp[0] * 1e3:+.3f} mm z={grasp[1] * 1e3:+.3f} mm beta={grasp[2]:+.4f} rad "
              "(relative to the taught grasp)")
+    outside = outside_training_ranges(grasp)
+    if outside:
+        log.info("[insert] WARNING: the grasp lies outside the training ranges of the policies (" + "; ".join(outside)
+                 + "): pi_tac was never trained there, and the outcome says nothing about the method")
     try:
         pi_tac, pi_vis, policy_desc = _policies.get_policies(args)
-    except (_policies.NoCheckpoints, _policies.CameraMismatch) as e:
+    except _policies.POLICY_ERRORS as e:
         print(f"execute_insert: {e}", file=sys.stderr)
         return 2
+    if args.approach != DEFAULT_APPROACH:
+        log.info(f"[insert] approach {args.approach}: {APPROACHES[args.approach].title} (paper Sec. V-E, Table IV)")
     log.info(f"[insert] policies: {policy_desc}")
     try:
-        cell, T_R_h, z_min, teach_g = open_cell(args, p, seed, grasp, teach_grasp_arg, log)
+        cell, T_R_h, z_min, teach_g = open_cell(args, p, seed, grasp, teach_grasp_arg, log, (pi_tac, pi_vis))
     except (ValueError, CalibrationFailed) as e:  # a bad cell state (CellStateError) or grasp, a failed calibration
         print(f"execute_insert: {e}", file=sys.stderr)
         return 2
@@ -140,7 +170,8 @@ def main(argv=None) -> int:
         setup = TrialSetup(T_R_h=T_R_h, z_min_m=z_min, grasp_h=grasp, seed=seed,
                            target_noise_m=args.target_noise_mm * 1e-3, policy=policy_desc, teach_grasp=teach_g)
         record, _ = run_trial(cell, setup, p, pi_tac, pi_vis, period_s=args.period, max_ticks=args.max_ticks,
-                              show_tree_every=args.show_tree, print_fn=log.info, print_phases=True)
+                              show_tree_every=args.show_tree, print_fn=log.info, print_phases=True,
+                              render_svg=args.render_tree, approach=args.approach)
     finally:
         cell.close()
     report(record, log.info)
@@ -152,7 +183,7 @@ def main(argv=None) -> int:
     return 0 if record["success"] else 1
 
 
-def open_cell(args, p: Algorithm1Params, seed: int, grasp: tuple, teach_grasp_arg, log):
+def open_cell(args, p: Algorithm1Params, seed: int, grasp: tuple, teach_grasp_arg, log, policies=()):
     """(cell, T~_R_h, z_min, sim teach grasp or None) of ``--driver``, the grasp set up on the sim; ValueError
     (bad input) or CalibrationFailed. The sim's cell state is computed on first use."""
     if args.driver == "sim":
@@ -175,7 +206,7 @@ def open_cell(args, p: Algorithm1Params, seed: int, grasp: tuple, teach_grasp_ar
     else:
         (cell, T_R_h, z_min), teach_g = make_fake_insertion_cell(), None
         return cell, T_R_h, z_min, teach_g
-    _policies.warn_if_state_differs(args, st, lambda m: log.info(f"[insert] {m}"))
+    _policies.warn_if_state_differs(args, st, lambda m: log.info(f"[insert] {m}"), policies)
     return cell, T_R_h, z_min, teach_g
 
 
@@ -186,7 +217,10 @@ def report(r: dict, say) -> None:
         e = r["tactile_error"]
         say(f"[insert] line 2 (pi_tac): predicted x={pg['x_mm']:+.3f} mm z={pg['z_mm']:+.3f} mm "
             f"beta={pg['beta_rad']:+.4f} rad; error {e['x_mm']:+.3f} mm, {e['z_mm']:+.3f} mm, {e['beta_rad']:+.4f} rad")
-    say(f"[insert] lines 5-10 (pi_vis servo): {r['iterations']} attempts; line 11: {r['descents']} descents of d_z")
+    if r.get("approach") == "tactile-only":
+        say(f"[insert] straight down (no vision): {r['descents']} descents of d_z")
+    else:
+        say(f"[insert] lines 5-10 (pi_vis servo): {r['iterations']} attempts; line 11: {r['descents']} descents of d_z")
     fz = r["final_fz_n"]
     say(f"[insert] line 13: terminated on {r['outcome']}" + (f", F_z {fz:+.2f} N" if fz is not None else ""))
     if r["depth_mm"] is not None:
@@ -199,4 +233,4 @@ def report(r: dict, say) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.main_entry(main, "execute_insert"))

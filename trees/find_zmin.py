@@ -94,4 +94,6 @@ def _find_zmin(cell, args, p: ZminParams, state, path, log) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from trees import cli
+
+    sys.exit(cli.main_entry(main, "find_zmin"))

@@ -86,4 +86,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from trees import cli
+
+    sys.exit(cli.main_entry(main, "guarded_descent"))

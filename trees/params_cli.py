@@ -90,16 +90,38 @@ def fields_of(cls, value=None, prefix: tuple = (), parent_doc: str = "") -> Iter
     nested field without a comment of its own is described by its parent's (``parent_doc``) and its name."""
     value = cls() if value is None else value
     hints, docs = typing.get_type_hints(cls), field_docs(cls)
+    own = _own_defaults(cls) if prefix else None
     for f in dataclasses.fields(cls):
         if not f.init:
             continue
         v = getattr(value, f.name)
         kind, optional = _unoptional(hints.get(f.name, Any))
         doc = docs.get(f.name) or (f"{first_sentence(parent_doc)}: {f.name}" if parent_doc else "")
+        if own is not None and f.name in own and not _same(own[f.name], v) and not dataclasses.is_dataclass(v):
+            # a parent that sets another default for a nested field: that default is the procedure's own choice,
+            # whatever the nested class's comment says of its own default
+            doc = (f"{first_sentence(doc)} [here a project default; {cls.__name__} alone defaults to "
+                   f"{_show(own[f.name])}]")
         if dataclasses.is_dataclass(v) and not optional:
             yield from fields_of(type(v), v, prefix + (f.name,), doc)
         else:
             yield _Field(prefix + (f.name,), kind, optional, v, doc)
+
+
+def _own_defaults(cls) -> Optional[dict]:
+    """Field name -> the default of ``cls`` itself, or None when it has no default for every field."""
+    try:
+        d = cls()
+    except TypeError:
+        return None
+    return {f.name: getattr(d, f.name) for f in dataclasses.fields(cls) if f.init}
+
+
+def _same(a, b) -> bool:
+    try:
+        return bool(a == b)
+    except (TypeError, ValueError):  # e.g. arrays
+        return a is b
 
 
 def first_sentence(doc: str) -> str:

@@ -14,11 +14,14 @@ Steps (each a separate process of the project's own tools, run in this order; re
 (meant for CI; no success-rate assertion, its checkpoints learn next to nothing), ``small`` a quick
 real run, ``paper`` the paper's sizes (2000 alignment samples, 125 grasps x 375 poses, RegNet 3.2GF).
 
-Resume: ``OUT/pipeline.json`` records each finished step (command, exit status, wall time, artefact).
-A rerun skips finished steps whose artefact still exists and resumes an interrupted collection with
-its ``--resume``; ``--from STEP`` reruns from STEP on (earlier artefacts kept), ``--only STEP`` runs one.
-Exit 0 when every step finished (evaluate's own exit 1, "not every trial inserted", counts as finished:
-the pipeline works; the numbers are in the report), 1 when a step failed, 2 on bad usage.
+Resume: ``OUT/pipeline.json`` records each step (command, exit status, wall time, artefact; status done,
+failed or interrupted). A rerun skips finished steps whose artefact still exists and continues an
+unfinished collection or evaluation with its ``--resume``; ``--from STEP`` reruns from STEP on (earlier
+artefacts kept; the rerun steps' own are replaced), ``--only STEP`` runs one. Ctrl-C or SIGTERM stops the
+step in flight (a SIGTERM is passed on to it) and waits for it to keep what it finished; the step is
+recorded as interrupted, not failed. Exit 0 when every step finished (evaluate's own exit 1, "not every
+trial inserted", counts as finished: the pipeline works; the numbers are in the report), 1 when a step
+failed, 2 on bad usage, 130 / 143 when interrupted by Ctrl-C / SIGTERM.
 """
 from __future__ import annotations
 
@@ -40,9 +43,13 @@ from trees import params_cli
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = ("calibrate", "collect_align", "collect_insert", "train_tac", "train_vis", "evaluate")
 
-#: Sizes per scale. project choices; smoke's are the smallest that exercise every step.
+#: Sizes per scale. project choices; smoke's are the smallest that exercise every step: 3 insertion grasps (2 to
+#: train on and 1 held out by models/train.py's split), their x offsets kept within +-1 mm (a re-insertion from a
+#: grasp at the grid's +-3 mm edge can miss on the sim and end the collection, as the paper's ablation ends: a
+#: method outcome a plumbing check must not hang on).
 SCALES = {
-    "smoke": {"align_samples": 16, "insert_grasps": 2, "insert_poses": 6, "insert_refine": "once",
+    "smoke": {"align_samples": 16, "insert_grasps": 3, "insert_poses": 6, "insert_refine": "once",
+              "insert_extra": ["--grasp-x-range-m", "-0.001", "0.001"],
               "train": ["--steps", "10", "--batch-size", "8", "--eval-every-steps", "5", "--input-hw", "48,64"],
               "evaluate": ["--grasps", "random:2"]},
     "small": {"align_samples": 200, "insert_grasps": 10, "insert_poses": 60, "insert_refine": "per-grasp",
@@ -50,18 +57,23 @@ SCALES = {
     "paper": {"align_samples": 2000, "insert_grasps": 125, "insert_poses": 375, "insert_refine": "per-grasp",
               "train": ["--config", "paper"], "evaluate": ["--grasps", "paper45"]},
 }
+#: Exit statuses of a step stopped by Ctrl-C / SIGTERM (every step's own convention): not a failure.
+INTERRUPTED_RC = {130: "SIGINT", 143: "SIGTERM"}
 
 
 def plan(scale: str, out: Path, seed: int, teach_grasp: tuple) -> dict:
     """step -> (command argv, artefact path, resume flag or None). ``teach_grasp``: the sim grasp (m, rad,
-    from the reference grasp) at which the target is taught and both collections start: one for all."""
+    from the reference grasp) at which the target is taught and both collections start: one for all. A step
+    with a resume flag continues an artefact it left unfinished (a store, a results file) with it."""
     s = SCALES[scale]
     tg = [repr(float(v)) for v in teach_grasp]
     py = sys.executable
     state, ck = out / "state", out / "checkpoints"
     return {
-        "calibrate": ([py, "-c", "from behaviours.calibration import ensure_sim_state; "
-                       f"ensure_sim_state({str(state)!r}, teach_grasp={tuple(float(v) for v in teach_grasp)!r})"], state / "cell_state.json", None),
+        "calibrate": ([py, "-c", "import sys; from behaviours.calibration import ensure_sim_state; from trees import cli; "
+                       "sys.exit(cli.main_entry(lambda: ensure_sim_state("
+                       f"{str(state)!r}, teach_grasp={tuple(float(v) for v in teach_grasp)!r}) and 0, 'calibrate'))"],
+                      state / "cell_state.json", None),
         "collect_align": ([py, "trees/collect_align.py", "--samples", str(s["align_samples"]), "--out", str(out / "align"),
                            "--target-from", "state", "--state", str(state), "--seed", str(seed), "--quiet",
                            "--sim-initial-grasp", *tg],
@@ -69,7 +81,7 @@ def plan(scale: str, out: Path, seed: int, teach_grasp: tuple) -> dict:
         "collect_insert": ([py, "trees/collect_insert.py", "--grasps", str(s["insert_grasps"]), "--poses-per-grasp",
                             str(s["insert_poses"]), "--refine", s["insert_refine"], "--out", str(out / "insert"),
                             "--calibration", "state", "--state", str(state), "--seed", str(seed), "--quiet",
-                            "--sim-initial-grasp", *tg],
+                            "--sim-initial-grasp", *tg, *s.get("insert_extra", [])],
                            out / "insert", "--resume"),
         "train_tac": ([py, "models/train.py", "tac", "--data", str(out / "align"), "--out", str(ck / "pi_tac.pt"),
                        "--seed", str(seed), *s["train"]], ck / "pi_tac.pt", None),
@@ -77,8 +89,46 @@ def plan(scale: str, out: Path, seed: int, teach_grasp: tuple) -> dict:
                        "--seed", str(seed), *s["train"]], ck / "pi_vis.pt", None),
         "evaluate": ([py, "trees/evaluate.py", *s["evaluate"], "--checkpoints", str(ck), "--state", str(state),
                       "--seed", str(seed), "--out", str(out / "eval" / "results.json")],
-                     out / "eval" / "results.json", None),
+                     out / "eval" / "results.json", "--resume"),
     }
+
+
+def resumable(artefact: Path) -> bool:
+    """Whether an unfinished step left ``artefact`` in a state its --resume continues: a dataset store (its
+    zarr.json), a results file."""
+    return (artefact / "zarr.json").is_file() if artefact.suffix == "" else artefact.is_file()
+
+
+def clear(artefact: Path, log) -> None:
+    """Remove a step's artefact before the step is run again from scratch (--from, --only)."""
+    import shutil
+
+    if artefact.is_dir():
+        log.info(f"pipeline: removing {artefact} to run its step again")
+        shutil.rmtree(artefact)
+
+
+def run_step(cmd: list, log) -> tuple:
+    """Run one step's process to its end; (exit status, the signal that stopped the pipeline or None). Ctrl-C
+    reaches the step from the terminal (one process group); a SIGTERM to the pipeline is passed on to the step;
+    either way the step is waited for, so that it can keep what it finished."""
+    import signal
+
+    proc = subprocess.Popen(cmd, cwd=ROOT)
+    stopped = None
+    while True:
+        try:
+            return proc.wait(), stopped
+        except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM turned into Interrupted by cli.main_entry
+            stopped = getattr(e, "signal_name", "SIGINT")
+            if stopped == "SIGTERM":
+                proc.send_signal(signal.SIGTERM)
+            else:  # the terminal sent it to the step too; a kill -INT to the pipeline alone did not
+                try:
+                    return proc.wait(2.0), stopped
+                except subprocess.TimeoutExpired:
+                    proc.send_signal(signal.SIGINT)
+            log.info(f"pipeline: {stopped}: waiting for the step to stop and keep what it finished")
 
 
 def load_manifest(path: Path, log) -> dict:
@@ -113,6 +163,9 @@ def main(argv=None) -> int:
     except ValueError as e:
         parser.error(str(e))
     out = Path(args.out or ROOT / "out" / "pipeline" / args.scale).resolve()
+    from trees import cli
+
+    cli.check_output(out, "--out", folder=True)
     out.mkdir(parents=True, exist_ok=True)
     log = params_cli.setup_logging("pipeline", None if args.dry_run else out)
     steps = plan(args.scale, out, args.seed, tg)
@@ -135,18 +188,28 @@ def main(argv=None) -> int:
         if name not in todo or (done and not forced):
             log.info(f"pipeline: [{name}] " + ("done earlier" if done else "skipped") + f": {artefact}")
             continue
-        if resume and artefact.exists() and not forced:
+        if resume and resumable(artefact) and not forced:
             cmd = cmd + [resume]
+        elif name == "evaluate" and artefact.exists():
+            cmd = cmd + ["--overwrite"]  # rerun from scratch: its own --out check would refuse the old results
         log.info(f"pipeline: [{name}] $ {' '.join(cmd)}")
         if args.dry_run:
             continue
+        if resume and forced:
+            clear(artefact, log)
         t0 = time.perf_counter()
-        rc = subprocess.call(cmd, cwd=ROOT)
+        rc, stopped = run_step(cmd, log)
         wall = time.perf_counter() - t0
         ok = rc == 0 or (name == "evaluate" and rc == 1 and artefact.exists())
-        manifest["steps"][name] = {"status": "done" if ok else "failed", "rc": rc, "cmd": cmd, "wall_s": wall,
+        status = "done" if ok else "interrupted" if rc in INTERRUPTED_RC or stopped else "failed"
+        manifest["steps"][name] = {"status": status, "rc": rc, "cmd": cmd, "wall_s": wall,
                                    "artefact": str(artefact), "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
         save_manifest(mpath, manifest)
+        if status == "interrupted":
+            sig = stopped or INTERRUPTED_RC.get(rc, "SIGINT")
+            log.info(f"pipeline: [{name}] interrupted ({sig}, exit {rc}) after {wall:.0f} s; what it finished is kept; "
+                     "rerun the same command to resume")
+            return 143 if sig == "SIGTERM" else 130
         if not ok:
             log.error(f"pipeline: [{name}] FAILED (exit {rc}) after {wall:.0f} s; fix and rerun (finished steps are kept)")
             return 1
@@ -159,4 +222,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from trees import cli
+
+    sys.exit(cli.main_entry(main, "pipeline"))

@@ -138,4 +138,6 @@ def _refine(cell, args, p: RefineParams, state, path, log) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from trees import cli
+
+    sys.exit(cli.main_entry(main, "refine_target"))

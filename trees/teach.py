@@ -49,6 +49,8 @@ def main(argv=None) -> int:
     _calibration_cli.add_state_args(parser)
     args = parser.parse_args(argv)
     params = TeachParams()
+    if args.state:  # before the operator teaches: a file there would fail the save afterwards
+        cli.check_output(args.state, "--state", folder=True)
     cell = cli.make_cell(args, fake_factory=_fake_cell)
     try:
         path = _calibration_cli.state_file(args, cell)
@@ -77,4 +79,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.main_entry(main, "teach"))

@@ -6,7 +6,7 @@ into the fingers or slips); 1 kHz with ERP about 0.8 and 100-300 solver iteratio
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 
 @dataclass(frozen=True)
@@ -109,10 +109,20 @@ class WrenchSensorConfig:
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """Wrist RGB camera, mounted on the hand offset from the gripper, looking at the fingertips' front."""
+    """Wrist RGB camera, mounted on the hand offset from the gripper, looking at the fingertips' front.
 
+    Two kinds of model (``CAMERA_MODELS`` names them): without ``focal_px``, a centred pinhole of
+    ``vertical_fov_deg`` over the whole ``width_px`` x ``height_px`` image (the legacy camera); with it, a real
+    camera's intrinsics over its ``sensor_px`` colour frame, of which the window at ``roi_origin_px`` of size
+    ``width_px`` x ``height_px`` is rendered (an off-axis projection) and delivered: the same pixels as that crop
+    of the full frame, at a fraction of the render time."""
+
+    #: The model's name, recorded with every dataset and checkpoint made with it (``CAMERA_MODELS``).
+    model: str = "legacy-128"
     width_px: int = 128
     height_px: int = 128
+    #: Vertical field of view of the legacy pinhole (deg); with ``focal_px`` it follows from the intrinsics and is
+    #: only recorded.
     vertical_fov_deg: float = 58.0
     near_m: float = 0.01
     far_m: float = 0.5
@@ -120,6 +130,51 @@ class CameraConfig:
     position_in_G_m: tuple = (0.055, 0.0, -0.075)
     look_at_in_G_m: tuple = (0.0, 0.0, 0.045)
     noise_std: float = 2.0  # image noise, uint8 levels
+    #: A real camera's colour intrinsics: the full frame (W, H), focal lengths (fx, fy) and principal point (cx, cy)
+    #: in px, pixel centres at integer coordinates (librealsense's and OpenCV's convention); None: the legacy pinhole.
+    sensor_px: tuple | None = None
+    focal_px: tuple | None = None
+    principal_px: tuple | None = None
+    #: Top-left pixel (u0, v0) in the full frame of the delivered window (``width_px`` x ``height_px``); None: the
+    #: whole frame. A constant of the model, placed from the kinematics (docs at ``REALSENSE_ROI_ORIGIN_PX``).
+    roi_origin_px: tuple | None = None
+    #: Anti-aliasing: each pixel is the area average of n x n rendered samples (1: one sample, as rendered).
+    supersampling: int = 1
+    #: Where the model's numbers come from.
+    source: str = "project: a centred pinhole, 58 deg vertical field of view, ~1 mm per px at the receptacle"
+
+
+#: Intel RealSense D435 colour stream at 640 x 480 (OV2740 sensor; the 4:3 mode is the 1920 x 1080 frame scaled by
+#: 1/2.25 and cropped to 1440 x 1080, so its horizontal field of view is ~55 deg, not the datasheet's 69.4 x 42.5 deg
+#: of the full 16:9 frame). The numbers are one unit's factory calibration as `rs-enumerate-devices -c` prints it
+#: (librealsense issues #4050 and #7300: fx 612.405, fy 610.649, ppx 314.251, ppy 237.778, distortion coefficients
+#: 0); other units report fx 607-617 px. Vertical field of view 2 atan(240 / 610.6) = 42.9 deg.
+REALSENSE_D435_COLOUR_640X480 = dict(sensor_px=(640, 480), focal_px=(612.405, 610.649),
+                                     principal_px=(314.251, 237.778))
+#: The delivered window of the ``realsense-roi`` model, (u0, v0) and (W, H) in the 640 x 480 frame, placed from the
+#: kinematics (the mount T_G_C, the intrinsics, the receptacle's size and the poses the policy is queried and trained
+#: at), not from any one pose: the receptacle's +x end (the plug hides its -x half), its opening and ~25 mm of board
+#: beyond it stay inside the window at Algorithm 1's servo heights (12-24 mm above the seated grasp, +-2 mm of lateral
+#: error) and at the insertion set's poses (+-5 mm, 0 to 11 mm above T_unplug, i.e. up to the servo's 24 mm, the extra
+#: rotations), for the training
+#: grasps (x +-3 mm, z -8 to -2 mm, beta +-pi/15); tests/test_sim_camera.py checks the projection. The window is
+#: fixed on the sensor, as a crop of the real camera's frame is: it moves with the gripper and never with the target,
+#: so that only the image says where the receptacle is (a window centred on the target would carry the gripper's
+#: offset from the target, the pose shortcut, into the image).
+REALSENSE_ROI_ORIGIN_PX = (200, 160)
+REALSENSE_ROI_SIZE_PX = (256, 160)
+
+
+@dataclass(frozen=True)
+class BoardConfig:
+    """What the task board shows around the receptacle: ``plain`` (one colour: what the legacy camera was trained
+    on) or ``nist`` (a mounting plate with its edges and screws, a hole grid, printed labels and outlines, a
+    neighbouring part: drivers/sim/board.py). Visual only: the collision geometry is the same for both."""
+
+    style: str = "plain"
+    #: Texture resolution of the ``nist`` board's print (m per texel) and the side of the square it covers (m).
+    texel_m: float = 1e-4
+    extent_m: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -153,6 +208,7 @@ class SimConfig:
     gripper: GripperConfig = field(default_factory=GripperConfig)
     wrench: WrenchSensorConfig = field(default_factory=WrenchSensorConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+    board: BoardConfig = field(default_factory=BoardConfig)
     randomization: DomainRandomization = field(default_factory=DomainRandomization)
     teach: TeachConfig = field(default_factory=TeachConfig)
     #: Tactile image size; the renderer's other settings are its own defaults (drivers/sim/tactile.py).
@@ -162,3 +218,30 @@ class SimConfig:
     tactile_rate_hz: float = 60.0
     #: The gel's static background is a property of the sensor, not of a run: one seed per sensor.
     tactile_background_seed: int = 0
+
+
+#: The named wrist-camera models and the board each is used with (``with_camera_model``; trees: --sim-camera).
+#: ``legacy-128``: the camera the shipped pi_vis was trained on, unchanged. ``realsense-roi``: a D435's colour
+#: camera on the same mount, its 256 x 160 px window over the receptacle (about 5 px per mm there), 2 x 2
+#: supersampled, in front of the ``nist`` board.
+CAMERA_MODELS = {
+    "legacy-128": (CameraConfig(), BoardConfig()),
+    "realsense-roi": (CameraConfig(model="realsense-roi", width_px=REALSENSE_ROI_SIZE_PX[0],
+                                   height_px=REALSENSE_ROI_SIZE_PX[1], vertical_fov_deg=42.9,
+                                   roi_origin_px=REALSENSE_ROI_ORIGIN_PX, supersampling=2,
+                                   source="Intel RealSense D435 colour 640x480, one unit's factory intrinsics "
+                                          "(librealsense issues #4050, #7300); the legacy mount; a fixed "
+                                          "window of the frame over the receptacle",
+                                   **REALSENSE_D435_COLOUR_640X480),
+                      BoardConfig(style="nist")),
+}
+DEFAULT_CAMERA_MODEL = "legacy-128"
+
+
+def with_camera_model(config: SimConfig, name: str) -> SimConfig:
+    """``config`` with the wrist camera and the board of the camera model ``name`` (its noise kept);
+    ValueError naming the known models for another name."""
+    if name not in CAMERA_MODELS:
+        raise ValueError(f"camera model {name!r}: expected one of {sorted(CAMERA_MODELS)}")
+    camera, board = CAMERA_MODELS[name]
+    return replace(config, camera=replace(camera, noise_std=config.camera.noise_std), board=board)

@@ -8,7 +8,10 @@ render; boxes fix both.
 """
 from __future__ import annotations
 
+import atexit
+import hashlib
 import os
+import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 
@@ -76,7 +79,7 @@ def _replace_geometry(link: ET.Element, visuals, collisions) -> None:
 
 
 def write_panda_urdf(gripper: GripperConfig, T_G_C: np.ndarray, keep_arm_visuals: bool) -> str:
-    """Write the URDF to a temporary file and return its path."""
+    """Write the URDF into this process's temporary folder (see _process_dir) and return its path."""
     src = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
     tree = ET.parse(src)
     robot = tree.getroot()
@@ -143,7 +146,29 @@ def write_panda_urdf(gripper: GripperConfig, T_G_C: np.ndarray, keep_arm_visuals
     rpy = Rotation.from_matrix(T_hand_C[:3, :3]).as_euler("xyz")
     robot.append(_fixed_joint("wrist_camera_joint", "panda_hand", CAMERA_LINK, T_hand_C[:3, 3], rpy))
 
-    fd, path = tempfile.mkstemp(prefix="vtinsert_panda_", suffix=".urdf")
-    with os.fdopen(fd, "wb") as f:
-        tree.write(f)
+    data = ET.tostring(tree.getroot())  # the bytes tree.write gave before
+    path = os.path.join(_process_dir(), f"panda_{hashlib.sha256(data).hexdigest()[:16]}.urdf")
+    if not os.path.exists(path):  # one file per distinct URDF and process: every cell of a run reuses it
+        tmp = path + ".tmp"
+        with open(tmp, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
     return path
+
+
+_DIR: list = []  # this process's folder of URDFs (made on first use)
+
+
+def _process_dir() -> str:
+    """This process's folder for the URDFs in the system temp folder (``vtinsert_panda_<pid>_*``), removed with
+    its files when the process exits (atexit: a normal exit, an exception, Ctrl-C or a handled SIGTERM)."""
+    if not _DIR or _DIR[0][0] != os.getpid() or not os.path.isdir(_DIR[0][1]):  # a forked child makes its own
+        d = tempfile.mkdtemp(prefix=f"vtinsert_panda_{os.getpid()}_")
+        _DIR[:] = [(os.getpid(), d)]
+        atexit.register(_remove_dir, os.getpid(), d)
+    return _DIR[0][1]
+
+
+def _remove_dir(pid: int, d: str) -> None:
+    if os.getpid() == pid:  # never a parent's folder from a forked child
+        shutil.rmtree(d, ignore_errors=True)

@@ -40,19 +40,52 @@ class SimTactile:
         return self.renderer.frame(self.boxes_in_pad(), self.rng)
 
 
+def window_intrinsics(sensor: CameraIntrinsics, origin_px: tuple, size_px: tuple) -> CameraIntrinsics:
+    """The intrinsics of the window of ``size_px`` (W, H) at ``origin_px`` (u0, v0) of the ``sensor``'s frame: the
+    same focal lengths, the principal point moved by the origin. A window outside the frame is a ValueError."""
+    (u0, v0), (w, h) = origin_px, size_px
+    if not (0 <= u0 and 0 <= v0 and u0 + w <= sensor.width and v0 + h <= sensor.height and w > 0 and h > 0):
+        raise ValueError(f"camera window {w}x{h} at ({u0}, {v0}) does not fit the {sensor.width}x{sensor.height} frame")
+    return CameraIntrinsics(int(w), int(h), sensor.fx, sensor.fy, sensor.cx - u0, sensor.cy - v0)
+
+
+def projection_from_intrinsics(k: CameraIntrinsics, near_m: float, far_m: float) -> list:
+    """pybullet's (OpenGL, column-major) projection of the pinhole ``k``: an off-axis frustum whose image spans
+    pixel centres 0 to W - 1 and 0 to H - 1 at integer coordinates (librealsense's and OpenCV's convention)."""
+    n = near_m
+    left, right = (-0.5 - k.cx) / k.fx * n, (k.width - 0.5 - k.cx) / k.fx * n
+    top, bottom = (k.cy + 0.5) / k.fy * n, (k.cy + 0.5 - k.height) / k.fy * n  # OpenGL's y is up, the image's down
+    P = np.array([[2 * n / (right - left), 0.0, (right + left) / (right - left), 0.0],
+                  [0.0, 2 * n / (top - bottom), (top + bottom) / (top - bottom), 0.0],
+                  [0.0, 0.0, -(far_m + n) / (far_m - n), -2 * far_m * n / (far_m - n)],
+                  [0.0, 0.0, -1.0, 0.0]])
+    return P.T.reshape(-1).tolist()
+
+
 class SimCamera:
-    """Wrist RGB camera rendered with pybullet's TinyRenderer, with seeded domain randomisation."""
+    """Wrist RGB camera rendered with pybullet's TinyRenderer, with seeded domain randomisation: the legacy pinhole,
+    or a real camera's intrinsics with the window of its frame that the model delivers (``CameraConfig``)."""
 
     def __init__(self, world: SimWorld, config: CameraConfig, dr: DomainRandomization, rng: np.random.Generator):
         self.world = world
         self.config = config
         self.rng = rng
         w, h = config.width_px, config.height_px
-        fy = (h / 2) / math.tan(math.radians(config.vertical_fov_deg) / 2)
-        self.intrinsics = CameraIntrinsics(w, h, fy, fy, w / 2, h / 2)
+        self.model = config.model
+        if config.focal_px is None:  # the legacy pinhole (its cx, cy: w / 2, h / 2)
+            fy = (h / 2) / math.tan(math.radians(config.vertical_fov_deg) / 2)
+            self.intrinsics = CameraIntrinsics(w, h, fy, fy, w / 2, h / 2)
+            self._proj = pb.computeProjectionMatrixFOV(config.vertical_fov_deg, w / h, config.near_m, config.far_m)
+            self._flags = {}
+            #: The full frame of the camera the delivered image is a window of (here the image itself).
+            self.sensor_intrinsics = self.intrinsics
+        else:  # a real camera's intrinsics, and the window of its frame that is rendered
+            self.sensor_intrinsics = CameraIntrinsics(*config.sensor_px, *config.focal_px, *config.principal_px)
+            self.intrinsics = window_intrinsics(self.sensor_intrinsics, config.roi_origin_px or (0, 0), (w, h))
+            self._proj = projection_from_intrinsics(self.intrinsics, config.near_m, config.far_m)
+            self._flags = {"flags": pb.ER_NO_SEGMENTATION_MASK}
         self.T_G_C = world.T_G_C.copy()  # the nominal mount, what a calibration would report
         self._T_G_C_true = self.T_G_C.copy()
-        self._proj = pb.computeProjectionMatrixFOV(config.vertical_fov_deg, w / h, config.near_m, config.far_m)
         self._light = dict(lightDirection=[0.3, -0.4, 1.0], lightColor=[1.0, 1.0, 1.0])
         if dr.enabled:
             self._randomize(dr)
@@ -76,6 +109,9 @@ class SimCamera:
             cv2.imwrite(path, cv2.GaussianBlur(img, (5, 5), 1.0))
             tex = pb.loadTexture(path, physicsClientId=w.client)
             os.unlink(path)
+        if w.board_visuals is not None:  # the nist board's print: its colours scaled as the plate's are shifted
+            tint = np.clip(1.0 + rng.uniform(-dr.board_colour_jitter, dr.board_colour_jitter, 3), 0, 2)
+            pb.changeVisualShape(w.board_visuals["overlay"], -1, rgbaColor=[*tint, 1.0], physicsClientId=w.client)
         for body, colour, textured in ((w.receptacle, rim, False), (w.plate, board, True)):
             n = pb.getVisualShapeData(body, physicsClientId=w.client)
             for i in range(len(n)):
@@ -94,10 +130,13 @@ class SimCamera:
         target = eye + T[:3, 2]
         up = -T[:3, 1]
         view = pb.computeViewMatrix(eye.tolist(), target.tolist(), up.tolist())
-        _, _, rgba, _, _ = pb.getCameraImage(c.width_px, c.height_px, view, self._proj,
+        n = c.supersampling  # the same frustum, n x n samples per pixel, area-averaged
+        _, _, rgba, _, _ = pb.getCameraImage(c.width_px * n, c.height_px * n, view, self._proj,
                                               renderer=pb.ER_TINY_RENDERER, shadow=0,
-                                              physicsClientId=self.world.client, **self._light)
-        img = np.asarray(rgba, dtype=np.uint8).reshape(c.height_px, c.width_px, 4)[:, :, :3]
+                                              physicsClientId=self.world.client, **self._light, **self._flags)
+        img = np.asarray(rgba, dtype=np.uint8).reshape(c.height_px * n, c.width_px * n, 4)[:, :, :3]
+        if n > 1:
+            img = cv2.resize(img, (c.width_px, c.height_px), interpolation=cv2.INTER_AREA)
         if c.noise_std > 0:
             img = np.clip(img + self.rng.normal(0.0, c.noise_std, img.shape), 0, 255).astype(np.uint8)
         return img

@@ -10,6 +10,7 @@ import pybullet as pb
 
 from drivers import frames
 from drivers.sim import panda_urdf
+from drivers.sim.board import add_board_visuals
 from drivers.sim.config import SimConfig
 from drivers.sim.parts import PartType
 from drivers.sim.scenario import Scenario
@@ -57,6 +58,12 @@ class SimWorld:
         self._build_part()
         self.T_G_C = self._camera_mount()
         self._build_robot(keep_arm_visuals=gui)
+        #: The ``nist`` board's visual-only bodies (drivers/sim/board.py), or None on a ``plain`` board.
+        self.board_visuals = None
+        if config.board.style == "nist":
+            self.board_visuals = add_board_visuals(self.client, self.T_R_face_up, config.board, self.rim_half_m)
+        elif config.board.style != "plain":
+            raise ValueError(f"board.style: expected 'plain' or 'nist', got {config.board.style!r}")
 
     # --- construction ------------------------------------------------------------------------
     def _build_board(self) -> None:
@@ -95,12 +102,14 @@ class SimWorld:
                 add(-ox / 2 - c, ox / 2 + c, sy * (oy / 2 + c) - h, sy * (oy / 2 + c) + h, -c - h, -c + h, RIM_RGBA, q)
         self.rim_visual_count = len(parts)
         a, b = ox / 2 + r, oy / 2 + r
+        self.rim_half_m = (a, b)  # the receptacle's outer extent on the face, half x and y
         add(a, L / 2, -L / 2, L / 2, -d, 0, BOARD_RGBA)
         add(-L / 2, -a, -L / 2, L / 2, -d, 0, BOARD_RGBA)
         add(-a, a, b, L / 2, -d, 0, BOARD_RGBA)
         add(-a, a, -L / 2, -b, -d, 0, BOARD_RGBA)
         add(-L / 2, L / 2, -L / 2, L / 2, -d - BOARD_BOTTOM_M, -d, HOLE_RGBA)
         T_R_face_up = frames.translation(*sc.receptacle_position_m) @ frames.rot_z(sc.receptacle_yaw_rad)
+        self.T_R_face_up = T_R_face_up
         # pybullet takes at most 16 shapes per compound: the receptacle and the plate are two bodies.
         n_rim = self.rim_visual_count
         self.receptacle = self._static_compound(parts[:n_rim], T_R_face_up)

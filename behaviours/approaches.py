@@ -1,0 +1,136 @@
+"""The insertion approaches as trees from the same leaves: Algorithm 1 (paper Sec. IV-D) and the three of the
+noisy-target ablation (Sec. V-E, Table IV). trees/execute_insert.py and trees/evaluate.py pick one with
+``--approach``; each runs under the same parameters (``Algorithm1Params``), guards, cell-clock budget and
+guarded() retreat (``behaviours.algorithm1.guarded_procedure``), and is statically checked.
+
+    algorithm1    Algorithm 1 itself (``behaviours.algorithm1.algorithm1``): pi_tac aligns (lines 1-3), pi_vis
+                  with the image, beta and the gripper's x, y relative to its goal servoes, d_z at a time (4-14).
+    tactile-only  "Tactile Only": the tactile alignment (Align: lines 1-3: tare, tactile image, pi_tac, the move to
+                  T~_R_h T_p_G raised 2 z_min), then straight down along the insertion axis in d_z steps until
+                  F_z > 15 N (StraightDown: line 11's step, 12, and 13 on the force alone; no vision, no horizon).
+    vision-only   "Vision Only (No Rot)": no tactile: the start above T~_R_h itself (Start: tare, the goal with
+                  T_p_G = identity raised 2 z_min, the move), then Algorithm 1's servo and d_z descent (Insert:
+                  lines 4-14) with a pi_vis that reads the image and beta only (ModelConfig.vis_pose_inputs
+                  ("beta",)); its dbeta is unused, as in Algorithm 1.
+    combined      "Tactile + Vision (No Rot)": the Tactile Only approach's Align phase, then the Insert phase with
+                  that vision-only pi_vis.
+
+Node names carry Algorithm 1's line numbers where a node does that line's work, so a trace reads against the
+paper's pseudo-code whatever the approach; the trial harness (behaviours/trial.py) finds "L11 Descend(d_z)",
+"L12 MeasureFz" and "L13 Terminate?" in each.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import py_trees
+
+from .algorithm1 import (Algorithm1Params, algorithm1, align_children, descent_step, guarded_procedure,
+                         servo_insert_children)
+from . import keys
+from .composites import DoUntil
+from .guards import WrenchGuard
+from .insertion import AlignmentGoal, CountDescent, SeatingForceReached, Terminate
+from .motion import MoveTo, StopArm
+from .policies import pose_inputs_of, reads_goal_xy
+from .sensing import TareWrench
+
+
+@dataclass(frozen=True)
+class Approach:
+    """One insertion approach: its ``--approach`` name, the paper's name for it, which policies it queries, and
+    the builder of its (unguarded) tree ``build(cell, p, pi_tac, pi_vis)``."""
+
+    name: str
+    title: str
+    uses_pi_tac: bool
+    uses_pi_vis: bool
+    #: pi_vis must not read the gripper's x, y relative to the goal (the paper's vision-only model).
+    pose_free_pi_vis: bool
+    build: Callable
+
+
+def tactile_only(cell, p: Algorithm1Params, pi_tac, pi_vis=None) -> py_trees.behaviour.Behaviour:
+    """Tactile Only (Sec. V-E): Align (Algorithm 1 lines 1-3), then StraightDown: d_z steps along the insertion
+    axis until F_z > seat_force_n (the step, the force stop within a step, F_z, and line 13 without the horizon:
+    no servo attempts to count). The outer loop is bounded by ``max_outer_iterations`` and the budget."""
+    step, _, after_step = descent_step(cell, p)
+    down = DoUntil("L6 WhileTrue",
+                   body=py_trees.composites.Sequence("Iteration", memory=True, children=[step, *after_step]),
+                   until=Terminate("L13 Terminate?", cell.arm, seat_force_n=p.seat_force_n, horizon=None),
+                   max_iterations=p.max_outer_iterations)
+    return py_trees.composites.Sequence("TactileOnly", memory=True, children=[
+        py_trees.composites.Sequence("Align", memory=True, children=align_children(cell, p, pi_tac)),
+        py_trees.composites.Sequence("StraightDown", memory=True, children=[
+            CountDescent("L4 descents=0", reset=True),
+            down,
+            StopArm("L13 HoldHere", cell.arm),
+            SeatingForceReached("L14 SeatingForceReached", horizon=None),
+        ]),
+    ])
+
+
+def _check_pose_free(pi_vis, approach: str) -> None:
+    if reads_goal_xy(pi_vis):
+        raise ValueError(f"approach {approach}: pi_vis reads the pose inputs {pose_inputs_of(pi_vis)}; the paper's "
+                         "vision-only model reads the image and beta only (a pi_vis trained with "
+                         "--vis-pose-inputs beta, models/README.md)")
+
+
+def _insert_phase(cell, p: Algorithm1Params, pi_vis) -> py_trees.behaviour.Behaviour:
+    return py_trees.composites.Sequence("Insert", memory=True, children=servo_insert_children(cell, p, pi_vis))
+
+
+def vision_only(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
+    """Vision Only (No Rot) (Sec. V-E): no tactile image, no grasp correction: Start above T~_R_h (T_p_G =
+    identity) raised ``start_height_factor`` z_min, then the Insert phase (Algorithm 1 lines 4-14) with a pi_vis
+    that reads the image and beta only. ``pi_tac`` is not used (may be None)."""
+    _check_pose_free(pi_vis, "vision-only")
+    move = MoveTo("L3 MoveToStart", cell.arm, p.move_limit, target_key=keys.GOAL_T_R_G, speed_scale=p.align_speed_scale)
+    start = [TareWrench("L1 TareInFreeAir", cell.arm)] if p.tare_first else []
+    start += [AlignmentGoal("L3 StartGoal(T_p_G=I)", factor=p.start_height_factor, grasp_key=None),
+              WrenchGuard("L3 StartGuard", move, cell.arm, p.move_limit)]
+    return py_trees.composites.Sequence("VisionOnly", memory=True, children=[
+        py_trees.composites.Sequence("Start", memory=True, children=start),
+        _insert_phase(cell, p, pi_vis),
+    ])
+
+
+def combined(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
+    """Tactile + Vision (No Rot) (Sec. V-E): the Tactile Only approach's Align phase (lines 1-3), then the Insert
+    phase (lines 4-14) with the vision-only pi_vis (image and beta)."""
+    _check_pose_free(pi_vis, "combined")
+    return py_trees.composites.Sequence("Combined", memory=True, children=[
+        py_trees.composites.Sequence("Align", memory=True, children=align_children(cell, p, pi_tac)),
+        _insert_phase(cell, p, pi_vis),
+    ])
+
+
+#: Every approach by its ``--approach`` name, in the order of the paper (Algorithm 1, then Table IV's columns).
+APPROACHES = {a.name: a for a in (
+    Approach("algorithm1", "Algorithm 1", True, True, False, algorithm1),
+    Approach("tactile-only", "Tactile Only", True, False, False, tactile_only),
+    Approach("vision-only", "Vision Only (No Rot)", False, True, True, vision_only),
+    Approach("combined", "Tactile + Vision (No Rot)", True, True, True, combined),
+)}
+DEFAULT_APPROACH = "algorithm1"
+
+
+def get_approach(name: str) -> Approach:
+    """The approach ``name``; ValueError naming the choices."""
+    if name not in APPROACHES:
+        raise ValueError(f"approach {name!r}: expected one of {', '.join(APPROACHES)}")
+    return APPROACHES[name]
+
+
+def approach_procedure(name: str, cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
+    """The approach ``name`` under the cell-clock budget and guarded(), statically checked (for "algorithm1"
+    exactly ``behaviours.algorithm1.insertion_procedure``'s tree). Reads T~_R_h from /vt/target/T_R_h and z_min
+    from /vt/exec/z_min_m at tick time. A policy the approach does not use may be None."""
+    a = get_approach(name)
+    return guarded_procedure(cell, p, a.build(cell, p, pi_tac, pi_vis))
+
+
+__all__ = ["Approach", "APPROACHES", "DEFAULT_APPROACH", "get_approach", "approach_procedure", "tactile_only",
+           "vision_only", "combined"]
