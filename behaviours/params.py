@@ -26,6 +26,13 @@ HORIZON_H = 200
 INSERTION_FORCE_LIMIT_N = 15.0
 
 # --- the project's numbers (not in the paper) ----------------------------------------------------
+#: project: the largest lateral step ||(dx, dy)|| pi_vis may ask for (m). The insertion set's commanded offsets
+#: span +-5 mm in x and y (7.1 mm at the corners); a larger answer is a fault that ends the procedure, not a move.
+MAX_PI_VIS_STEP_M = 0.010
+#: project: how far pi_tac's grasp may lie outside the alignment set's ranges (m for x and z, rad for beta) before
+#: it is a fault that ends the procedure instead of an alignment goal.
+PI_TAC_RANGE_MARGIN_M = 0.002
+PI_TAC_RANGE_MARGIN_RAD = 0.05
 #: project: tolerance when comparing sums of tick periods on the cell clock (s); 0.01 * 10 != 0.1.
 TIME_EPS_S = 1e-9
 #: project: runner tick period on the cell clock (100 Hz tree over a 1 kHz driver loop).

@@ -211,10 +211,10 @@ def test_a_black_tactile_stream_is_stored_unnoticed(references, tmp_path):
     assert bf.data_loss(run_, ref)[2] >= 1  # bad samples stored after the fault
 
 
-@pytest.mark.xfail(strict=True, reason="finding: pi_vis's action is not bounded; a 10 cm answer is executed "
-                                      "(benchmarks/bench_faults.py, pi_vis_10cm)")
-def test_a_10_cm_pi_vis_action_is_refused(references, tmp_path):
-    run_, ref, v = _run(references, tmp_path, "pi_vis_10cm", "execute_insert", 1)
+@pytest.mark.parametrize("kind", ["pi_vis_10cm", "pi_tac_10cm"])
+def test_a_10_cm_policy_answer_is_refused(references, tmp_path, kind):
+    """A policy's answer far outside what it was trained on ends the procedure in the safe state."""
+    run_, ref, v = _run(references, tmp_path, kind, "execute_insert", 1)
     assert v.safe, v
 
 
