@@ -39,11 +39,28 @@ class VisualPolicy(Protocol):
     def __call__(self, camera_image: np.ndarray, gripper_pose: Tuple[float, ...]) -> Tuple[float, float, float]: ...
 
 
+#: What a pi_vis may predict (its optional ``predicts`` attribute): "action", the move (dx_m, dy_m, dbeta_rad) in
+#: F_R (the default, Algorithm 1's pi_vis), or "gripper_in_h", the gripper's lateral position (x_m, y_m, unused) in
+#: F_h of the receptacle it sees (models/locator.py), from the inputs :data:`LOCATOR_INPUTS`: its rotation beta
+#: and height z in F_h, which a target off in x, y does not change. QueryPiVis makes the move to the goal of it.
+PREDICTIONS = ("action", "gripper_in_h")
+LOCATOR_INPUTS = ("beta_h", "z_h")
+
+
+def predicts_of(policy) -> str:
+    """What ``policy`` predicts (:data:`PREDICTIONS`; without the attribute: "action"); ValueError for another."""
+    what = getattr(policy, "predicts", "action")
+    if what not in PREDICTIONS:
+        raise ValueError(f"pi_vis predicts {what!r}: expected one of {PREDICTIONS}")
+    return what
+
+
 def pose_inputs_of(policy) -> Tuple[str, ...]:
     """The pose inputs ``policy`` reads (its ``pose_inputs``, else :data:`POSE_INPUTS`); ValueError for a bad one."""
-    names = tuple(getattr(policy, "pose_inputs", POSE_INPUTS))
-    if any(n not in POSE_INPUTS for n in names) or len(set(names)) != len(names):
-        raise ValueError(f"pi_vis pose_inputs {names!r}: expected distinct names among {POSE_INPUTS}")
+    allowed = LOCATOR_INPUTS if predicts_of(policy) == "gripper_in_h" else POSE_INPUTS
+    names = tuple(getattr(policy, "pose_inputs", allowed))
+    if any(n not in allowed for n in names) or len(set(names)) != len(names):
+        raise ValueError(f"pi_vis pose_inputs {names!r}: expected distinct names among {allowed}")
     return names
 
 
@@ -155,6 +172,7 @@ class QueryPiVis(Leaf):
             raise TypeError(f"{name}: policy must be callable (VisualPolicy)")
         self.policy, self.arm, self.max_step_m = policy, arm, float(max_step_m)
         self.pose_inputs = pose_inputs_of(policy)
+        self.predicts = predicts_of(policy)
         self.image_key, self.target_key, self.goal_key, self.out_key = image_key, target_key, goal_key, out_key
         self.reads(image_key, target_key, goal_key)
         self.writes(out_key)
@@ -164,9 +182,12 @@ class QueryPiVis(Leaf):
         T_R_h = self.read_pose(self.target_key)
         T_R_goal = self.read_pose(self.goal_key)
         T_R_G = check_pose(self.arm.pose(), "arm pose")
-        g = dict(zip(POSE_INPUTS, gripper_from_goal(T_R_h, T_R_goal, T_R_G)))
-        dx, dy, db = ask_policy("pi_vis", "dx_m, dy_m, dbeta_rad", self.policy, img,
-                                tuple(g[n] for n in self.pose_inputs))
+        if self.predicts == "gripper_in_h":
+            dx, dy, db = self._move_from_position(img, T_R_h, T_R_goal, T_R_G)
+        else:
+            g = dict(zip(POSE_INPUTS, gripper_from_goal(T_R_h, T_R_goal, T_R_G)))
+            dx, dy, db = ask_policy("pi_vis", "dx_m, dy_m, dbeta_rad", self.policy, img,
+                                    tuple(g[n] for n in self.pose_inputs))
         if np.hypot(dx, dy) > self.max_step_m:
             raise BadInput(f"pi_vis output ||(dx, dy)|| = {np.hypot(dx, dy) * 1e3:.2f} mm exceeds "
                            f"{self.max_step_m * 1e3:g} mm: a fault, not a move")
@@ -174,6 +195,21 @@ class QueryPiVis(Leaf):
         self.feedback_message = f"action dx={dx * 1e3:+.3f} mm dy={dy * 1e3:+.3f} mm dbeta={db:+.4f} rad"
         return Status.SUCCESS
 
+    def _move_from_position(self, img, T_R_h, T_R_goal, T_R_G) -> Tuple[float, float, float]:
+        T_h_G = frames.inv(T_R_h) @ T_R_G
+        g = {"beta_h": gripper_in_h(T_R_h, T_R_G)[0], "z_h": float(T_h_G[2, 3])}
+        x_h, y_h, _ = ask_policy("pi_vis", "x_h_m, y_h_m, unused", self.policy, img,
+                                 tuple(g[n] for n in self.pose_inputs))
+        return move_from_position(T_R_h, T_R_goal, x_h, y_h)
+
+
+def move_from_position(T_R_h: np.ndarray, T_R_goal: np.ndarray, x_h_m: float, y_h_m: float) -> Tuple[float, float, float]:
+    """The move (dx, dy in F_R, dbeta 0) from the gripper's lateral position (x_h_m, y_h_m) in F_h, as a locator
+    sees it, to the goal's: both relative to the receptacle, so an error of the target in x, y cancels."""
+    goal_h = (frames.inv(T_R_h) @ np.asarray(T_R_goal, dtype=float))[:3, 3]
+    d_R = np.asarray(T_R_h, dtype=float)[:3, :3] @ np.array([goal_h[0] - x_h_m, goal_h[1] - y_h_m, 0.0])
+    return float(d_R[0]), float(d_R[1]), 0.0
+
 
 __all__ = ["TactilePolicy", "VisualPolicy", "POSE_INPUTS", "pose_inputs_of", "reads_goal_xy", "ConstantTactilePolicy",
-           "ProportionalVisualPolicy", "QueryPiTac", "QueryPiVis", "gripper_in_h", "gripper_from_goal"]
+           "ProportionalVisualPolicy", "PREDICTIONS", "LOCATOR_INPUTS", "predicts_of", "move_from_position", "QueryPiTac", "QueryPiVis", "gripper_in_h", "gripper_from_goal"]

@@ -21,6 +21,7 @@ from .grasp_sets import grasp_in_h
 from .insertion import KEY_DESCENTS, KEY_FINAL_POSE, KEY_OUTCOME, KEY_Z_MIN
 from .introspect import find_node
 from .runner import run
+from .policies import move_from_position, predicts_of
 from .sampling import draw_uniform
 
 #: Nodes whose every SUCCESS is reported live (``print_phases``): one line per phase / iteration; those of them an
@@ -62,6 +63,23 @@ def phase_nodes(root) -> list:
     return [by_name[name] for name in PHASE_NODES if name in by_name]
 
 
+def log_pi_vis(log: PiVisTruthLog, pi_vis):
+    """pi_vis with each answer logged against the truth (``PiVisTruthLog.wrap``); a locator's position in F_h is
+    logged as the move the query leaf makes of it (behaviours.policies.move_from_position)."""
+    if predicts_of(pi_vis) != "gripper_in_h":
+        return log.wrap(pi_vis)
+    bb = py_trees.blackboard.Blackboard
+
+    def observed(image, g):
+        out = pi_vis(image, g)
+        if log.cell.scoring is not None:
+            log.record(move_from_position(bb.get(keys.TARGET_T_R_H), bb.get(keys.GOAL_T_R_G), out[0], out[1]))
+        return out
+
+    observed.pose_inputs, observed.predicts = tuple(pi_vis.pose_inputs), pi_vis.predicts
+    return observed
+
+
 def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis, *,
               period_s: float = bp.TICK_PERIOD_S, max_ticks: int = 200_000, show_tree_every: int = 0,
               print_fn: Callable[[str], None] = print, print_tree: bool = True, print_phases: bool = False,
@@ -83,7 +101,7 @@ def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis,
     bb.set(KEY_Z_MIN, float(setup.z_min_m))
     vis_log = PiVisTruthLog(cell)
     if pi_vis is not None:
-        pi_vis = (answer_pi_vis or PiVisTruthLog.wrap)(vis_log, pi_vis)
+        pi_vis = (answer_pi_vis or log_pi_vis)(vis_log, pi_vis)
     root = approach_procedure(approach, cell, params, pi_tac, pi_vis)
     if print_tree:
         print_fn(py_trees.display.unicode_tree(root))

@@ -39,6 +39,8 @@ VIS_FILENAME = "pi_vis.pt"
 #: The vision-only pi_vis (image and beta, no x, y: the paper's Vision Only (No Rot) model, Sec. V-E) that the
 #: approaches vision-only and combined look for in the folder when no --vis-checkpoint is given.
 VIS_NOPOSE_FILENAME = "pi_vis_nopose.pt"
+#: The receptacle locator (models/locator.py): the vision-only pi_vis the vision approaches use when the folder has it.
+VIS_LOCATOR_FILENAME = "pi_vis_locator.npz"
 #: How a record names the policy that produced it.
 STANDIN_LABEL = "standin (dry run: ConstantTactilePolicy(0, 0, 0) + ProportionalVisualPolicy; ignores images)"
 #: The same for the Tactile Only approach, which queries no pi_vis.
@@ -84,6 +86,35 @@ class VisAdapter:
         self.calls += 1
         dx, dy, db = self.policy.predict_inputs(camera_image, tuple(float(v) for v in gripper_pose))
         return float(dx), float(dy), float(db)
+
+
+class LocatorAdapter:
+    """A ``models.locator.ReceptacleLocator`` as a ``behaviours.policies.VisualPolicy`` that predicts the gripper's
+    position in F_h (``predicts``) from the image, beta and height (``pose_inputs``)."""
+
+    def __init__(self, policy):
+        self.policy = policy
+        self.pose_inputs = tuple(policy.pose_inputs)
+        self.predicts = policy.predicts
+        self.calls = 0
+
+    def __call__(self, camera_image: np.ndarray, gripper_pose) -> Tuple[float, float, float]:
+        self.calls += 1
+        return self.policy(camera_image, tuple(float(v) for v in gripper_pose))
+
+
+def load_vis(path: Path, threads: int):
+    """The pi_vis adapter of the file at ``path``: a receptacle locator (.npz) or a network checkpoint."""
+    from models.locator import is_locator_file, load_locator
+
+    if is_locator_file(path):
+        try:
+            return LocatorAdapter(load_locator(path))
+        except ValueError as e:
+            raise BadCheckpoint(str(e)) from None
+    from models.inference import VisPolicy
+
+    return VisAdapter(VisPolicy(path, threads=threads))
 
 
 def checkpoint_paths(directory=None) -> Tuple[Path, Path]:
@@ -144,7 +175,8 @@ def nopose_vis_path(args: argparse.Namespace) -> Path:
         where = f"--vis-checkpoint {path}"
     else:
         d = Path(args.checkpoints) if args.checkpoints is not None else DEFAULT_CHECKPOINT_DIR
-        path, where = d / VIS_NOPOSE_FILENAME, f"{d / VIS_NOPOSE_FILENAME} (the folder's vision-only pi_vis)"
+        name = VIS_LOCATOR_FILENAME if (d / VIS_LOCATOR_FILENAME).is_file() else VIS_NOPOSE_FILENAME
+        path, where = d / name, f"{d / name} (the folder's vision-only pi_vis)"
     if not path.is_file():
         raise NoCheckpoints(
             f"--approach {args.approach} needs the vision-only pi_vis (image and beta, no x, y inputs; paper Sec. V-E), "
@@ -185,7 +217,7 @@ def load_approach_policies(args: argparse.Namespace):
     n = DEFAULT_THREADS if args.policy_threads is None else args.policy_threads
     try:
         pi_tac = TacAdapter(TacPolicy(tac_path, threads=n)) if tac_path is not None else None
-        pi_vis = VisAdapter(VisPolicy(vis_path, threads=n)) if vis_path is not None else None
+        pi_vis = load_vis(vis_path, n) if vis_path is not None else None
     except CheckpointError as e:
         raise BadCheckpoint(str(e)) from None
     if pi_vis is not None and a.pose_free_pi_vis and {"x", "y"} & set(pose_inputs_of(pi_vis)):
