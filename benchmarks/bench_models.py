@@ -1,6 +1,8 @@
-"""CPU latency per pi_tac / pi_vis query (through the inference wrappers) and seconds per training step.
+"""CPU latency per pi_tac / pi_vis query (through the inference wrappers) and seconds per training step; and the
+shipped receptacle locator's query (models/locator.py) on its own camera's image size.
 
 python benchmarks/bench_models.py [--configs default,paper] [--queries 30] [--train-steps 3] [--threads N]
+                                  [--locator models/checkpoints/pi_vis_locator.npz]
 Weights are random (a temporary checkpoint); only the time is measured.
 """
 from __future__ import annotations
@@ -78,6 +80,25 @@ def train_step_s(cfg, kind_name, steps) -> float:
     return float(np.median(times))
 
 
+def locator_latency_ms(path: Path, queries: int) -> tuple:
+    """(ms per query, image shape) of the locator at ``path`` on an image that holds its template (the template
+    pasted into noise at the place it was cut from)."""
+    from models.locator import load_locator
+
+    loc = load_locator(path)
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, loc.image_shape, dtype=np.uint8)
+    t, l, h, w = loc.config.template_box_px
+    image[t:t + h, l:l + w] = np.clip(loc.template, 0, 255).astype(np.uint8)[..., None]
+    pose = tuple(float(v) for v in loc.feature_mean[2:])
+    out = []
+    for _ in range(queries):
+        t0 = time.perf_counter()
+        loc(image, pose)
+        out.append((time.perf_counter() - t0) * 1e3)
+    return np.array(out), loc.image_shape
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--configs", default="default,paper")
@@ -86,6 +107,8 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=DEFAULT_THREADS)
     p.add_argument("--tactile-hw", default="240,320", help="tactile frame height,width (px)")
     p.add_argument("--camera-hw", default="480,640", help="camera frame height,width (px)")
+    p.add_argument("--locator", type=Path, default=Path(__file__).resolve().parents[1] / "models" / "checkpoints"
+                   / "pi_vis_locator.npz", help="receptacle locator to time ('' to skip)")
     args = p.parse_args(argv)
     shapes = {"tac": (*map(int, args.tactile_hw.split(",")), 3), "vis": (*map(int, args.camera_hw.split(",")), 3)}
     print(f"torch {torch.__version__}, {args.threads} threads, {torch.get_num_interop_threads()} interop")
@@ -98,6 +121,11 @@ def main(argv=None):
             step = f"{train_step_s(cfg, kind_name, args.train_steps):.2f} ({cfg.batch_size})" if args.train_steps else "-"
             print(f"| {name} | {cfg.backbone} | {cfg.input_hw[0]}x{cfg.input_hw[1]} | pi_{kind_name} | "
                   f"{np.median(lat):.1f} | {np.percentile(lat, 90):.1f} | {step} |", flush=True)
+    if str(args.locator) and args.locator.is_file():
+        lat, image_shape = locator_latency_ms(args.locator, args.queries)
+        shape = "x".join(map(str, image_shape[:2]))
+        print(f"| locator | NCC + polynomial | {shape} | pi_vis | {np.median(lat):.2f} | {np.percentile(lat, 90):.2f} | "
+              "fit: models/fit_locator.py |", flush=True)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,8 @@ python models/fit_locator.py --data recordings/insert --out models/checkpoints/p
 The reference image is chosen from the set by kinematics alone: the grasp nearest the reference grasp (x = 0,
 beta = 0), at the layer nearest the middle of the set's heights, at the translation nearest the goal. Every sample
 is matched against the template cut from it; the polynomial's ridge strength is chosen by cross-validation with
-whole grasps held out, and the held-out figures (``meta["heldout"]``) are those of that strength. A sample whose
+whole grasps held out and with each inner level of the grasps' beta held out (the worse of the two decides),
+and the held-out figures (``meta["heldout"]``: "grasps", "beta_levels") are those of that strength. A sample whose
 match fails (the patch out of view at the far translations) is left out of the fit and counted.
 """
 from __future__ import annotations
@@ -79,15 +80,29 @@ def _fit_on(f: np.ndarray, y: np.ndarray, degree: int, lam: float) -> tuple:
     return mean, std, ridge(poly_features((f - mean) / std, degree), y, lam)
 
 
-def heldout(f, y, grasp_id, dist_mm, config: LocatorConfig, lam: float, seed: int) -> dict:
-    """Cross-validated errors (mm) with whole grasps held out: mean norm, mean |x|, mean |y|, p95 norm, per bin."""
+def grasp_folds(grasp_id: np.ndarray, folds: int, seed: int) -> list:
+    """Boolean masks of the held-out samples: whole grasps, ``folds`` groups of a seeded shuffle."""
     grasps = np.random.default_rng(seed).permutation(np.unique(grasp_id))
-    res = np.zeros_like(y)
-    for k in range(config.folds):
-        val = np.isin(grasp_id, grasps[k::config.folds])
+    return [np.isin(grasp_id, grasps[k::folds]) for k in range(folds)]
+
+
+def beta_level_folds(grasp_beta: np.ndarray) -> list:
+    """Boolean masks holding out one inner level of the grasps' beta at a time (the outer two are kept: a fit does
+    not extrapolate): what an unseen grasp between the trained levels (paper45's +-pi/20, +-pi/40) asks."""
+    levels = np.unique(np.round(grasp_beta, 6))
+    return [np.isclose(grasp_beta, b, atol=1e-6) for b in levels[1:-1]]
+
+
+def heldout(f, y, folds: list, dist_mm, config: LocatorConfig, lam: float) -> dict:
+    """Cross-validated errors (mm) over ``folds`` (masks of held-out samples): mean norm, mean |x|, mean |y|, p95
+    norm, and per bin of the distance from the goal."""
+    res = np.full_like(y, np.nan)
+    for val in folds:
         mean, std, coef = _fit_on(f[~val], y[~val], config.degree, lam)
         lo, hi = f[~val].min(axis=0), f[~val].max(axis=0)
         res[val] = poly_features((np.clip(f[val], lo, hi) - mean) / std, config.degree) @ coef - y[val]
+    tested = ~np.isnan(res[:, 0])
+    res, dist_mm = res[tested], dist_mm[tested]
     e = np.hypot(res[:, 0], res[:, 1]) * 1e3
     out = {"mean_mm": float(e.mean()), "x_mm": float(np.abs(res[:, 0]).mean() * 1e3),
            "y_mm": float(np.abs(res[:, 1]).mean() * 1e3), "p95_mm": float(np.percentile(e, 95)),
@@ -119,11 +134,16 @@ def fit(ds, config: LocatorConfig, seed: int = 0, say=print) -> ReceptacleLocato
     y = np.stack([s["x_h_m"], s["y_h_m"]], axis=1)
     dist = np.hypot(s["offset_cmd"][:, 0], s["offset_cmd"][:, 1]) * 1e3
     f, y, gid, dist = f[ok], y[ok], s["grasp_id"][ok].astype(int), dist[ok]
-    reports = {lam: heldout(f, y, gid, dist, config, lam, seed) for lam in config.ridge_lambdas}
+    by_grasp, by_beta = grasp_folds(gid, config.folds, seed), beta_level_folds(s["grasp_xzb"][ok, 2])
+    reports = {lam: {"grasps": heldout(f, y, by_grasp, dist, config, lam),
+                     "beta_levels": heldout(f, y, by_beta, dist, config, lam) if by_beta else None}
+               for lam in config.ridge_lambdas}
     for lam, r in reports.items():
-        say(f"[locator] ridge {lam:g}: held out {r['mean_mm']:.3f} mm (x {r['x_mm']:.3f}, y {r['y_mm']:.3f}, "
-            f"p95 {r['p95_mm']:.3f})")
-    lam = min(reports, key=lambda k: reports[k]["mean_mm"])
+        for what, q in r.items():
+            if q is not None:
+                say(f"[locator] ridge {lam:g}, held-out {what.replace('_', ' ')}: {q['mean_mm']:.3f} mm (x "
+                    f"{q['x_mm']:.3f}, y {q['y_mm']:.3f}, p95 {q['p95_mm']:.3f})")
+    lam = min(reports, key=lambda k: max(q["mean_mm"] for q in reports[k].values() if q is not None))
     mean, std, coef = _fit_on(f, y, config.degree, lam)
     meta = {"dataset": {"path": str(ds.path), "dataset_id": ds.dataset_id, "samples": int(len(ds)),
                         "fitted_samples": int(len(f)), "unmatched_samples": int((~ok).sum()),

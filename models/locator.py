@@ -36,8 +36,9 @@ class LocatorConfig:
     #: receptacle's opening (the mounting hole, the rim's right edge, the print) on the realsense-roi camera's
     #: 256 x 160 window, clear of the fingers and the plug at every trained grasp.
     template_box_px: tuple = (50, 145, 50, 40)
-    #: Degree of the polynomial in the standardised (u, v, beta_h, z_h).
-    degree: int = 3
+    #: Degree of the polynomial in the standardised (u, v, beta_h, z_h). The insertion set's grasps take five
+    #: beta levels; a cubic interpolates between them badly (fit_locator's report: held-out beta levels).
+    degree: int = 2
     #: Ridge strengths tried; the one with the least held-out error (folds by grasp) is kept.
     ridge_lambdas: tuple = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
     folds: int = 5

@@ -83,9 +83,10 @@ def locator(tmp_path_factory):
 
 def test_the_fit_reads_the_position_from_the_image_on_held_out_grasps(locator):
     loc = load_locator(locator)
-    heldout = loc.meta["heldout"]
+    heldout = loc.meta["heldout"]["grasps"]
     # the labels spread over +-5 mm; 0.05 mm is what the texture's position allows, not what a mean would give
     assert heldout["mean_mm"] < 0.05 and heldout["x_mm"] < 0.05 and heldout["y_mm"] < 0.05
+    assert loc.meta["heldout"]["beta_levels"] is None  # one beta level: nothing between levels to hold out
     assert loc.meta["dataset"]["grasps"] == 8 and loc.meta["dataset"]["unmatched_samples"] == 0
     board = _board()
     x, y, unused = loc(_image(board, 1.3e-3, -0.7e-3, plug_px=2), (0.0, -0.021))
@@ -111,6 +112,12 @@ def test_an_image_without_the_patch_or_of_another_shape_is_an_error_not_an_answe
         loc(np.full((*HW, 3), 128, dtype=np.uint8), (0.0, -0.02))
     with pytest.raises(ValueError, match="shape"):
         loc(np.zeros((10, 10, 3), dtype=np.uint8), (0.0, -0.02))
+
+
+def test_beta_level_folds_hold_out_each_inner_level_and_keep_the_outer_ones():
+    beta = np.repeat([-0.2, -0.1, 0.0, 0.1, 0.2], 3)
+    folds = fit_locator.beta_level_folds(beta)
+    assert [sorted(set(beta[m])) for m in folds] == [[-0.1], [0.0], [0.1]]
 
 
 def test_bad_configurations_are_refused_by_name():
