@@ -197,7 +197,7 @@ class QueryPiVis(Leaf):
 
     def _move_from_position(self, img, T_R_h, T_R_goal, T_R_G) -> Tuple[float, float, float]:
         T_h_G = frames.inv(T_R_h) @ T_R_G
-        g = {"beta_h": gripper_in_h(T_R_h, T_R_G)[0], "z_h": float(T_h_G[2, 3])}
+        g = {"beta_h": float(frames.grasp_params(T_h_G)[2]), "z_h": float(T_h_G[2, 3])}
         x_h, y_h, _ = ask_policy("pi_vis", "x_h_m, y_h_m, unused", self.policy, img,
                                  tuple(g[n] for n in self.pose_inputs))
         return move_from_position(T_R_h, T_R_goal, x_h, y_h)

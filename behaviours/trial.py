@@ -69,15 +69,8 @@ def log_pi_vis(log: PiVisTruthLog, pi_vis):
     if predicts_of(pi_vis) != "gripper_in_h":
         return log.wrap(pi_vis)
     bb = py_trees.blackboard.Blackboard
-
-    def observed(image, g):
-        out = pi_vis(image, g)
-        if log.cell.scoring is not None:
-            log.record(move_from_position(bb.get(keys.TARGET_T_R_H), bb.get(keys.GOAL_T_R_G), out[0], out[1]))
-        return out
-
-    observed.pose_inputs, observed.predicts = tuple(pi_vis.pose_inputs), pi_vis.predicts
-    return observed
+    return log.wrap(pi_vis, as_move=lambda out: move_from_position(bb.get(keys.TARGET_T_R_H), bb.get(keys.GOAL_T_R_G),
+                                                                   out[0], out[1]))
 
 
 def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis, *,

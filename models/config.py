@@ -165,7 +165,7 @@ def _bool(text: str) -> bool:
     return text.lower() == "true"
 
 
-def _parser_for(default):
+def field_type(default):
     """argparse type for a field, from its default value (tuples as comma-separated numbers)."""
     if isinstance(default, bool):
         return _bool
@@ -182,7 +182,7 @@ def add_config_args(parser: argparse.ArgumentParser):
     for f in dataclasses.fields(ModelConfig):
         defaults = "; ".join(f"{name}: {getattr(cfg, f.name)}" for name, cfg in CONFIGS.items())
         group.add_argument("--" + f.name.replace("_", "-"), dest=f.name, default=None,
-                           type=_parser_for(f.default), metavar=type(f.default).__name__.upper(), help=defaults)
+                           type=field_type(f.default), metavar=type(f.default).__name__.upper(), help=defaults)
 
 
 def config_from_args(args: argparse.Namespace) -> ModelConfig:

@@ -4,9 +4,10 @@ python models/fit_locator.py --data recordings/insert --out models/checkpoints/p
 
 The reference image is chosen from the set by kinematics alone: the grasp nearest the reference grasp (x = 0,
 beta = 0), at the layer nearest the middle of the set's heights, at the translation nearest the goal. Every sample
-is matched against the template cut from it; the polynomial's ridge strength is chosen by cross-validation with
-whole grasps held out and with each inner level of the grasps' beta held out (the worse of the two decides),
-and the held-out figures (``meta["heldout"]``: "grasps", "beta_levels") are those of that strength. A sample whose
+is matched against the template cut from it; the polynomial's degree and ridge strength are chosen by
+cross-validation with whole grasps held out and with each inner level of the grasps' beta held out (the worse of
+the two decides: paper45's grasps lie between the collection's beta levels), and the held-out figures
+(``meta["heldout"]``: "grasps", "beta_levels") are those of that choice. A sample whose
 match fails (the patch out of view at the far translations) is left out of the fit and counted.
 """
 from __future__ import annotations
@@ -23,7 +24,8 @@ if __package__ in (None, ""):  # run as a script: python models/fit_locator.py
 
 import numpy as np
 
-from models.locator import LocatorConfig, ReceptacleLocator, grey, match, poly_features, ridge
+from models.config import field_type
+from models.locator import LocatorConfig, ReceptacleLocator, grey, match, poly_features, predict_poly, ridge
 from recordings import open_dataset
 
 #: Samples read from the store at a time.
@@ -93,14 +95,14 @@ def beta_level_folds(grasp_beta: np.ndarray) -> list:
     return [np.isclose(grasp_beta, b, atol=1e-6) for b in levels[1:-1]]
 
 
-def heldout(f, y, folds: list, dist_mm, config: LocatorConfig, lam: float) -> dict:
+def heldout(f, y, folds: list, dist_mm, degree: int, lam: float) -> dict:
     """Cross-validated errors (mm) over ``folds`` (masks of held-out samples): mean norm, mean |x|, mean |y|, p95
     norm, and per bin of the distance from the goal."""
     res = np.full_like(y, np.nan)
     for val in folds:
-        mean, std, coef = _fit_on(f[~val], y[~val], config.degree, lam)
-        lo, hi = f[~val].min(axis=0), f[~val].max(axis=0)
-        res[val] = poly_features((np.clip(f[val], lo, hi) - mean) / std, config.degree) @ coef - y[val]
+        mean, std, coef = _fit_on(f[~val], y[~val], degree, lam)
+        res[val] = predict_poly(f[val], mean, std, f[~val].min(axis=0), f[~val].max(axis=0), coef,
+                                degree) - y[val]
     tested = ~np.isnan(res[:, 0])
     res, dist_mm = res[tested], dist_mm[tested]
     e = np.hypot(res[:, 0], res[:, 1]) * 1e3
@@ -135,23 +137,23 @@ def fit(ds, config: LocatorConfig, seed: int = 0, say=print) -> ReceptacleLocato
     dist = np.hypot(s["offset_cmd"][:, 0], s["offset_cmd"][:, 1]) * 1e3
     f, y, gid, dist = f[ok], y[ok], s["grasp_id"][ok].astype(int), dist[ok]
     by_grasp, by_beta = grasp_folds(gid, config.folds, seed), beta_level_folds(s["grasp_xzb"][ok, 2])
-    reports = {lam: {"grasps": heldout(f, y, by_grasp, dist, config, lam),
-                     "beta_levels": heldout(f, y, by_beta, dist, config, lam) if by_beta else None}
-               for lam in config.ridge_lambdas}
-    for lam, r in reports.items():
+    reports = {(deg, lam): {"grasps": heldout(f, y, by_grasp, dist, deg, lam),
+                            "beta_levels": heldout(f, y, by_beta, dist, deg, lam) if by_beta else None}
+               for deg in config.degrees for lam in config.ridge_lambdas}
+    for (deg, lam), r in reports.items():
         for what, q in r.items():
             if q is not None:
-                say(f"[locator] ridge {lam:g}, held-out {what.replace('_', ' ')}: {q['mean_mm']:.3f} mm (x "
-                    f"{q['x_mm']:.3f}, y {q['y_mm']:.3f}, p95 {q['p95_mm']:.3f})")
-    lam = min(reports, key=lambda k: max(q["mean_mm"] for q in reports[k].values() if q is not None))
-    mean, std, coef = _fit_on(f, y, config.degree, lam)
+                say(f"[locator] degree {deg}, ridge {lam:g}, held-out {what.replace('_', ' ')}: {q['mean_mm']:.3f} mm "
+                    f"(x {q['x_mm']:.3f}, y {q['y_mm']:.3f}, p95 {q['p95_mm']:.3f})")
+    deg, lam = min(reports, key=lambda k: max(q["mean_mm"] for q in reports[k].values() if q is not None))
+    mean, std, coef = _fit_on(f, y, deg, lam)
     meta = {"dataset": {"path": str(ds.path), "dataset_id": ds.dataset_id, "samples": int(len(ds)),
                         "fitted_samples": int(len(f)), "unmatched_samples": int((~ok).sum()),
                         "grasps": int(len(np.unique(gid)))},
-            "reference_sample": int(s["index"][ref]), "ridge_lambda": lam, "seed": seed,
-            "heldout": reports[lam], "camera": ds.metadata.get("camera"),
+            "reference_sample": int(s["index"][ref]), "degree": deg, "ridge_lambda": lam, "seed": seed,
+            "heldout": reports[(deg, lam)], "camera": ds.metadata.get("camera"),
             "calibration": ds.metadata.get("calibration")}
-    return ReceptacleLocator(template, mean, std, f.min(axis=0), f.max(axis=0), coef, config,
+    return ReceptacleLocator(template, mean, std, f.min(axis=0), f.max(axis=0), coef, deg, config,
                              tuple(image.shape), meta)
 
 
@@ -161,10 +163,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, type=Path, help="locator file (.npz)")
     p.add_argument("--seed", type=int, default=0, help="seed of the grasps' assignment to folds")
     for fld in dataclasses.fields(LocatorConfig):
-        d = fld.default
-        kind = (lambda s, t=type(d[0]): tuple(t(v) for v in s.split(","))) if isinstance(d, tuple) else (
-            (lambda s: s.lower() == "true") if isinstance(d, bool) else type(d))
-        p.add_argument("--" + fld.name.replace("_", "-"), type=kind, default=d, help=f"default: {d}")
+        p.add_argument("--" + fld.name.replace("_", "-"), type=field_type(fld.default), default=fld.default,
+                       help=f"default: {fld.default}")
     args = p.parse_args(argv)
     if not args.data.exists():
         p.error(f"--data {args.data}: no such dataset store")
@@ -176,7 +176,7 @@ def main(argv=None) -> int:
     locator.meta["command"] = " ".join(["python", "models/fit_locator.py", *(argv or sys.argv[1:])])
     locator.save(args.out)
     args.out.with_suffix(".eval.json").write_text(json.dumps(locator.meta["heldout"], indent=1) + "\n")
-    print(f"[locator] ridge {locator.meta['ridge_lambda']:g}; wrote {args.out}")
+    print(f"[locator] degree {locator.degree}, ridge {locator.meta['ridge_lambda']:g}; wrote {args.out}")
     return 0
 
 

@@ -36,10 +36,10 @@ class LocatorConfig:
     #: receptacle's opening (the mounting hole, the rim's right edge, the print) on the realsense-roi camera's
     #: 256 x 160 window, clear of the fingers and the plug at every trained grasp.
     template_box_px: tuple = (50, 145, 50, 40)
-    #: Degree of the polynomial in the standardised (u, v, beta_h, z_h). The insertion set's grasps take five
-    #: beta levels; a cubic interpolates between them badly (fit_locator's report: held-out beta levels).
-    degree: int = 2
-    #: Ridge strengths tried; the one with the least held-out error (folds by grasp) is kept.
+    #: Degrees of the polynomial in the standardised (u, v, beta_h, z_h) and ridge strengths tried; the pair with
+    #: the least held-out error (the worse of held-out grasps and held-out beta levels, models/fit_locator.py) is
+    #: kept.
+    degrees: tuple = (2, 3)
     ridge_lambdas: tuple = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
     folds: int = 5
     #: A match whose normalised cross-correlation is below this is not the receptacle's patch (a fault).
@@ -52,8 +52,8 @@ class LocatorConfig:
         if len(self.template_box_px) != 4 or min(self.template_box_px[2:]) < 8 or min(self.template_box_px[:2]) < 0:
             raise ValueError(f"locator template_box_px: expected (top, left, height, width) with a box of at least "
                              f"8 x 8 px, got {self.template_box_px}")
-        if not 1 <= self.degree <= 5:
-            raise ValueError(f"locator degree: expected 1..5, got {self.degree}")
+        if not self.degrees or not all(1 <= d <= 5 for d in self.degrees):
+            raise ValueError(f"locator degrees: expected values in 1..5, got {self.degrees}")
         if not self.ridge_lambdas or min(self.ridge_lambdas) <= 0:
             raise ValueError(f"locator ridge_lambdas: expected positive values, got {self.ridge_lambdas}")
         if self.folds < 2:
@@ -93,6 +93,12 @@ def poly_features(z: np.ndarray, degree: int) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
+def predict_poly(f: np.ndarray, mean, std, lo, hi, coef: np.ndarray, degree: int) -> np.ndarray:
+    """(N, 4) features -> (N, 2): held in [lo, hi] (the training range: a polynomial does not extrapolate),
+    standardised, through the polynomial ``coef``."""
+    return poly_features((np.clip(f, lo, hi) - mean) / std, degree) @ coef
+
+
 def ridge(X: np.ndarray, Y: np.ndarray, lam: float) -> np.ndarray:
     """Least squares with an L2 penalty ``lam`` per sample on every coefficient but the intercept."""
     P = lam * len(X) * np.eye(X.shape[1])
@@ -110,6 +116,7 @@ class ReceptacleLocator:
     feature_lo: np.ndarray  # the training range; a query outside is held at its edge
     feature_hi: np.ndarray
     coef: np.ndarray  # (terms, 2) -> (x_h, y_h) in m
+    degree: int  # the polynomial's, one of config.degrees
     config: LocatorConfig
     image_shape: tuple
     meta: dict = field(default_factory=dict)
@@ -124,8 +131,8 @@ class ReceptacleLocator:
 
     def predict_features(self, f: np.ndarray) -> np.ndarray:
         """(N, 4) features -> (N, 2) gripper (x_h, y_h) in m."""
-        f = np.clip(f, self.feature_lo, self.feature_hi)
-        return poly_features((f - self.feature_mean) / self.feature_std, self.config.degree) @ self.coef
+        return predict_poly(f, self.feature_mean, self.feature_std, self.feature_lo, self.feature_hi, self.coef,
+                            self.degree)
 
     def __call__(self, camera_image: np.ndarray, pose) -> tuple:
         """(x_h_m, y_h_m, 0.0): the gripper's lateral position in F_h that the image says, from ``pose`` =
@@ -148,7 +155,7 @@ class ReceptacleLocator:
         """Write an .npz archive (no pickles) that :func:`load_locator` reads."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        header = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": asdict(self.config),
+        header = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": asdict(self.config), "degree": self.degree,
                   "image_shape": list(self.image_shape), "meta": self.meta}
         with open(path, "wb") as fh:
             np.savez(fh, header=np.array(json.dumps(header)), template=self.template.astype(np.float32),
@@ -178,11 +185,12 @@ def load_locator(path) -> ReceptacleLocator:
             arrays = {k: np.asarray(z[k], dtype=float) for k in ("feature_mean", "feature_std", "feature_lo",
                                                                   "feature_hi", "coef")}
             template = np.asarray(z["template"], dtype=np.float32)
+            degree = int(header["degree"])
     except (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as e:
         raise ValueError(f"{path}: not a usable receptacle locator ({e})") from None
-    terms = poly_features(np.zeros((1, 4)), config.degree).shape[1]
+    terms = poly_features(np.zeros((1, 4)), degree).shape[1]
     if arrays["coef"].shape != (terms, 2) or template.ndim != 2:
         raise ValueError(f"{path}: not a usable receptacle locator (coefficients {arrays['coef'].shape}, expected "
                          f"({terms}, 2))")
-    return ReceptacleLocator(template, config=config, image_shape=tuple(header["image_shape"]),
+    return ReceptacleLocator(template, degree=degree, config=config, image_shape=tuple(header["image_shape"]),
                              meta=header.get("meta", {}), **arrays)

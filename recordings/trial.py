@@ -106,12 +106,16 @@ class PiVisTruthLog:
             "pred_mm": [float(v) * 1e3 for v in pred], "true_mm": [float(v) * 1e3 for v in true],
             "error_mm": float(np.linalg.norm(pred - true)) * 1e3})
 
-    def wrap(self, pi_vis):
-        """pi_vis whose every answer is logged (on a cell with scoring); the answers are pi_vis's own."""
+    def wrap(self, pi_vis, as_move: Optional[Callable] = None):
+        """pi_vis whose every answer is logged (on a cell with scoring); the answers are pi_vis's own. ``as_move``:
+        for a pi_vis whose answer is not a move (a locator's position, its ``predicts``), the move the query leaf
+        makes of it, which is what is logged."""
         def observed(image, g):
             out = pi_vis(image, g)
             if self.cell.scoring is not None:
-                self.record(out)
+                self.record(out if as_move is None else as_move(out))
             return out
 
+        if hasattr(pi_vis, "predicts"):
+            observed.predicts = pi_vis.predicts
         return with_pose_inputs(observed, pi_vis)

@@ -77,7 +77,7 @@ def locator(tmp_path_factory):
     store = _store(d / "insert")
     out = d / "pi_vis_locator.npz"
     assert fit_locator.main(["--data", str(store), "--out", str(out), "--template-box-px",
-                             ",".join(map(str, BOX)), "--degree", "2", "--folds", "4"]) == 0
+                             ",".join(map(str, BOX)), "--degrees", "2", "--folds", "4"]) == 0
     return out
 
 
@@ -123,6 +123,8 @@ def test_beta_level_folds_hold_out_each_inner_level_and_keep_the_outer_ones():
 def test_bad_configurations_are_refused_by_name():
     with pytest.raises(ValueError, match="template_box_px"):
         LocatorConfig(template_box_px=(0, 0, 4, 4))
+    with pytest.raises(ValueError, match="degrees"):
+        LocatorConfig(degrees=(7,))
     with pytest.raises(ValueError, match="min_score"):
         LocatorConfig(min_score=1.5)
 
@@ -148,16 +150,22 @@ class _FixedLocator:
         return self.out
 
 
-def test_query_moves_from_where_the_locator_sees_the_gripper_to_the_goal_whatever_the_target_error():
-    """The true receptacle frame F_h* and a target 0.8 mm off in x, -0.6 mm in y: the move the leaf makes of the
-    locator's (true) position is the true one, the target's error cancels."""
-    from behaviours import keys
-    import py_trees
-
+def _noisy_target_scene():
+    """(true F_h, given F_h 0.8 mm / -0.6 mm off, the goal in F_h, the gripper near the given goal)."""
     T_R_h_true = frames.translation(0.5, 0.0, 0.03) @ frames.rot_x(np.pi)
     T_R_h_given = frames.translation(0.8e-3, -0.6e-3, 0.0) @ T_R_h_true
     T_h_goal = frames.translation(1.5e-3, 0.0, -0.024)  # the grasp's offset, raised
-    T_R_G = frames.translation(0.3e-3, 0.2e-3, 0.0) @ T_R_h_given @ T_h_goal  # at the given goal, a little off
+    T_R_G = frames.translation(0.3e-3, 0.2e-3, 0.0) @ T_R_h_given @ T_h_goal
+    return T_R_h_true, T_R_h_given, T_h_goal, T_R_G
+
+
+def test_query_moves_from_where_the_locator_sees_the_gripper_to_the_goal_whatever_the_target_error():
+    """The locator answers the gripper's true position; the move the leaf makes of it is the true one: the target's
+    error cancels."""
+    from behaviours import keys
+    import py_trees
+
+    T_R_h_true, T_R_h_given, T_h_goal, T_R_G = _noisy_target_scene()
     x_true, y_true = (frames.inv(T_R_h_true) @ T_R_G)[:2, 3]
     policy = _FixedLocator(x_true, y_true)
     bb = py_trees.blackboard.Blackboard
@@ -173,4 +181,26 @@ def test_query_moves_from_where_the_locator_sees_the_gripper_to_the_goal_whateve
     assert np.allclose((dx, dy), true_move, atol=1e-9) and db == 0.0
     beta_h, z_h = policy.seen[0]
     assert abs(beta_h) < 1e-9 and abs(z_h - (-0.024)) < 1e-9  # rotation and height in F_h: the error does not touch them
-    assert np.allclose(move_from_position(T_R_h_given, T_R_h_given @ T_h_goal, x_true, y_true)[:2], true_move)
+
+
+def test_the_truth_log_scores_a_locator_by_the_move_the_leaf_makes_of_its_answer():
+    from types import SimpleNamespace
+
+    from behaviours import keys
+    from behaviours.trial import log_pi_vis
+    from recordings.trial import PiVisTruthLog
+    import py_trees
+
+    T_R_h_true, T_R_h_given, T_h_goal, T_R_G = _noisy_target_scene()
+    x_true, y_true = (frames.inv(T_R_h_true) @ T_R_G)[:2, 3]
+    cell = SimpleNamespace(clock=SimpleNamespace(now=lambda: 0.0), arm=_Arm(T_R_G),
+                           scoring=SimpleNamespace(T_R_G_seated=lambda: T_R_h_true @ T_h_goal))
+    log = PiVisTruthLog(cell)
+    wrapped = log_pi_vis(log, _FixedLocator(x_true + 0.1e-3, y_true))  # 0.1 mm off in x of F_h
+    assert predicts_of(wrapped) == "gripper_in_h" and pose_inputs_of(wrapped) == ("beta_h", "z_h")
+    bb = py_trees.blackboard.Blackboard
+    with clean_blackboard():
+        bb.set(keys.TARGET_T_R_H, T_R_h_given)
+        bb.set(keys.GOAL_T_R_G, T_R_h_given @ T_h_goal)
+        wrapped(np.zeros((*HW, 3), dtype=np.uint8), (0.0, -0.024))
+    assert len(log.queries) == 1 and abs(log.queries[0]["error_mm"] - 0.1) < 1e-6

@@ -180,9 +180,10 @@ def nopose_vis_path(args: argparse.Namespace) -> Path:
     if not path.is_file():
         raise NoCheckpoints(
             f"--approach {args.approach} needs the vision-only pi_vis (image and beta, no x, y inputs; paper Sec. V-E), "
-            f"and {where} does not exist: train one with models/train.py vis --vis-pose-inputs beta "
-            "[--vis-unrotated-only true] (models/README.md) and pass it with --vis-checkpoint FILE or put it in "
-            f"--checkpoints DIR as {VIS_NOPOSE_FILENAME}; for a dry run of the tree use --policy standin")
+            f"and {where} does not exist: fit the receptacle locator with models/fit_locator.py, or train a network "
+            "with models/train.py vis --vis-pose-inputs beta [--vis-unrotated-only true] (models/README.md), and pass "
+            f"it with --vis-checkpoint FILE or put it in --checkpoints DIR as {VIS_LOCATOR_FILENAME} or "
+            f"{VIS_NOPOSE_FILENAME}; for a dry run of the tree use --policy standin")
     return path
 
 
