@@ -51,6 +51,12 @@ class Algorithm1Params:
     #: move of a stiff arm only presses them; one z_min step (1 mm) of margin. A negative margin stops the
     #: servo that far above z_min (-1 mm: at T_unplug's height, where the insertion set's images end).
     servo_engaged_margin_m: Optional[float] = 1e-3
+    #: The same for the Insert phase of the vision approaches (combined, vision-only; behaviours/approaches.py),
+    #: whose pi_vis, the receptacle locator, reads the board beside the receptacle: -1 mm, servo only above
+    #: T_unplug (z_min + the insertion collection's unplug margin, 1 mm), the lowest height of the images it was
+    #: fitted on. Below, a part that rests on the rim shifts in the grasp and in the image, and a lateral move
+    #: presses it against the rim; straight down, the walls' chamfer guides it (the Tactile Only descent).
+    insert_servo_engaged_margin_m: Optional[float] = -1e-3
     #: Guard and reflex of the alignment move and of every servo move (force: the paper's 15 N; torque: project).
     move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
     #: Guard and reflex of the d_z descent (project): above seat_force_n, so that a step stopped there with
@@ -104,7 +110,8 @@ class Algorithm1Params:
         if self.descent_limit.force_n >= self.safety.retreat.limit.force_n:
             raise ValueError(f"{name}.descent_limit ({self.descent_limit}) must stay below the safe retreat's "
                              f"guard ({self.safety.retreat.limit}), or a retreat from a stopped descent trips at once")
-        require(("servo_engaged_margin_m",), lambda v: v is None or finite(v), "None or a finite number (m)")
+        require(("servo_engaged_margin_m", "insert_servo_engaged_margin_m"), lambda v: v is None or finite(v),
+                "None or a finite number (m)")
         require(("descent_contact_force_n", "descent_bottom_margin_m", "descent_face_margin_m"),
                 lambda v: finite(v) and v >= 0, "a finite number >= 0")
         require(("align_speed_scale", "servo_speed_scale", "descent_speed_scale", "descent_receptacle_speed_scale",

@@ -21,6 +21,7 @@ paper's pseudo-code whatever the approach; the trial harness (behaviours/trial.p
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Callable
 
@@ -79,6 +80,8 @@ def _check_pose_free(pi_vis, approach: str) -> None:
 
 
 def _insert_phase(cell, p: Algorithm1Params, pi_vis) -> py_trees.behaviour.Behaviour:
+    """Algorithm 1 lines 4-14 with the vision approaches' servo floor (``p.insert_servo_engaged_margin_m``)."""
+    p = dataclasses.replace(p, servo_engaged_margin_m=p.insert_servo_engaged_margin_m)
     return py_trees.composites.Sequence("Insert", memory=True, children=servo_insert_children(cell, p, pi_vis))
 
 

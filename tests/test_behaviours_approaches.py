@@ -247,3 +247,15 @@ def test_the_horizon_ends_the_vision_only_servo_as_algorithm_1s():
                                 vis=pose_free([(0.001, 0.0, 0.0)]))
     assert result.status == Status.FAILURE and "L14 SeatingForceReached" in result.failed_node
     assert bb.get(KEY_OUTCOME) == "horizon" and bb.get(keys.ATTEMPTS) == 3
+
+
+def test_the_vision_approaches_servo_only_above_their_own_floor_algorithm_1_above_its():
+    """The Insert phase of combined and vision-only stops servoing at insert_servo_engaged_margin_m (the locator's
+    lowest fitted height), Algorithm 1 at servo_engaged_margin_m; each a visible L7 node with its margin."""
+    cell, _, _ = make_fake_insertion_cell()
+    p = Algorithm1Params(servo_engaged_margin_m=2e-3, insert_servo_engaged_margin_m=-1.5e-3)
+    for name, margin in (("algorithm1", 2e-3), ("combined", -1.5e-3), ("vision-only", -1.5e-3)):
+        floors = [n for n in walk(build(name, cell, p)) if n.name == "L7 PartAboveReceptacle?"]
+        assert [n.margin_m for n in floors] == [margin], name
+    root = build("combined", cell, Algorithm1Params(insert_servo_engaged_margin_m=None))
+    assert not [n for n in walk(root) if n.name == "L7 PartAboveReceptacle?"]  # None: the paper's loop
