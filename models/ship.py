@@ -3,6 +3,10 @@ into ``models/checkpoints/`` and write ``manifest.json`` (commands, seeds, datas
 
 python models/ship.py --tac CK --vis CK --state CELL_STATE.json --commands FILE [--execution RESULTS.json ...]
                       [--to models/checkpoints]
+python models/ship.py --locator FILE.npz --commands FILE [--execution RESULTS.json ...] [--to models/checkpoints]
+
+The second form adds the receptacle locator (models/locator.py, the vision approaches' pi_vis) to a folder that
+already ships the pair: its entry, its commands and its evaluations join the manifest, the rest is kept.
 
 The policies' predictions are relative to the refined target T~_R_h, so the checkpoints are evaluated with
 one calibration of the cell: that cell state travels with them (``sim_cell_state.json``, what a first-use
@@ -32,6 +36,9 @@ MANIFEST = "manifest.json"
 CELL_STATE = "sim_cell_state.json"
 #: Files shipped next to each checkpoint ``NAME.pt`` (written by models/train.py).
 COMPANIONS = (".eval.json", ".eval.md", ".curve.png")
+#: The receptacle locator's file name in the folder (trees/_policies.py looks for it) and its companion.
+LOCATOR = "pi_vis_locator.npz"
+LOCATOR_COMPANIONS = (".eval.json",)
 #: A cell state whose T~_R_h is farther than this from the shipped one is reported (m, rad): the
 #: policies' labels would be off by the difference.
 STATE_TOLERANCE_M = 1e-4
@@ -65,6 +72,20 @@ def checkpoint_entry(path: Path, kind: str) -> dict:
             "tactile_shift_m": meta["config"].get("tactile_shift_m", 0.0) if kind == "tac" else None,
             "head_refit": meta.get("head_refit"),
             "evaluation_held_out_grasps": meta["evaluation"], "software": meta["software"]}
+
+
+def locator_entry(path: Path) -> dict:
+    """What the manifest says of the receptacle locator at ``path``: file, size, hash, fit and held-out figures."""
+    from models.locator import load_locator
+
+    loc = load_locator(path)  # ValueError naming the file when it is not one
+    m = loc.meta
+    return {"file": path.name, "kind": "vis (receptacle locator)", "bytes": path.stat().st_size, "sha256": sha256(path),
+            "degree": loc.degree, "ridge_lambda": m.get("ridge_lambda"),
+            "template_box_px": list(loc.config.template_box_px), "reference_sample": m.get("reference_sample"),
+            "seed": m.get("seed"), "command": m.get("command"),
+            "dataset": {**m.get("dataset", {}), "collection_target": collection_target(m)},
+            "evaluation_held_out": m.get("heldout")}
 
 
 def collection_target(metadata: dict):
@@ -169,17 +190,61 @@ def ship(tac: Path, vis: Path, state: Path, commands: Path, to: Path, execution:
     return manifest
 
 
+def add_locator(locator: Path, commands: Path, to: Path, execution: list) -> dict:
+    """Add the locator to the manifest in ``to`` (which must ship the pair and its cell state): copy it (and its
+    companions) as :data:`LOCATOR`, add its entry, its target's distance from the shipped state, the commands
+    and the evaluations not already there."""
+    from recordings import cell_state as cs
+
+    manifest_path = to / MANIFEST
+    if not manifest_path.is_file() or not (to / CELL_STATE).is_file():
+        raise FileNotFoundError(f"--to {to}: no {MANIFEST} and {CELL_STATE} (ship the pair first)")
+    if not locator.is_file():
+        raise FileNotFoundError(f"--locator: no file {locator}")
+    manifest = json.loads(manifest_path.read_text())
+    dst = to / LOCATOR
+    if locator.resolve() != dst.resolve():
+        shutil.copyfile(locator, dst)
+        for suffix in LOCATOR_COMPANIONS:
+            comp = locator.with_suffix(suffix)
+            if comp.is_file():
+                shutil.copyfile(comp, dst.with_suffix(suffix))
+    entry = locator_entry(dst)
+    target = entry["dataset"]["collection_target"]
+    entry["dataset"]["collection_target_vs_shipped_state"] = (
+        None if target is None else target_offset(target["T_R_h"], cs.load_state(to / CELL_STATE).refined.T_R_h))
+    manifest["checkpoints"][dst.name] = entry
+    manifest["commands"] += [ln for ln in Path(commands).read_text().splitlines()
+                             if ln.strip() and ln not in manifest["commands"]]
+    manifest["execution_evaluations"] += [{"file": str(p), **json.loads(Path(p).read_text())["summary"]}
+                                          for p in execution]
+    manifest_path.write_text(json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--tac", required=True, type=Path, help="pi_tac checkpoint (models/train.py tac --out)")
-    p.add_argument("--vis", required=True, type=Path, help="pi_vis checkpoint (models/train.py vis --out)")
-    p.add_argument("--state", required=True, type=Path,
-                   help="the cell state file the checkpoints are evaluated and executed with")
+    p.add_argument("--tac", type=Path, help="pi_tac checkpoint (models/train.py tac --out)")
+    p.add_argument("--vis", type=Path, help="pi_vis checkpoint (models/train.py vis --out)")
+    p.add_argument("--state", type=Path, help="the cell state file the checkpoints are evaluated and executed with")
+    p.add_argument("--locator", type=Path, help="alone (without --tac, --vis, --state): add this receptacle locator "
+                   "(models/fit_locator.py --out) to the folder's manifest")
     p.add_argument("--commands", required=True, type=Path, help="text file of the exact commands run")
     p.add_argument("--execution", type=Path, nargs="*", default=[], help="trees/evaluate.py results files")
     p.add_argument("--to", type=Path, default=Path(__file__).resolve().parent / "checkpoints")
     args = p.parse_args(argv)
+    pair = (args.tac, args.vis, args.state)
+    if args.locator is not None and any(a is not None for a in pair):
+        p.error("--locator is given alone (it joins a folder that ships the pair); ship the pair first")
+    if args.locator is None and any(a is None for a in pair):
+        p.error("--tac, --vis and --state are required (or --locator alone)")
     try:
+        if args.locator is not None:
+            m = add_locator(args.locator, args.commands, args.to, args.execution)
+            e = m["checkpoints"][LOCATOR]
+            print(f"ship: {args.to / LOCATOR}: {e['bytes'] / 1e3:.0f} kB, held out {e['evaluation_held_out']}")
+            print(f"ship: manifest {args.to / MANIFEST}")
+            return 0
         m = ship(args.tac, args.vis, args.state, args.commands, args.to, args.execution)
     except (FileNotFoundError, KeyError, ValueError) as e:
         p.error(str(e))

@@ -6,6 +6,8 @@ must read the position from the texture alone, on grasps it has not seen.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -112,6 +114,32 @@ def test_an_image_without_the_patch_or_of_another_shape_is_an_error_not_an_answe
         loc(np.full((*HW, 3), 128, dtype=np.uint8), (0.0, -0.02))
     with pytest.raises(ValueError, match="shape"):
         loc(np.zeros((10, 10, 3), dtype=np.uint8), (0.0, -0.02))
+
+
+def test_ship_adds_the_locator_to_a_folder_that_ships_the_pair_and_keeps_the_rest(locator, tmp_path):
+    import json
+    import shutil
+
+    from models import ship
+
+    shipped, to = Path(ship.__file__).parent / "checkpoints", tmp_path / "ck"
+    to.mkdir()
+    for name in (ship.MANIFEST, ship.CELL_STATE):
+        shutil.copyfile(shipped / name, to / name)
+    before = json.loads((to / ship.MANIFEST).read_text())
+    before["checkpoints"].pop(ship.LOCATOR, None)
+    (to / ship.MANIFEST).write_text(json.dumps(before))
+    commands = tmp_path / "commands.txt"
+    commands.write_text("python models/fit_locator.py --data D --out L\n")
+    assert ship.main(["--locator", str(locator), "--commands", str(commands), "--to", str(to)]) == 0
+    m = json.loads((to / ship.MANIFEST).read_text())
+    entry = m["checkpoints"][ship.LOCATOR]
+    assert entry["sha256"] == ship.sha256(to / ship.LOCATOR) and entry["degree"] == 2
+    assert entry["evaluation_held_out"]["grasps"]["mean_mm"] < 0.05 and (to / "pi_vis_locator.eval.json").is_file()
+    assert {k: v for k, v in m["checkpoints"].items() if k != ship.LOCATOR} == before["checkpoints"]
+    assert m["commands"] == before["commands"] + ["python models/fit_locator.py --data D --out L"]
+    with pytest.raises(SystemExit):
+        ship.main(["--locator", str(locator), "--tac", "pi_tac.pt", "--commands", str(commands), "--to", str(to)])
 
 
 def test_beta_level_folds_hold_out_each_inner_level_and_keep_the_outer_ones():

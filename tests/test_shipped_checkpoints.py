@@ -44,6 +44,17 @@ def test_the_checkpoints_are_shipped_and_match_their_manifest():
     assert (CK / ship.CELL_STATE).is_file()
 
 
+def test_the_receptacle_locator_is_shipped_and_matches_its_manifest():
+    from models.locator import load_locator
+
+    path, entry = CK / ship.LOCATOR, manifest()["checkpoints"][ship.LOCATOR]
+    assert ship.sha256(path) == entry["sha256"], f"{path} differs from its manifest entry"
+    loc = load_locator(path)
+    assert loc.meta["dataset"]["dataset_id"] == entry["dataset"]["dataset_id"] and loc.degree == entry["degree"]
+    # its labels are relative to the target of the shipped cell state
+    assert entry["dataset"]["collection_target_vs_shipped_state"]["mm"] <= ship.STATE_TOLERANCE_M * 1e3
+
+
 def test_the_policies_run_with_the_threads_asked_for():
     """--policy-threads: each of several processes sharing the cores asks for 1 (models.inference.DEFAULT_THREADS
     otherwise)."""
