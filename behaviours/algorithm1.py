@@ -23,8 +23,8 @@ from .composites import DoUntil, While
 from .conditions import ActionNormAbove, AttemptsBelow, IncrementAttempts, ResetAttempts
 from .guard_check import checked
 from .guards import CellTimeout, WrenchGuard
-from .insertion import (AlignmentGoal, CountDescent, InsertionDescent, MeasureFz, PartAboveReceptacle,
-                        SeatingForceReached, StoppedBySeatingForce, Terminate)
+from .insertion import (AlignmentGoal, AtSeatedHeight, CountDescent, InsertionDescent, MeasureFz,
+                        PartAboveReceptacle, SeatingForceReached, SeatingForceStop, StoppedBySeatingForce, Terminate)
 from .motion import MoveBy, MoveTo, StopArm, action_to_offset
 from .policies import QueryPiTac, QueryPiVis
 from .retreat import guarded
@@ -81,6 +81,15 @@ class Algorithm1Params:
     descent_bottom_margin_m: float = 0.5e-3
     #: Speed scale of a d_z step that starts pressing or may meet the bottom, in (0, 1] (project).
     descent_contact_speed_scale: float = 0.1
+    #: End a d_z step as soon as F_z exceeds seat_force_n (L11 SeatingForceStop), so that line 13 sees the step's
+    #: F_z at the stop; False: the paper's reading after the whole step, which against a seated part presses on
+    #: by the arm's stiffness times the rest of d_z (project).
+    descent_stop_at_seat_force: bool = True
+    #: After line 13, the TCP must stand within this of the seated goal T~_R_h T_p_G along the insertion axis, m,
+    #: or the seating force was met where the part does not seat (on the rim, jammed, a force spike): FAILURE and
+    #: the retreat (L14 AtSeatedHeight?); None: no check, the paper's loop (project). Only where pi_tac gives the
+    #: grasp: Vision Only does not know the seated height.
+    seated_height_tolerance_m: Optional[float] = 2e-3
     #: Cell-time budget of the whole procedure, s; on expiry: safe retreat, FAILURE (project).
     budget_s: float = 120.0
     #: Safety net on the iterations of the outer loop; the servo loop is bounded by H (project).
@@ -112,6 +121,9 @@ class Algorithm1Params:
                              f"guard ({self.safety.retreat.limit}), or a retreat from a stopped descent trips at once")
         require(("servo_engaged_margin_m", "insert_servo_engaged_margin_m"), lambda v: v is None or finite(v),
                 "None or a finite number (m)")
+        require(("seated_height_tolerance_m",), lambda v: v is None or (finite(v) and v > 0),
+                "None or a positive number (m)")
+        require(("descent_stop_at_seat_force", "tare_first"), lambda v: isinstance(v, bool), "true or false")
         require(("descent_contact_force_n", "descent_bottom_margin_m", "descent_face_margin_m"),
                 lambda v: finite(v) and v >= 0, "a finite number >= 0")
         require(("align_speed_scale", "servo_speed_scale", "descent_speed_scale", "descent_receptacle_speed_scale",
@@ -120,8 +132,8 @@ class Algorithm1Params:
 
 def descent_step(cell, p: Algorithm1Params) -> tuple:
     """Lines 11-12 after the servo: (the Selector "L11 Step" (a d_z step along the insertion axis under its guard,
-    or a stop by the force over the seating force), its guard "L11 DescendGuard", the nodes after the Step:
-    "L11 descents+=1", "L12 MeasureFz")."""
+    ended at the seating force unless ``p.descent_stop_at_seat_force`` is False, or a stop by the force over the
+    seating force), its guard "L11 DescendGuard", the nodes after the Step: "L11 descents+=1", "L12 MeasureFz")."""
     arm = cell.arm
     # along the insertion axis, z of F_h (T~_R_h), in F_R: not +z of F_G, which the alignment tilted by beta
     descend = InsertionDescent("L11 Descend(d_z)", arm, p.descent_limit, d_z_m=p.d_z_m,
@@ -130,12 +142,21 @@ def descent_step(cell, p: Algorithm1Params) -> tuple:
                                face_margin_m=p.descent_face_margin_m, contact_force_n=p.descent_contact_force_n,
                                bottom_margin_m=p.descent_bottom_margin_m,
                                contact_speed_scale=p.descent_contact_speed_scale)
-    descend_guard = WrenchGuard("L11 DescendGuard", descend, arm, p.descent_limit)
+    seat_stop = (SeatingForceStop("L11 SeatingForceStop", descend, arm, seat_force_n=p.seat_force_n)
+                 if p.descent_stop_at_seat_force else None)
+    descend_guard = WrenchGuard("L11 DescendGuard", seat_stop or descend, arm, p.descent_limit)
     step = py_trees.composites.Selector("L11 Step", memory=True, children=[
         descend_guard,
         StoppedBySeatingForce("L11 StoppedBySeatingForce?", arm, descend_guard, seat_force_n=p.seat_force_n),
     ])
-    return step, descend_guard, [CountDescent("L11 descents+=1"), MeasureFz("L12 MeasureFz", arm, descend_guard)]
+    return step, descend_guard, [CountDescent("L11 descents+=1"),
+                                 MeasureFz("L12 MeasureFz", arm, descend_guard, seat_stop=seat_stop)]
+
+
+def seated_check(cell, p: Algorithm1Params) -> list:
+    """After line 14: "L14 AtSeatedHeight?" where ``p.seated_height_tolerance_m`` is set, else nothing."""
+    tol = p.seated_height_tolerance_m
+    return [] if tol is None else [AtSeatedHeight("L14 AtSeatedHeight?", cell.arm, tolerance_m=tol)]
 
 
 def align_children(cell, p: Algorithm1Params, pi_tac) -> list:
@@ -194,6 +215,7 @@ def servo_insert_children(cell, p: Algorithm1Params, pi_vis) -> list:
                 max_iterations=p.max_outer_iterations),
         StopArm("L13 HoldHere", arm),
         SeatingForceReached("L14 SeatingForceReached", horizon=p.horizon),
+        *seated_check(cell, p),
     ]
 
 

@@ -28,7 +28,7 @@ from typing import Callable
 import py_trees
 
 from .algorithm1 import (Algorithm1Params, algorithm1, align_children, descent_step, guarded_procedure,
-                         servo_insert_children)
+                         seated_check, servo_insert_children)
 from . import keys
 from .composites import DoUntil
 from .guards import WrenchGuard
@@ -68,6 +68,7 @@ def tactile_only(cell, p: Algorithm1Params, pi_tac, pi_vis=None) -> py_trees.beh
             down,
             StopArm("L13 HoldHere", cell.arm),
             SeatingForceReached("L14 SeatingForceReached", horizon=None),
+            *seated_check(cell, p),
         ]),
     ])
 
@@ -88,8 +89,10 @@ def _insert_phase(cell, p: Algorithm1Params, pi_vis) -> py_trees.behaviour.Behav
 def vision_only(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
     """Vision Only (No Rot) (Sec. V-E): no tactile image, no grasp correction: Start above T~_R_h (T_p_G =
     identity) raised ``start_height_factor`` z_min, then the Insert phase (Algorithm 1 lines 4-14) with a pi_vis
-    that reads the image and beta only. ``pi_tac`` is not used (may be None)."""
+    that reads the image and beta only. ``pi_tac`` is not used (may be None). Without a grasp estimate the seated
+    height is not known: no L14 AtSeatedHeight? (``p.seated_height_tolerance_m`` is not used)."""
     _check_pose_free(pi_vis, "vision-only")
+    p = dataclasses.replace(p, seated_height_tolerance_m=None)
     move = MoveTo("L3 MoveToStart", cell.arm, p.move_limit, target_key=keys.GOAL_T_R_G, speed_scale=p.align_speed_scale)
     start = [TareWrench("L1 TareInFreeAir", cell.arm)] if p.tare_first else []
     start += [AlignmentGoal("L3 StartGoal(T_p_G=I)", factor=p.start_height_factor, grasp_key=None),

@@ -3,11 +3,13 @@
     AlignmentGoal            line 3's goal: T~_R_h T_p_G raised by a factor of z_min along +z of F_R
     PartAboveReceptacle      (project) line 7: servo only while the part's tip is above the opening
     InsertionDescent         line 11: d_z along the insertion axis (z of F_h), at one of three speeds
+    SeatingForceStop         (project) line 11: a step ends as soon as F_z exceeds the seating force
     StoppedBySeatingForce    line 11: a step stopped by the force with F_z over the seating force met line 13
     CountDescent             the d_z descents, for the record
     MeasureFz                line 12: F_z of the step
     Terminate                line 13: F_z > seating force or attempts >= H
     SeatingForceReached      the outcome: SUCCESS on the seating force, FAILURE on the horizon
+    AtSeatedHeight           (project) after line 13: the seating force was met where the part seats
 
 The assembly is ``behaviours.algorithm1``. The blackboard keys below are this procedure's, besides
 ``behaviours.keys``.
@@ -19,10 +21,11 @@ import math
 from typing import Optional
 
 import numpy as np
+import py_trees
 from py_trees.common import Status
 
 from drivers import frames
-from drivers.protocol import Frame, WrenchLimit
+from drivers.protocol import Frame, Wrench, WrenchLimit
 
 from . import keys
 from .base import BadInput, Leaf, check_finite_vector, check_pose, check_wrench
@@ -173,6 +176,46 @@ class Terminate(Leaf):
         return Status.FAILURE
 
 
+class SeatingForceStop(py_trees.decorators.Decorator):
+    """L11 (project): end the d_z step (the child) as soon as F_z exceeds ``seat_force_n``: line 13's criterion is
+    met within the step, and the rest of a step against a seated part only presses harder (a stiff arm adds its
+    stiffness times what is left of d_z). SUCCESS, with the wrench of that tick kept in ``seat_wrench`` for line
+    12; otherwise the child's own status. An unreadable wrench is left to the step's WrenchGuard above."""
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, arm, *, seat_force_n: float):
+        super().__init__(name=name, child=child)
+        if not (isinstance(seat_force_n, (int, float)) and math.isfinite(seat_force_n) and seat_force_n > 0):
+            raise ValueError(f"{name}: seat_force_n must be a positive number (N), got {seat_force_n!r}")
+        self.arm, self.seat_force_n = arm, float(seat_force_n)
+        #: The wrench at which this step stopped on the seating force; None when it ran to its end.
+        self.seat_wrench = None
+
+    def initialise(self) -> None:
+        self.seat_wrench = None
+        self.feedback_message = ""
+
+    def tick(self):
+        if self.status != Status.RUNNING:
+            self.initialise()
+        w = self.arm.wrench()
+        fz = float(w.force_n[2]) if isinstance(w, Wrench) and w.is_finite() else float("nan")
+        if fz > self.seat_force_n:
+            self.seat_wrench = w
+            self.feedback_message = f"stopped the step on F_z = {fz:+.2f} N > {self.seat_force_n:g} N"
+            self.stop(Status.SUCCESS)  # a RUNNING child is stopped (INVALID): its terminate stops the arm now
+            yield self
+            return
+        yield from self.decorated.tick()
+        self.feedback_message = self.decorated.feedback_message
+        if self.decorated.status != Status.RUNNING:
+            self.stop(self.decorated.status)
+        self.status = self.decorated.status
+        yield self
+
+    def update(self) -> Status:  # not used by tick(); defined for completeness
+        return self.decorated.status
+
+
 class StoppedBySeatingForce(Leaf):
     """L11 (project): a d_z step stopped by its reflex or its guard with F_z above the seating force met line 13's
     criterion within the step (a blocked step of a stiff arm, or the housing's impact on the face, can cross it
@@ -200,19 +243,23 @@ class StoppedBySeatingForce(Leaf):
 
 
 class MeasureFz(Leaf):
-    """L12: F_z of the step: the stop wrench when the force stopped the step, else the wrench read now."""
+    """L12: F_z of the step: the wrench at the stop when the force stopped the step (its reflex or guard, or
+    ``seat_stop``, the step's SeatingForceStop), else the wrench read now."""
 
-    def __init__(self, name: str, arm, guard: WrenchGuard, *, key: str = keys.WRENCH, stop_key: str = KEY_STOP_WRENCH):
+    def __init__(self, name: str, arm, guard: WrenchGuard, *, seat_stop: Optional[SeatingForceStop] = None,
+                 key: str = keys.WRENCH, stop_key: str = KEY_STOP_WRENCH):
         super().__init__(name)
-        self.arm, self.guard, self.key, self.stop_key = arm, guard, key, stop_key
+        self.arm, self.guard, self.seat_stop, self.key, self.stop_key = arm, guard, seat_stop, key, stop_key
         self.writes(key)
         self.reads(stop_key)
 
     def step(self) -> Status:
-        if self.guard.status == Status.SUCCESS:
-            w, how = check_wrench(self.arm.wrench(), "arm wrench"), "read after the step"
-        else:
+        if self.guard.status != Status.SUCCESS:
             w, how = check_wrench(self.read(self.stop_key), f"blackboard key {self.stop_key}"), "at the stop"
+        elif self.seat_stop is not None and self.seat_stop.seat_wrench is not None:
+            w, how = check_wrench(self.seat_stop.seat_wrench, "the seating-force stop's wrench"), "at the seating-force stop"
+        else:
+            w, how = check_wrench(self.arm.wrench(), "arm wrench"), "read after the step"
         self.write(self.key, w)
         self.feedback_message = f"F_z = {w.force_n[2]:+.2f} N ({how})"
         return Status.SUCCESS
@@ -235,6 +282,30 @@ class SeatingForceReached(Leaf):
         self.feedback_message = (f"terminated on the horizon H={self.horizon} without the seating force"
                                  if self.horizon is not None else f"terminated ({outcome}) without the seating force")
         return Status.FAILURE
+
+
+class AtSeatedHeight(Leaf):
+    """After line 13 (project): SUCCESS when the TCP stands within ``tolerance_m`` of the seated goal T~_R_h T_p_G
+    along the insertion axis; FAILURE (a fault: the retreat follows) otherwise. Line 13 terminates on F_z alone,
+    so a part stopped on the rim, jammed, or a force spike would read as inserted; the seated height is known
+    from the refined target and pi_tac's grasp."""
+
+    def __init__(self, name: str, arm, *, tolerance_m: float, seated_key: str = KEY_SEATED_GOAL,
+                 target_key: str = keys.TARGET_T_R_H):
+        super().__init__(name)
+        if not (isinstance(tolerance_m, (int, float)) and math.isfinite(tolerance_m) and tolerance_m > 0):
+            raise ValueError(f"{name}: tolerance_m must be a positive number (m), got {tolerance_m!r}")
+        self.arm, self.tolerance_m = arm, float(tolerance_m)
+        self.seated_key, self.target_key = seated_key, target_key
+        self.reads(seated_key, target_key)
+
+    def step(self) -> Status:
+        height = height_above_seated(self, self.arm, self.seated_key, self.target_key)
+        ok = abs(height) <= self.tolerance_m
+        self.feedback_message = (f"TCP {height * 1e3:+.2f} mm from the seated goal along the insertion axis, "
+                                 f"{'within' if ok else 'beyond'} {self.tolerance_m * 1e3:g} mm"
+                                 + ("" if ok else ": the seating force was met where the part does not seat"))
+        return Status.SUCCESS if ok else Status.FAILURE
 
 
 def insertion_step(T_R_h, d_z_m: float) -> np.ndarray:

@@ -279,8 +279,9 @@ def make_fake_cell(*, arm: Optional[dict] = None, gripper: Optional[dict] = None
 
 def make_fake_insertion_cell() -> tuple:
     """(cell, T~_R_h, z_min_m): a fake cell for dry runs of Algorithm 1, its target 5 cm below the start pose
-    (top-down) and a contact plane at the target's height; no ground truth."""
+    (top-down) and a contact plane at the target's height, stiff enough that the seating force (15 N) is met
+    within 2 mm of it (Algorithm1Params.seated_height_tolerance_m); no ground truth."""
     T_R_h = tf.translation(z_m=-0.05) @ DEFAULT_START_POSE
-    cell = make_fake_cell(arm=dict(contact_height_m=float(T_R_h[2, 3]), contact_stiffness_n_per_m=4000.0,
-                                   max_step_m=0.002))
+    cell = make_fake_cell(arm=dict(contact_height_m=float(T_R_h[2, 3]), contact_stiffness_n_per_m=1e4,
+                                   max_step_m=4e-4))
     return cell, T_R_h, 0.01

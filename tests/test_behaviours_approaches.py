@@ -53,13 +53,15 @@ ALGORITHM1_TREE = """{o} ExecuteInsert
                             --> L10 QueryPiVis
                     {o} L11 Step
                         -^- L11 DescendGuard
-                            --> L11 Descend(d_z)
+                            -^- L11 SeatingForceStop
+                                --> L11 Descend(d_z)
                         --> L11 StoppedBySeatingForce?
                     --> L11 descents+=1
                     --> L12 MeasureFz
                 --> L13 Terminate?
             --> L13 HoldHere
             --> L14 SeatingForceReached
+            --> L14 AtSeatedHeight?
     {-} OnFailure
         --> NoteFailure
         {o} RetreatOrReport
@@ -75,23 +77,25 @@ ALGORITHM1_TREE = """{o} ExecuteInsert
 
 ALIGN = ["L1 TareInFreeAir", "L2 ReadTactile(median5)", "L2 QueryPiTac", "L3 AlignmentGoal", "L3 AlignGuard",
          "L3 MoveToAlignment"]
-STEP = ["L11 Step", "L11 DescendGuard", "L11 Descend(d_z)", "L11 StoppedBySeatingForce?", "L11 descents+=1",
+STEP = ["L11 Step", "L11 DescendGuard", "L11 SeatingForceStop", "L11 Descend(d_z)", "L11 StoppedBySeatingForce?", "L11 descents+=1",
         "L12 MeasureFz"]
 INSERT = ["L4 attempts=0", "L4 descents=0", "L6 WhileTrue", "Iteration", "L5 ReadCamera", "L5 QueryPiVis",
           "L7 ServoWhile", "L7 NotConverged&BelowH", "L7 PartAboveReceptacle?", "L7 ||(dx,dy)||>eps", "L7 attempts<H",
           "ServoStep", "L8 ServoGuard", "L8 MoveBy(dx,dy)", "L9 attempts+=1", "L10 ReadCamera", "L10 QueryPiVis",
           *STEP, "L13 Terminate?", "L13 HoldHere", "L14 SeatingForceReached"]
+SEATED = ["L14 AtSeatedHeight?"]
 #: Each approach's nodes below Budget, depth first, as the paper defines it (Sec. IV-D Algorithm 1, Sec. V-E).
 NODE_ORDER = {
-    "algorithm1": ["Algorithm1", *ALIGN, *INSERT],
+    "algorithm1": ["Algorithm1", *ALIGN, *INSERT, *SEATED],
     # Tactile Only: lines 1-3, then straight down d_z at a time until F_z > 15 N: no camera, no pi_vis, no attempts
     "tactile-only": ["TactileOnly", "Align", *ALIGN, "StraightDown", "L4 descents=0", "L6 WhileTrue", "Iteration",
-                     *STEP, "L13 Terminate?", "L13 HoldHere", "L14 SeatingForceReached"],
-    # Vision Only (No Rot): no tactile: the start above T~_R_h itself, then Algorithm 1's servo and descent
+                     *STEP, "L13 Terminate?", "L13 HoldHere", "L14 SeatingForceReached", *SEATED],
+    # Vision Only (No Rot): no tactile: the start above T~_R_h itself, then Algorithm 1's servo and descent; with
+    # no grasp estimate, no seated height to check
     "vision-only": ["VisionOnly", "Start", "L1 TareInFreeAir", "L3 StartGoal(T_p_G=I)", "L3 StartGuard",
                     "L3 MoveToStart", "Insert", *INSERT],
     # Tactile + Vision (No Rot): Tactile Only's Align phase, then the Insert phase with the vision-only pi_vis
-    "combined": ["Combined", "Align", *ALIGN, "Insert", *INSERT],
+    "combined": ["Combined", "Align", *ALIGN, "Insert", *INSERT, *SEATED],
 }
 
 

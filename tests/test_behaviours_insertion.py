@@ -9,9 +9,9 @@ from py_trees.common import Status
 from behaviours import keys, params
 from behaviours.algorithm1 import Algorithm1Params
 from behaviours.insertion import (KEY_DESCENTS, KEY_FINAL_POSE, KEY_OUTCOME, KEY_SEATED_GOAL, KEY_STOP_WRENCH,
-                                  KEY_Z_MIN, AlignmentGoal, CountDescent, InsertionDescent, MeasureFz,
-                                  PartAboveReceptacle, SeatingForceReached, StoppedBySeatingForce, Terminate,
-                                  insertion_step)
+                                  KEY_Z_MIN, AlignmentGoal, AtSeatedHeight, CountDescent, InsertionDescent, MeasureFz,
+                                  PartAboveReceptacle, SeatingForceReached, SeatingForceStop, StoppedBySeatingForce,
+                                  Terminate, insertion_step)
 from drivers import frames
 from drivers.fake import DEFAULT_START_POSE, make_fake_cell
 from drivers.protocol import Frame, MotionState, MotionStatus, Wrench, WrenchLimit
@@ -179,6 +179,52 @@ def test_measure_fz_reads_now_after_a_whole_step_else_the_stop_wrench():
     guard.status = F
     bb.set(KEY_STOP_WRENCH, push(18.0))
     assert once(leaf) == S and bb.get(keys.WRENCH).force_n[2] == 18.0 and "at the stop" in leaf.feedback_message
+
+
+def pressing_cell(plane_below_m, stiffness_n_per_m=20000.0):
+    """A fake arm 10 ticks per motion, above a plane ``plane_below_m`` under its start; the seated goal there."""
+    cell = make_fake_cell(arm=dict(motion_ticks=10))
+    cell.arm._pose = frames.translation(z_m=plane_below_m) @ SEATED
+    cell.arm.contact_height_m = float(SEATED[2, 3])
+    cell.arm.contact_stiffness_n_per_m = stiffness_n_per_m
+    return cell
+
+
+def test_the_seating_force_stop_ends_the_step_at_the_first_tick_over_the_seating_force(tick):
+    # the plane 0.5 mm below: the 1.5 mm step would end 1 mm into it at 40 N; 0.15 mm per tick, 6 N per tick
+    cell = pressing_cell(0.0005, stiffness_n_per_m=40000.0)
+    put_target()
+    stop = SeatingForceStop("stop", descent(cell), cell.arm, seat_force_n=15.0)
+    statuses = tick(stop, cell.clock, 10)
+    assert statuses.index(S) < 9 and set(statuses[statuses.index(S):]) == {S}, statuses
+    fz = float(stop.seat_wrench.force_n[2])
+    assert 15.0 < fz < 15.0 + 6.0 + 1e-9 and "stopped the step on F_z" in stop.feedback_message
+    assert cell.arm.call_names()[-1] == "stop"  # the motion in flight was stopped, not run to its end
+    # L12 reads the stop's wrench (the same tick), not a later one
+    leaf = MeasureFz("L12", cell.arm, SimpleNamespace(status=S), seat_stop=stop)
+    assert once(leaf) == S and bb.get(keys.WRENCH).force_n[2] == fz and "seating-force stop" in leaf.feedback_message
+
+
+def test_a_step_under_the_seating_force_runs_to_its_end_through_the_stop(tick):
+    cell = pressing_cell(0.0012)  # ends 0.3 mm into the plane: 6 N
+    put_target()
+    stop = SeatingForceStop("stop", descent(cell), cell.arm, seat_force_n=15.0)
+    assert tick(stop, cell.clock, 11)[-1] == S and stop.seat_wrench is None
+    assert "stop" not in cell.arm.call_names() and cell.arm.wrench().force_n[2] == pytest.approx(6.0)
+    with pytest.raises(ValueError, match="seat_force_n"):
+        SeatingForceStop("bad", descent(cell), cell.arm, seat_force_n=0.0)
+
+
+def test_at_seated_height_passes_within_the_tolerance_of_the_seated_goal_else_fails():
+    cell = make_fake_cell()
+    put_target()
+    leaf = AtSeatedHeight("L14 at?", cell.arm, tolerance_m=0.002)
+    for height_m, status in [(0.0, S), (0.0019, S), (-0.0019, S), (0.0021, F), (-0.0021, F), (0.012, F)]:
+        cell.arm._pose = frames.translation(z_m=height_m) @ SEATED
+        assert once(leaf) == status, (height_m, leaf.feedback_message)
+    assert "does not seat" in leaf.feedback_message
+    with pytest.raises(ValueError, match="tolerance_m"):
+        AtSeatedHeight("bad", cell.arm, tolerance_m=-1.0)
 
 
 def test_seating_force_reached_is_the_outcome():

@@ -157,12 +157,39 @@ def test_horizon_H_ends_the_servo_and_the_procedure():
 
 
 def test_epsilon_is_a_strict_bound_and_overridable():
-    cell = contact_cell(0.002, stiffness=20000.0)  # 2nd descent: 1 mm -> 20 N: terminate
+    cell = contact_cell(2 * Z_MIN - 0.001, stiffness=20000.0)  # 1 mm above the seated goal: 4th descent 20 N
     vis = ScriptedVis([(0.0009, 0.0, 0.0), (0.0, 0.0, 0.0)])
     root, result = run_tree(cell, vis, Algorithm1Params(epsilon_m=0.001))  # 0.9 mm <= 1 mm: no move
     assert result.succeeded, result
     assert not [c for c in motions(cell) if c[0] == "move_by" and c[2] == Frame.ROBOT and c[1][2, 3] == 0]
     assert py_trees.blackboard.Blackboard.get(keys.ATTEMPTS) == 0
+
+
+def test_a_seating_force_above_the_seated_height_is_a_fault_not_an_insertion():
+    """(project) A stiff plane 4 mm above the seated goal (a part on the rim, a jam, an obstacle): line 13
+    terminates on its force, but the part is not where it seats: L14 AtSeatedHeight? fails and the arm
+    retreats; the paper's loop alone (no tolerance) reports the same run as a success."""
+    cell = contact_cell(2 * Z_MIN - 0.004, stiffness=40000.0, max_step_m=1e-4)
+    root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
+    assert result.status == Status.FAILURE and "L14 AtSeatedHeight?" in result.failed_node, result
+    assert "does not seat" in result.message and py_trees.blackboard.Blackboard.get(KEY_OUTCOME) == "seating_force"
+    assert find_node(root, "SafeRetreat").status == Status.SUCCESS and cell.arm.call_names()[-1] == "move_by"
+    cell = contact_cell(2 * Z_MIN - 0.004, stiffness=40000.0, max_step_m=1e-4)
+    _, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]), Algorithm1Params(seated_height_tolerance_m=None))
+    assert result.status == Status.SUCCESS, result
+
+
+def test_the_step_that_meets_the_seating_force_stops_there():
+    """(project) d_z against a stiff seat: the step is stopped at the first reading over 15 N instead of pressing
+    on to its end (40 N here, over the descent's 20 N reflex); without the stop (the paper's reading after the
+    step) the same step ends on the reflex at a higher force."""
+    forces = {}
+    for stop in (True, False):
+        cell = contact_cell(2 * Z_MIN + 0.0005, stiffness=40000.0, max_step_m=1e-4)
+        _, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]), Algorithm1Params(descent_stop_at_seat_force=stop))
+        assert result.status == Status.SUCCESS, result
+        forces[stop] = float(py_trees.blackboard.Blackboard.get(keys.WRENCH).force_n[2])
+    assert 15.0 < forces[True] <= 15.0 + 40000.0 * 1e-4 + 1e-9 < forces[False]
 
 
 def test_guard_check_passes_and_limits_are_the_named_parameters():
@@ -374,8 +401,8 @@ def _servo_heights(cell):
 
 @pytest.mark.parametrize("margin_m, servo_heights_mm", [(1e-3, [6.0, 4.5, 3.0]), (-1e-3, [6.0, 4.5]), (None, None)])
 def test_no_servo_once_the_part_is_inside_the_receptacle(margin_m, servo_heights_mm):
-    # the plane (the receptacle's bottom) 1.5 mm below the seated goal: descents go on to F_z > 15 N there
-    cell = contact_cell(2 * Z_MIN + 0.0015, stiffness=5000.0)
+    # the plane (the receptacle's bottom) 0.5 mm below the seated goal: descents go on to F_z > 15 N there
+    cell = contact_cell(2 * Z_MIN + 0.0005, stiffness=20000.0)
     p = Algorithm1Params(servo_engaged_margin_m=margin_m)
     root, result = run_tree(cell, ServoOncePerHeight(cell), p)
     assert result.status == Status.SUCCESS, result
@@ -383,7 +410,7 @@ def test_no_servo_once_the_part_is_inside_the_receptacle(margin_m, servo_heights
     # project rule: servo while the TCP is more than z_min - margin (3 - 1 = 2 mm; 3 + 1 = 4 mm for a margin
     # of -1 mm) above T~_R_h T_p_G; the paper's loop (None) servoes at every height, once per outer
     # iteration, until the force stops it
-    assert descents >= 6
+    assert descents >= 5
     if margin_m is None:
         assert len(heights) == descents and heights[:5] == [6.0, 4.5, 3.0, 1.5, 0.0]
     else:
