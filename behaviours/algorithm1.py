@@ -20,7 +20,8 @@ from drivers.protocol import Frame, WrenchLimit
 
 from . import keys, params as bp
 from .composites import DoUntil, While
-from .conditions import ActionNormAbove, AttemptsBelow, IncrementAttempts, ResetAttempts
+from .conditions import (ActionNormAbove, ActionNormAtMost, AttemptsBelow, GraspWithinBounds, IncrementAttempts,
+                         ResetAttempts, grasp_bounds)
 from .guard_check import checked
 from .guards import CellTimeout, WrenchGuard
 from .insertion import (AlignmentGoal, AtSeatedHeight, CountDescent, InsertionDescent, MeasureFz,
@@ -57,6 +58,19 @@ class Algorithm1Params:
     #: fitted on. Below, a part that rests on the rim shifts in the grasp and in the image, and a lateral move
     #: presses it against the rim; straight down, the walls' chamfer guides it (the Tactile Only descent).
     insert_servo_engaged_margin_m: Optional[float] = -1e-3
+    #: The action norm threshold of the vision approaches' Insert phase, m; None: epsilon_m (project). Their pi_vis,
+    #: the receptacle locator, reads the gripper's position to a few hundredths of a mm, and the paper's 0.5 mm
+    #: left a target error under it uncorrected: the servo never moved and the part met the rim.
+    insert_epsilon_m: Optional[float] = 1e-4
+    #: How far pi_tac's grasp may lie outside the alignment set's ranges (the paper's: x in [-3, 3] mm, z in
+    #: [-8, -2] mm, beta in [-pi/15, pi/15]), m for x and z, rad for beta, before it is a fault that ends the
+    #: procedure (L2 GraspWithinRange?) instead of an alignment goal (project).
+    pi_tac_range_margin_m: float = bp.PI_TAC_RANGE_MARGIN_M
+    #: The same margin for pi_tac's beta, rad (project).
+    pi_tac_range_margin_rad: float = bp.PI_TAC_RANGE_MARGIN_RAD
+    #: The largest lateral step ||(dx, dy)|| pi_vis may ask for, m; a larger answer is a fault that ends the
+    #: procedure (L5/L10 StepWithinBound?), never a move (project).
+    max_pi_vis_step_m: float = bp.MAX_PI_VIS_STEP_M
     #: Guard and reflex of the alignment move and of every servo move (force: the paper's 15 N; torque: project).
     move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
     #: Guard and reflex of the d_z descent (project): above seat_force_n, so that a step stopped there with
@@ -110,7 +124,7 @@ class Algorithm1Params:
         def finite(v) -> bool:
             return isinstance(v, (int, float)) and math.isfinite(v)
 
-        require(("epsilon_m", "d_z_m", "seat_force_n", "start_height_factor", "budget_s"),
+        require(("epsilon_m", "d_z_m", "seat_force_n", "start_height_factor", "budget_s", "max_pi_vis_step_m"),
                 lambda v: finite(v) and v > 0, "a positive number")
         require(("horizon",), lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
         if self.descent_limit.force_n <= self.seat_force_n:
@@ -121,10 +135,11 @@ class Algorithm1Params:
                              f"guard ({self.safety.retreat.limit}), or a retreat from a stopped descent trips at once")
         require(("servo_engaged_margin_m", "insert_servo_engaged_margin_m"), lambda v: v is None or finite(v),
                 "None or a finite number (m)")
-        require(("seated_height_tolerance_m",), lambda v: v is None or (finite(v) and v > 0),
+        require(("seated_height_tolerance_m", "insert_epsilon_m"), lambda v: v is None or (finite(v) and v > 0),
                 "None or a positive number (m)")
         require(("descent_stop_at_seat_force", "tare_first"), lambda v: isinstance(v, bool), "true or false")
-        require(("descent_contact_force_n", "descent_bottom_margin_m", "descent_face_margin_m"),
+        require(("descent_contact_force_n", "descent_bottom_margin_m", "descent_face_margin_m", "pi_tac_range_margin_m",
+                 "pi_tac_range_margin_rad"),
                 lambda v: finite(v) and v >= 0, "a finite number >= 0")
         require(("align_speed_scale", "servo_speed_scale", "descent_speed_scale", "descent_receptacle_speed_scale",
                  "descent_contact_speed_scale"), lambda v: 0.0 < v <= 1.0, "a number in (0, 1]")
@@ -170,6 +185,8 @@ def align_children(cell, p: Algorithm1Params, pi_tac) -> list:
     return children + [
         ReadTactile("L2 ReadTactile(median5)", cell.tactile),
         QueryPiTac("L2 QueryPiTac", pi_tac),
+        GraspWithinBounds("L2 GraspWithinRange?",
+                          bounds=grasp_bounds(p.pi_tac_range_margin_m, p.pi_tac_range_margin_rad)),
         AlignmentGoal("L3 AlignmentGoal", factor=p.start_height_factor),
         WrenchGuard("L3 AlignGuard", align, arm, p.move_limit),
     ]
@@ -182,7 +199,8 @@ def servo_insert_children(cell, p: Algorithm1Params, pi_vis) -> list:
     arm = cell.arm
 
     def query_vis(line: str):
-        return [ReadCamera(f"{line} ReadCamera", cell.camera), QueryPiVis(f"{line} QueryPiVis", pi_vis, arm)]
+        return [ReadCamera(f"{line} ReadCamera", cell.camera), QueryPiVis(f"{line} QueryPiVis", pi_vis, arm),
+                ActionNormAtMost(f"{line} StepWithinBound?", max_step_m=p.max_pi_vis_step_m)]
 
     servo_move = MoveBy("L8 MoveBy(dx,dy)", arm, p.move_limit, offset_key=keys.PI_VIS_ACTION,
                         convert=action_to_offset, frame=Frame.ROBOT, speed_scale=p.servo_speed_scale)

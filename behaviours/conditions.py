@@ -1,4 +1,5 @@
-"""Condition leaves of Algorithm 1 (WrenchBelow, ActionNormAbove, AttemptsBelow) and the attempt counter."""
+"""Condition leaves of Algorithm 1 (WrenchBelow, ActionNormAbove, AttemptsBelow), the bounds on the policies'
+answers (GraspWithinBounds, ActionNormAtMost) and the attempt counter."""
 from __future__ import annotations
 
 import math
@@ -9,6 +10,7 @@ from py_trees.common import Status
 
 from . import keys, params
 from .base import BadInput, Leaf, check_finite_vector, check_wrench
+from .grasp_sets import TRAINING_BETA_RANGE_RAD, TRAINING_X_RANGE_M, TRAINING_Z_RANGE_M
 
 #: Axis names WrenchBelow understands: components in F_G, and the two norms.
 WRENCH_AXES = {"fx": 0, "fy": 1, "fz": 2, "tx": 3, "ty": 4, "tz": 5, "|f|": None, "|tau|": None}
@@ -68,6 +70,59 @@ class ActionNormAbove(Leaf):
         above = n > self.epsilon_m
         self.feedback_message = f"||(dx, dy)|| = {n * 1e3:.4f} mm {'>' if above else '<='} eps {self.epsilon_m * 1e3:g} mm"
         return Status.SUCCESS if above else Status.FAILURE
+
+
+class ActionNormAtMost(Leaf):
+    """(project) After each pi_vis query: SUCCESS when ||(dx, dy)|| of its action is at most ``max_step_m``, a move
+    the insertion set taught; FAILURE above it: a fault of the policy, never a move (the procedure's retreat)."""
+
+    def __init__(self, name: str, *, max_step_m: float = params.MAX_PI_VIS_STEP_M, key: str = keys.PI_VIS_ACTION):
+        super().__init__(name)
+        if not (math.isfinite(max_step_m) and max_step_m > 0):
+            raise ValueError(f"{name}: max_step_m must be a positive number, got {max_step_m!r}")
+        self.max_step_m, self.key = float(max_step_m), key
+        self.reads(key)
+
+    def step(self) -> Status:
+        a = check_finite_vector(self.read(self.key), 3, f"blackboard key {self.key}")
+        n = float(np.hypot(a[0], a[1]))
+        ok = n <= self.max_step_m
+        self.feedback_message = (f"pi_vis's step ||(dx, dy)|| = {n * 1e3:.3f} mm "
+                                 + (f"<= {self.max_step_m * 1e3:g} mm" if ok else
+                                    f"exceeds {self.max_step_m * 1e3:g} mm: a fault, not a move"))
+        return Status.SUCCESS if ok else Status.FAILURE
+
+
+def grasp_bounds(margin_m: float = params.PI_TAC_RANGE_MARGIN_M,
+                 margin_rad: float = params.PI_TAC_RANGE_MARGIN_RAD) -> tuple:
+    """The (x, z, beta) ranges a pi_tac grasp may take: the alignment set's (the paper's), widened by the margins."""
+    return tuple((lo - m, hi + m) for (lo, hi), m in zip(
+        (TRAINING_X_RANGE_M, TRAINING_Z_RANGE_M, TRAINING_BETA_RANGE_RAD), (margin_m, margin_m, margin_rad)))
+
+
+class GraspWithinBounds(Leaf):
+    """(project) After pi_tac: SUCCESS when its grasp (x_m, z_m, beta_rad) lies within ``bounds`` (default
+    :func:`grasp_bounds`), one it was trained near; FAILURE outside, naming the value: a fault of the policy, never
+    an alignment goal (the procedure's retreat)."""
+
+    def __init__(self, name: str, *, bounds: tuple = grasp_bounds(), key: str = keys.PI_TAC_GRASP):
+        super().__init__(name)
+        b = np.asarray(bounds, dtype=float)
+        if b.shape != (3, 2) or not np.all(np.isfinite(b)) or not np.all(b[:, 0] <= b[:, 1]):
+            raise ValueError(f"{name}: bounds must be three finite (low, high) pairs for x_m, z_m, beta_rad, "
+                             f"got {bounds!r}")
+        self.bounds, self.key = tuple(map(tuple, b)), key
+        self.reads(key)
+
+    def step(self) -> Status:
+        g = check_finite_vector(self.read(self.key), 3, f"blackboard key {self.key}")
+        for name, v, (lo, hi) in zip(("x_m", "z_m", "beta_rad"), g, self.bounds):
+            if not lo <= v <= hi:
+                self.feedback_message = (f"pi_tac's {name} = {v:+.4f} outside [{lo:+.4f}, {hi:+.4f}] (the alignment "
+                                         "set's range and margin): a fault, not an alignment goal")
+                return Status.FAILURE
+        self.feedback_message = "grasp within the alignment set's range and margin"
+        return Status.SUCCESS
 
 
 def _read_count(leaf: Leaf, key: str) -> int:

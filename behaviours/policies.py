@@ -12,8 +12,7 @@ from py_trees.common import Status
 
 from drivers import frames
 
-from . import keys, params
-from .grasp_sets import TRAINING_BETA_RANGE_RAD, TRAINING_X_RANGE_M, TRAINING_Z_RANGE_M
+from . import keys
 from .base import BadInput, Leaf, check_finite_vector, check_image, check_pose
 
 
@@ -108,33 +107,22 @@ def ask_policy(name: str, output: str, policy, *inputs) -> Tuple[float, float, f
     return float(a), float(b), float(c)
 
 
-def grasp_bounds(margin_m: float = params.PI_TAC_RANGE_MARGIN_M,
-                 margin_rad: float = params.PI_TAC_RANGE_MARGIN_RAD) -> Tuple[Tuple[float, float], ...]:
-    """The (x, z, beta) ranges a pi_tac grasp may take: the alignment set's, widened by the margins."""
-    return tuple((lo - m, hi + m) for (lo, hi), m in zip(
-        (TRAINING_X_RANGE_M, TRAINING_Z_RANGE_M, TRAINING_BETA_RANGE_RAD), (margin_m, margin_m, margin_rad)))
-
-
 class QueryPiTac(Leaf):
-    """Run pi_tac on the blackboard tactile image and write (x_m, z_m, beta_rad) (Algorithm 1 line 2). A grasp
-    outside ``bounds`` (default :func:`grasp_bounds`; None: unbounded) is a fault (FAILURE), never a goal."""
+    """Run pi_tac on the blackboard tactile image and write (x_m, z_m, beta_rad) (Algorithm 1 line 2). Whether
+    the grasp is one to align to is the next node's question (behaviours.conditions.GraspWithinBounds)."""
 
     def __init__(self, name: str, policy: TactilePolicy, *, image_key: str = keys.TACTILE_IMAGE,
-                 out_key: str = keys.PI_TAC_GRASP, bounds=grasp_bounds()):
+                 out_key: str = keys.PI_TAC_GRASP):
         super().__init__(name)
         if not callable(policy):
             raise TypeError(f"{name}: policy must be callable (TactilePolicy)")
-        self.policy, self.image_key, self.out_key, self.bounds = policy, image_key, out_key, bounds
+        self.policy, self.image_key, self.out_key = policy, image_key, out_key
         self.reads(image_key)
         self.writes(out_key)
 
     def step(self) -> Status:
         img = check_image(self.read(self.image_key), f"blackboard key {self.image_key}")
         x, z, beta = ask_policy("pi_tac", "x_m, z_m, beta_rad", self.policy, img)
-        for name, v, (lo, hi) in zip(("x_m", "z_m", "beta_rad"), (x, z, beta), self.bounds or ()):
-            if not lo <= v <= hi:
-                raise BadInput(f"pi_tac output {name} = {v:+.4f} outside [{lo:+.4f}, {hi:+.4f}] (the alignment "
-                               "set's range and margin): a fault, not an alignment goal")
         self.write(self.out_key, (x, z, beta))
         self.feedback_message = f"grasp x={x * 1e3:+.2f} mm z={z * 1e3:+.2f} mm beta={beta:+.4f} rad"
         return Status.SUCCESS
@@ -162,15 +150,16 @@ def gripper_from_goal(T_R_h: np.ndarray, T_R_goal: np.ndarray, T_R_G: np.ndarray
 class QueryPiVis(Leaf):
     """Run pi_vis on the camera image and the gripper's pose relative to its goal (:func:`gripper_from_goal`),
     the values the policy reads (:func:`pose_inputs_of`: all three, or beta only); write (dx_m, dy_m, dbeta_rad)
-    in F_R (Algorithm 1 lines 5 and 10)."""
+    in F_R (Algorithm 1 lines 5 and 10). Whether the step is one to take is the next node's question
+    (behaviours.conditions.ActionNormAtMost)."""
 
     def __init__(self, name: str, policy: VisualPolicy, arm, *, image_key: str = keys.CAMERA_IMAGE,
                  target_key: str = keys.TARGET_T_R_H, goal_key: str = keys.GOAL_T_R_G,
-                 out_key: str = keys.PI_VIS_ACTION, max_step_m: float = params.MAX_PI_VIS_STEP_M):
+                 out_key: str = keys.PI_VIS_ACTION):
         super().__init__(name)
         if not callable(policy):
             raise TypeError(f"{name}: policy must be callable (VisualPolicy)")
-        self.policy, self.arm, self.max_step_m = policy, arm, float(max_step_m)
+        self.policy, self.arm = policy, arm
         self.pose_inputs = pose_inputs_of(policy)
         self.predicts = predicts_of(policy)
         self.image_key, self.target_key, self.goal_key, self.out_key = image_key, target_key, goal_key, out_key
@@ -188,9 +177,6 @@ class QueryPiVis(Leaf):
             g = dict(zip(POSE_INPUTS, gripper_from_goal(T_R_h, T_R_goal, T_R_G)))
             dx, dy, db = ask_policy("pi_vis", "dx_m, dy_m, dbeta_rad", self.policy, img,
                                     tuple(g[n] for n in self.pose_inputs))
-        if np.hypot(dx, dy) > self.max_step_m:
-            raise BadInput(f"pi_vis output ||(dx, dy)|| = {np.hypot(dx, dy) * 1e3:.2f} mm exceeds "
-                           f"{self.max_step_m * 1e3:g} mm: a fault, not a move")
         self.write(self.out_key, (dx, dy, db))
         self.feedback_message = f"action dx={dx * 1e3:+.3f} mm dy={dy * 1e3:+.3f} mm dbeta={db:+.4f} rad"
         return Status.SUCCESS

@@ -31,6 +31,7 @@ ALGORITHM1_TREE = """{o} ExecuteInsert
             --> L1 TareInFreeAir
             --> L2 ReadTactile(median5)
             --> L2 QueryPiTac
+            --> L2 GraspWithinRange?
             --> L3 AlignmentGoal
             -^- L3 AlignGuard
                 --> L3 MoveToAlignment
@@ -40,6 +41,7 @@ ALGORITHM1_TREE = """{o} ExecuteInsert
                 {-} Iteration
                     --> L5 ReadCamera
                     --> L5 QueryPiVis
+                    --> L5 StepWithinBound?
                     --> L7 ServoWhile
                         {-} L7 NotConverged&BelowH
                             --> L7 PartAboveReceptacle?
@@ -51,6 +53,7 @@ ALGORITHM1_TREE = """{o} ExecuteInsert
                             --> L9 attempts+=1
                             --> L10 ReadCamera
                             --> L10 QueryPiVis
+                            --> L10 StepWithinBound?
                     {o} L11 Step
                         -^- L11 DescendGuard
                             -^- L11 SeatingForceStop
@@ -75,13 +78,14 @@ ALGORITHM1_TREE = """{o} ExecuteInsert
         --> ProcedureFailed
 """
 
-ALIGN = ["L1 TareInFreeAir", "L2 ReadTactile(median5)", "L2 QueryPiTac", "L3 AlignmentGoal", "L3 AlignGuard",
-         "L3 MoveToAlignment"]
+ALIGN = ["L1 TareInFreeAir", "L2 ReadTactile(median5)", "L2 QueryPiTac", "L2 GraspWithinRange?", "L3 AlignmentGoal",
+         "L3 AlignGuard", "L3 MoveToAlignment"]
 STEP = ["L11 Step", "L11 DescendGuard", "L11 SeatingForceStop", "L11 Descend(d_z)", "L11 StoppedBySeatingForce?", "L11 descents+=1",
         "L12 MeasureFz"]
 INSERT = ["L4 attempts=0", "L4 descents=0", "L6 WhileTrue", "Iteration", "L5 ReadCamera", "L5 QueryPiVis",
-          "L7 ServoWhile", "L7 NotConverged&BelowH", "L7 PartAboveReceptacle?", "L7 ||(dx,dy)||>eps", "L7 attempts<H",
-          "ServoStep", "L8 ServoGuard", "L8 MoveBy(dx,dy)", "L9 attempts+=1", "L10 ReadCamera", "L10 QueryPiVis",
+          "L5 StepWithinBound?", "L7 ServoWhile", "L7 NotConverged&BelowH", "L7 PartAboveReceptacle?",
+          "L7 ||(dx,dy)||>eps", "L7 attempts<H", "ServoStep", "L8 ServoGuard", "L8 MoveBy(dx,dy)", "L9 attempts+=1",
+          "L10 ReadCamera", "L10 QueryPiVis", "L10 StepWithinBound?",
           *STEP, "L13 Terminate?", "L13 HoldHere", "L14 SeatingForceReached"]
 SEATED = ["L14 AtSeatedHeight?"]
 #: Each approach's nodes below Budget, depth first, as the paper defines it (Sec. IV-D Algorithm 1, Sec. V-E).
@@ -263,3 +267,15 @@ def test_the_vision_approaches_servo_only_above_their_own_floor_algorithm_1_abov
         assert [n.margin_m for n in floors] == [margin], name
     root = build("combined", cell, Algorithm1Params(insert_servo_engaged_margin_m=None))
     assert not [n for n in walk(root) if n.name == "L7 PartAboveReceptacle?"]  # None: the paper's loop
+
+
+def test_the_vision_approaches_converge_at_their_own_epsilon_algorithm_1_at_the_papers():
+    """The Insert phase of combined and vision-only moves while ||(dx, dy)|| > insert_epsilon_m (their pi_vis reads
+    the position to a few hundredths of a mm), Algorithm 1 while it exceeds the paper's epsilon; None: the paper's."""
+    cell, _, _ = make_fake_insertion_cell()
+    p = Algorithm1Params(epsilon_m=5e-4, insert_epsilon_m=1e-4)
+    for name, eps in (("algorithm1", 5e-4), ("combined", 1e-4), ("vision-only", 1e-4)):
+        tests = [n for n in walk(build(name, cell, p)) if n.name == "L7 ||(dx,dy)||>eps"]
+        assert [n.epsilon_m for n in tests] == [eps], name
+    root = build("combined", cell, Algorithm1Params(insert_epsilon_m=None))
+    assert [n.epsilon_m for n in walk(root) if n.name == "L7 ||(dx,dy)||>eps"] == [Algorithm1Params().epsilon_m]

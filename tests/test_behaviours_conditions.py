@@ -5,7 +5,8 @@ import pytest
 from py_trees.common import Status
 
 from behaviours import keys, params
-from behaviours.conditions import ActionNormAbove, AttemptsBelow, IncrementAttempts, ResetAttempts, WrenchBelow
+from behaviours.conditions import (ActionNormAbove, ActionNormAtMost, AttemptsBelow, GraspWithinBounds, IncrementAttempts,
+                                   ResetAttempts, WrenchBelow, grasp_bounds)
 from drivers.protocol import Wrench
 
 S, F = Status.SUCCESS, Status.FAILURE
@@ -82,3 +83,32 @@ def test_attempts_bad_value(put):
     put(keys.ATTEMPTS, -1)
     leaf = AttemptsBelow("Below")
     assert once(leaf) == F and "non-negative int" in leaf.feedback_message
+
+
+@pytest.mark.parametrize("grasp, named", [((0.0051, -0.004, 0.0), "x_m"), ((0.0, 0.0005, 0.0), "z_m"),
+                                           ((0.0, -0.004, -0.27), "beta_rad")])
+def test_a_grasp_far_outside_the_alignment_set_is_a_fault(put, grasp, named):
+    leaf = GraspWithinBounds("L2 in range?")
+    put(keys.PI_TAC_GRASP, grasp)
+    assert once(leaf) == F and named in leaf.feedback_message and "a fault" in leaf.feedback_message
+    put(keys.PI_TAC_GRASP, (0.0049, -0.0099, 0.25))  # the alignment set's range widened by 2 mm and 0.05 rad
+    assert once(leaf) == S
+    assert grasp_bounds(0.0, 0.0)[0] == (-0.003, 0.003)
+    put(keys.PI_TAC_GRASP, (0.0049, -0.0099, 0.25))
+    assert once(GraspWithinBounds("tight", bounds=grasp_bounds(0.001, 0.01))) == F
+    with pytest.raises(ValueError, match="bounds"):
+        GraspWithinBounds("bad", bounds=((0.0, 1.0),))
+
+
+def test_a_pi_vis_step_over_its_bound_is_a_fault(put):
+    leaf = ActionNormAtMost("L5 bound?")
+    assert leaf.max_step_m == params.MAX_PI_VIS_STEP_M == 0.010
+    put(keys.PI_VIS_ACTION, (0.1, 0.0, 0.0))
+    assert once(leaf) == F and "exceeds 10 mm" in leaf.feedback_message and "a fault" in leaf.feedback_message
+    put(keys.PI_VIS_ACTION, (0.007, -0.007, 0.0))  # 9.9 mm
+    assert once(leaf) == S
+    put(keys.PI_VIS_ACTION, (float("nan"), 0.0, 0.0))
+    assert once(leaf) == F
+    with pytest.raises(ValueError, match="max_step_m"):
+        ActionNormAtMost("bad", max_step_m=0.0)
+

@@ -130,26 +130,3 @@ def test_query_pi_vis_bad_target_pose(put):
     put(keys.TARGET_T_R_H, np.full((4, 4), np.inf))
     leaf = QueryPiVis("PiVis", ProportionalVisualPolicy(), cell.arm)
     assert once(leaf) == F and keys.TARGET_T_R_H in leaf.feedback_message and "NaN or inf" in leaf.feedback_message
-
-
-@pytest.mark.parametrize("grasp, named", [((0.0051, -0.004, 0.0), "x_m"), ((0.0, 0.0005, 0.0), "z_m"),
-                                           ((0.0, -0.004, -0.27), "beta_rad")])
-def test_query_pi_tac_refuses_a_grasp_far_outside_the_alignment_set(put, grasp, named):
-    put(keys.TACTILE_IMAGE, IMG)
-    leaf = QueryPiTac("PiTac", ConstantTactilePolicy(*grasp))
-    assert once(leaf) == F and named in leaf.feedback_message and "outside" in leaf.feedback_message
-    assert not py_trees.blackboard.Blackboard.exists(keys.PI_TAC_GRASP)
-    assert once(QueryPiTac("PiTacEdge", ConstantTactilePolicy(0.0049, -0.0099, 0.25))) == S  # within the margin
-
-
-def test_query_pi_vis_refuses_a_step_larger_than_its_bound(put):
-    cell = make_fake_cell()
-    T_R_G = cell.arm.pose()
-    put(keys.CAMERA_IMAGE, IMG)
-    put(keys.TARGET_T_R_H, T_R_G)
-    put(keys.GOAL_T_R_G, T_R_G)
-    far = QueryPiVis("PiVis", lambda img, g: (0.1, 0.0, 0.0), cell.arm)
-    assert once(far) == F and "exceeds 10 mm" in far.feedback_message
-    assert not py_trees.blackboard.Blackboard.exists(keys.PI_VIS_ACTION)
-    near = QueryPiVis("PiVisNear", lambda img, g: (0.007, -0.007, 0.0), cell.arm)
-    assert once(near) == S

@@ -6,27 +6,32 @@ behaviours/algorithm1.py, the leaves behaviours/insertion.py):
     1  input: o_rho, o_psi, pi_tac, pi_vis, T~_R_h, z_min, eps, d_z   -> blackboard + Algorithm1Params
        (project) TareWrench in free air, so that F_z is the contact force
     2  T_p_G = pi_tac(o_rho(t))               L2 ReadTactile (median of 5), L2 QueryPiTac
+       (project) a grasp pi_tac was trained near   L2 GraspWithinRange? (the alignment set's ranges + 2 mm, 0.05 rad)
     3  move gripper to T~_R_h T_p_G + 2 z_min L3 AlignmentGoal, L3 AlignGuard -> L3 MoveToAlignment
                                               (T_p_G = grasp_offset(x, z, beta); raised along +z of F_R)
     4  attempts = 0                           L4 ResetAttempts
     6  while True:                            L6 WhileTrue (DoUntil: body, then the exit test)
     5/10   (dx, dy, dbeta) = pi_vis(...)      L5 ReadCamera, L5 QueryPiVis (pi_vis sees the gripper relative to its goal: gripper_from_goal)
+           (project) a step the insertion set taught   L5 StepWithinBound? (||(dx, dy)|| <= 10 mm)
     7      while ||(dx, dy)|| > eps and attempts < H:   L7 ServoWhile (While: condition, body)
            (project) and the part above the opening   L7 PartAboveReceptacle? (TCP higher than z_min - 1 mm above
                                               T~_R_h T_p_G; below, the walls guide the part: no lateral moves)
     8          move gripper by (dx, dy)       L8 ServoGuard -> L8 MoveBy(dx,dy) in F_R (dbeta unused)
     9          attempts += 1                  L9 IncrementAttempts
-    10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis
-    11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 Descend (z of F_h, in F_R; slower
-                                              when it starts pressing or near the bottom, at a middle
-                                              speed where it may meet the face, project), or
+    10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis, L10 StepWithinBound?
+    11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 SeatingForceStop -> L11 Descend
+                                              (z of F_h, in F_R; slower when it starts pressing or near the
+                                              bottom, at a middle speed where it may meet the face, project;
+                                              ended at the first F_z > 15 N, project), or
                                               L11 StoppedBySeatingForce? (the step's reflex/guard stopped it
                                               with F_z > 15 N: the criterion met within the step)
-    12     F_z = measured force along z       L12 MeasureFz (the stop wrench, or the wrench read now)
+    12     F_z = measured force along z       L12 MeasureFz (the wrench at a stop, or the wrench read now)
     13     if F_z > 15 N or attempts >= H: terminate    L13 Terminate?
        (project) hold where the arm stands    L13 HoldHere (StopArm: the commanded overtravel of the last
                                               blocked descent is released; the part stays where it is)
        (project) the outcome                  L14 SeatingForceReached (FAILURE when the horizon ended it)
+       (project) where the part seats         L14 AtSeatedHeight? (TCP within 2 mm of T~_R_h T_p_G: else the
+                                              force was met on the rim, a jam or a spike: a fault)
 
 One reading choice: the pseudo-code queries pi_vis once before the outer loop (line 5) and then only
 inside the servo loop, so after the first convergence it would descend without ever looking again;
