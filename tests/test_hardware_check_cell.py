@@ -1,9 +1,10 @@
 """check_cell: reads every device, saves one tactile and one camera frame, moves only when asked."""
 import numpy as np
+import pytest
 
 from drivers.protocol import CameraIntrinsics, MotionState, MotionStatus, Wrench
 from tests.test_hardware_fakes import EXAMPLE_CELL, T_R_G_HOME
-from trees import check_cell
+from trees import check_cell, cli
 
 
 class StubArm:
@@ -86,3 +87,38 @@ def test_a_failing_device_is_named_and_exits_1(monkeypatch, tmp_path, capsys):
     assert check_cell.main(["--cell", str(EXAMPLE_CELL), "--out", str(tmp_path)]) == 1
     out = capsys.readouterr().out
     assert "FAILED: DIGIT digit.serial = 'D20001'" in out and "failed: digit" in out
+
+
+class MovingArm(StubArm):
+    """A jog that is still moving when Ctrl-C comes; counts the stops."""
+
+    def __init__(self):
+        super().__init__()
+        self.stops = 0
+
+    def motion_state(self):
+        return MotionState(MotionStatus.DONE if self.stops else MotionStatus.RUNNING)
+
+    def stop(self):
+        self.stops += 1
+
+
+def test_an_interrupt_during_the_jog_stops_the_arm_and_exits_130(monkeypatch, tmp_path, capsys):
+    arm = MovingArm()
+    monkeypatch.setattr(check_cell, "open_arm_and_gripper", lambda settings, clock: (arm, StubGripper()))
+
+    def ctrl_c(self, dt_s):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(check_cell.RealTimeClock, "advance", ctrl_c)
+    rc = cli.main_entry(lambda: check_cell.main(["--cell", str(EXAMPLE_CELL), "--out", str(tmp_path),
+                                                 "--jog-up-mm", "5"]), "check_cell")
+    assert rc == 130 and arm.stops == 1 and len(arm.moves) == 1  # stopped on the way up; no leg back
+    assert "check_cell: interrupted (SIGINT)" in capsys.readouterr().err
+
+
+def test_a_negative_jog_is_bad_usage_before_anything_opens(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(check_cell, "open_arm_and_gripper", lambda settings, clock: pytest.fail("opened the arm"))
+    with pytest.raises(SystemExit) as e:
+        check_cell.main(["--cell", str(EXAMPLE_CELL), "--out", str(tmp_path), "--jog-up-mm", "-5"])
+    assert e.value.code == 2 and "--jog-up-mm" in capsys.readouterr().err

@@ -3,9 +3,10 @@
     python -m trees.check_cell --cell drivers/cells/mycell.toml [--out DIR] [--jog-up-mm MM]
 
 Nothing moves unless ``--jog-up-mm`` is given: then the TCP goes up that far in F_R and back, slowly,
-under a low force limit, inside the workspace box. Exit status: 0 every device answered, 1 a device or
-its library failed (the message names it), 2 the cell file is malformed (the message names the field).
-The report also goes to ``DIR/check_cell.log``.
+under a low force limit, inside the workspace box; Ctrl-C or SIGTERM stops the arm where it is. Exit status:
+0 every device answered, 1 a device or its library failed (the message names it), 2 bad usage or a malformed
+cell file (the message names the field), 130 / 143 interrupted. The report also goes to
+``DIR/check_cell.log``.
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from drivers.cell_file import CellFileError, CellSettings, load_cell_file
 from drivers.hardware import open_arm_and_gripper, open_camera, open_tactile
 from drivers.hw_clock import RealTimeClock
 from drivers.protocol import Frame, WrenchLimit
-from trees import params_cli
+from trees import cli, params_cli
 
 #: Default folder for the saved frames.
 DEFAULT_OUT = Path("recordings") / "check_cell"
@@ -41,14 +42,18 @@ def _save_rgb(path: Path, rgb) -> None:
 
 
 def _jog(arm, clock: RealTimeClock, up_m: float) -> None:
+    """Up ``up_m`` and back; the arm is stopped whenever a leg does not end by itself (its timeout, an
+    interruption, an error while it moves)."""
     for dz_m in (up_m, -up_m):
         arm.move_by(frames.translation(0.0, 0.0, dz_m), Frame.ROBOT, JOG_LIMIT, speed_scale=JOG_SPEED_SCALE)
-        start_s = clock.now()
-        while not arm.motion_state().terminal and clock.now() - start_s < JOG_TIMEOUT_S:
-            clock.advance(POLL_PERIOD_S)
-        state = arm.motion_state()
-        if not state.terminal:
-            arm.stop()
+        try:
+            start_s = clock.now()
+            while not arm.motion_state().terminal and clock.now() - start_s < JOG_TIMEOUT_S:
+                clock.advance(POLL_PERIOD_S)
+        finally:
+            state = arm.motion_state()
+            if not state.terminal:
+                arm.stop()
         _log.info(f"  jog {dz_m * 1000:+.1f} mm along z of F_R: {state.status.value} {state.reason}")
 
 
@@ -82,8 +87,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cell", required=True, help="the cell file (TOML), e.g. drivers/cells/example.toml")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"where frames go (default {DEFAULT_OUT})")
-    parser.add_argument("--jog-up-mm", type=float, default=0.0,
-                        help="move the TCP up this far and back (default 0: nothing moves)")
+    parser.add_argument("--jog-up-mm", type=cli.non_negative_float, default=0.0,
+                        help="move the TCP up this far and back, mm, >= 0 (default 0: nothing moves)")
     args = parser.parse_args(argv)
     try:
         settings = load_cell_file(args.cell)
@@ -105,12 +110,16 @@ def main(argv=None) -> int:
             log.info(f"  FAILED: {e}")
             failed.append(key)
             continue
-        closer = getattr(device, "close", None)
-        if callable(closer):
-            closer()
+        _close(device)
     log.info("all devices answered" if not failed else f"failed: {', '.join(failed)}")
     return 1 if failed else 0
 
 
+def _close(device) -> None:
+    closer = getattr(device, "close", None)
+    if callable(closer):
+        closer()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.main_entry(main, "check_cell"))

@@ -51,6 +51,11 @@ def positive_float(text: str) -> float:
     return _number(text, float, lambda v: v > 0, "a number > 0")
 
 
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    return _number(text, float, lambda v: v >= 0, "a number >= 0")
+
+
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
     return _number(text, int, lambda v: v >= 1, "an integer >= 1")
