@@ -10,6 +10,7 @@ Its parts, which the noisy-target ablation's approaches (behaviours/approaches.p
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Optional
@@ -27,7 +28,7 @@ from .guards import CellTimeout, WrenchGuard
 from .insertion import (AlignmentGoal, AtSeatedHeight, CountDescent, InsertionDescent, MeasureFz,
                         PartAboveReceptacle, SeatingForceReached, SeatingForceStop, StoppedBySeatingForce, Terminate)
 from .motion import MoveBy, MoveTo, StopArm, action_to_offset
-from .policies import QueryPiTac, QueryPiVis
+from .policies import QueryPiTac, QueryPiVis, predicts_of
 from .retreat import guarded
 from .sensing import ReadCamera, ReadTactile, TareWrench
 
@@ -52,16 +53,16 @@ class Algorithm1Params:
     #: move of a stiff arm only presses them; one z_min step (1 mm) of margin. A negative margin stops the
     #: servo that far above z_min (-1 mm: at T_unplug's height, where the insertion set's images end).
     servo_engaged_margin_m: Optional[float] = 1e-3
-    #: The same for the Insert phase of the vision approaches (combined, vision-only; behaviours/approaches.py),
-    #: whose pi_vis, the receptacle locator, reads the board beside the receptacle: -1 mm, servo only above
-    #: T_unplug (z_min + the insertion collection's unplug margin, 1 mm), the lowest height of the images it was
-    #: fitted on. Below, a part that rests on the rim shifts in the grasp and in the image, and a lateral move
-    #: presses it against the rim; straight down, the walls' chamfer guides it (the Tactile Only descent).
-    insert_servo_engaged_margin_m: Optional[float] = -1e-3
-    #: The action norm threshold of the vision approaches' Insert phase, m; None: epsilon_m (project). Their pi_vis,
-    #: the receptacle locator, reads the gripper's position to a few hundredths of a mm, and the paper's 0.5 mm
-    #: left a target error under it uncorrected: the servo never moved and the part met the rim.
-    insert_epsilon_m: Optional[float] = 1e-4
+    #: The same where pi_vis is a receptacle locator (models/locator.py: it says where the gripper is over the
+    #: receptacle), in every approach: -1 mm, servo only above T_unplug (z_min + the insertion collection's unplug
+    #: margin, 1 mm), the lowest height of the images it was fitted on. Below, a part that rests on the rim shifts
+    #: in the grasp and in the image, and a lateral move presses it against the rim; straight down, the walls'
+    #: chamfer guides it (the Tactile Only descent) (project).
+    locator_servo_engaged_margin_m: Optional[float] = -1e-3
+    #: The action norm threshold where pi_vis is a receptacle locator, m; None: epsilon_m (project). The locator
+    #: reads the gripper's position to a few hundredths of a mm, and the paper's 0.5 mm left a target error under
+    #: it uncorrected: the servo never moved and the part met the rim.
+    locator_epsilon_m: Optional[float] = 1e-4
     #: How far pi_tac's grasp may lie outside the alignment set's ranges (the paper's: x in [-3, 3] mm, z in
     #: [-8, -2] mm, beta in [-pi/15, pi/15]), m for x and z, rad for beta, before it is a fault that ends the
     #: procedure (L2 GraspWithinRange?) instead of an alignment goal (project).
@@ -133,9 +134,9 @@ class Algorithm1Params:
         if self.descent_limit.force_n >= self.safety.retreat.limit.force_n:
             raise ValueError(f"{name}.descent_limit ({self.descent_limit}) must stay below the safe retreat's "
                              f"guard ({self.safety.retreat.limit}), or a retreat from a stopped descent trips at once")
-        require(("servo_engaged_margin_m", "insert_servo_engaged_margin_m"), lambda v: v is None or finite(v),
+        require(("servo_engaged_margin_m", "locator_servo_engaged_margin_m"), lambda v: v is None or finite(v),
                 "None or a finite number (m)")
-        require(("seated_height_tolerance_m", "insert_epsilon_m"), lambda v: v is None or (finite(v) and v > 0),
+        require(("seated_height_tolerance_m", "locator_epsilon_m"), lambda v: v is None or (finite(v) and v > 0),
                 "None or a positive number (m)")
         require(("descent_stop_at_seat_force", "tare_first"), lambda v: isinstance(v, bool), "true or false")
         require(("descent_contact_force_n", "descent_bottom_margin_m", "descent_face_margin_m", "pi_tac_range_margin_m",
@@ -192,11 +193,22 @@ def align_children(cell, p: Algorithm1Params, pi_tac) -> list:
     ]
 
 
+def servo_params(p: Algorithm1Params, pi_vis) -> Algorithm1Params:
+    """``p``, with ``locator_servo_engaged_margin_m`` and ``locator_epsilon_m`` as the servo's floor and threshold
+    where ``pi_vis`` is a receptacle locator (it predicts the gripper's position in F_h)."""
+    if predicts_of(pi_vis) != "gripper_in_h":
+        return p
+    return dataclasses.replace(p, servo_engaged_margin_m=p.locator_servo_engaged_margin_m,
+                               epsilon_m=p.epsilon_m if p.locator_epsilon_m is None else p.locator_epsilon_m)
+
+
 def servo_insert_children(cell, p: Algorithm1Params, pi_vis) -> list:
     """Lines 4-14: attempts = 0, then while True: pi_vis (lines 5, 10), the servo while ||(dx, dy)|| > eps and
     attempts < H (lines 7-9), a d_z step (line 11), F_z (line 12), until F_z > 15 N or attempts >= H (line 13);
-    hold, and the outcome. Reads the goal pi_vis steers to from keys.GOAL_T_R_G."""
+    hold, and the outcome. Reads the goal pi_vis steers to from keys.GOAL_T_R_G. A receptacle locator for pi_vis
+    (:func:`servo_params`) servoes with the locator's floor and threshold."""
     arm = cell.arm
+    p = servo_params(p, pi_vis)
 
     def query_vis(line: str):
         return [ReadCamera(f"{line} ReadCamera", cell.camera), QueryPiVis(f"{line} QueryPiVis", pi_vis, arm),

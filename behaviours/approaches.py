@@ -81,10 +81,7 @@ def _check_pose_free(pi_vis, approach: str) -> None:
 
 
 def _insert_phase(cell, p: Algorithm1Params, pi_vis) -> py_trees.behaviour.Behaviour:
-    """Algorithm 1 lines 4-14 with the vision approaches' servo floor (``p.insert_servo_engaged_margin_m``) and
-    action norm threshold (``p.insert_epsilon_m``)."""
-    p = dataclasses.replace(p, servo_engaged_margin_m=p.insert_servo_engaged_margin_m,
-                            epsilon_m=p.epsilon_m if p.insert_epsilon_m is None else p.insert_epsilon_m)
+    """Algorithm 1 lines 4-14 as the phase "Insert"."""
     return py_trees.composites.Sequence("Insert", memory=True, children=servo_insert_children(cell, p, pi_vis))
 
 

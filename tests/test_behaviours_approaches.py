@@ -257,25 +257,30 @@ def test_the_horizon_ends_the_vision_only_servo_as_algorithm_1s():
     assert bb.get(KEY_OUTCOME) == "horizon" and bb.get(keys.ATTEMPTS) == 3
 
 
-def test_the_vision_approaches_servo_only_above_their_own_floor_algorithm_1_above_its():
-    """The Insert phase of combined and vision-only stops servoing at insert_servo_engaged_margin_m (the locator's
-    lowest fitted height), Algorithm 1 at servo_engaged_margin_m; each a visible L7 node with its margin."""
-    cell, _, _ = make_fake_insertion_cell()
-    p = Algorithm1Params(servo_engaged_margin_m=2e-3, insert_servo_engaged_margin_m=-1.5e-3)
-    for name, margin in (("algorithm1", 2e-3), ("combined", -1.5e-3), ("vision-only", -1.5e-3)):
-        floors = [n for n in walk(build(name, cell, p)) if n.name == "L7 PartAboveReceptacle?"]
-        assert [n.margin_m for n in floors] == [margin], name
-    root = build("combined", cell, Algorithm1Params(insert_servo_engaged_margin_m=None))
-    assert not [n for n in walk(root) if n.name == "L7 PartAboveReceptacle?"]  # None: the paper's loop
+class FakeLocator:
+    """A pi_vis that says where the gripper is over the receptacle (a receptacle locator's interface): here."""
+
+    predicts = "gripper_in_h"
+    pose_inputs = ("beta_h", "z_h")
+
+    def __call__(self, image, gripper_pose):
+        return 0.0, 0.0, 0.0
 
 
-def test_the_vision_approaches_converge_at_their_own_epsilon_algorithm_1_at_the_papers():
-    """The Insert phase of combined and vision-only moves while ||(dx, dy)|| > insert_epsilon_m (their pi_vis reads
-    the position to a few hundredths of a mm), Algorithm 1 while it exceeds the paper's epsilon; None: the paper's."""
+def servo_nodes(root):
+    floors = [n.margin_m for n in walk(root) if n.name == "L7 PartAboveReceptacle?"]
+    return floors, [n.epsilon_m for n in walk(root) if n.name == "L7 ||(dx,dy)||>eps"]
+
+
+@pytest.mark.parametrize("name", ["algorithm1", "vision-only", "combined"])
+def test_a_locator_servoes_above_its_floor_and_to_its_epsilon_in_every_approach_a_network_at_the_papers(name):
+    """Where pi_vis is a receptacle locator the servo stops at locator_servo_engaged_margin_m (its lowest fitted
+    height) and converges at locator_epsilon_m (it reads the position to hundredths of a mm); a network pi_vis keeps
+    servo_engaged_margin_m and the paper's epsilon. Each a visible L7 node with its value; None: the plain ones."""
     cell, _, _ = make_fake_insertion_cell()
-    p = Algorithm1Params(epsilon_m=5e-4, insert_epsilon_m=1e-4)
-    for name, eps in (("algorithm1", 5e-4), ("combined", 1e-4), ("vision-only", 1e-4)):
-        tests = [n for n in walk(build(name, cell, p)) if n.name == "L7 ||(dx,dy)||>eps"]
-        assert [n.epsilon_m for n in tests] == [eps], name
-    root = build("combined", cell, Algorithm1Params(insert_epsilon_m=None))
-    assert [n.epsilon_m for n in walk(root) if n.name == "L7 ||(dx,dy)||>eps"] == [Algorithm1Params().epsilon_m]
+    p = Algorithm1Params(servo_engaged_margin_m=2e-3, epsilon_m=5e-4, locator_servo_engaged_margin_m=-1.5e-3,
+                         locator_epsilon_m=1e-4)
+    assert servo_nodes(build(name, cell, p, vis=FakeLocator())) == ([-1.5e-3], [1e-4])
+    assert servo_nodes(build(name, cell, p)) == ([2e-3], [5e-4])
+    plain = Algorithm1Params(locator_servo_engaged_margin_m=None, locator_epsilon_m=None)
+    assert servo_nodes(build(name, cell, plain, vis=FakeLocator())) == ([], [plain.epsilon_m])

@@ -115,9 +115,11 @@ def test_a_pi_vis_trained_on_another_camera_size_is_a_usage_error_before_anythin
 
     if not _policies.has_checkpoints():
         pytest.skip("no shipped checkpoints")
-    h, w, _ = _policies.load_policies()[1].policy.image_shape
+    h, w, _ = _policies.load_policies()[1].policy.image_shape  # the pose-input network, on the legacy camera
     out = tmp_path / "r.json"
-    assert evaluate.main(["--grasps", "random:1", "--sim-camera-px", "64,48", "--out", str(out), "--no-progress"]) == 2
+    network = str(_policies.DEFAULT_CHECKPOINT_DIR / _policies.VIS_FILENAME)
+    assert evaluate.main(["--grasps", "random:1", "--vis-checkpoint", network, "--sim-camera-px", "64,48", "--out",
+                          str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert f"trained on {w}x{h} px camera images" in err and f"--sim-camera-px {w},{h}" in err and not out.exists()
 

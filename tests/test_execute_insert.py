@@ -252,9 +252,14 @@ def test_cli_refuses_a_sim_camera_that_pi_vis_was_not_trained_on(capsys):
 
     if not _policies.has_checkpoints():
         pytest.skip("no shipped checkpoints")
-    h, w, _ = _policies.load_policies()[1].policy.image_shape
-    assert execute_insert.main(["--seed", "1", "--grasp", "0,-4,0", "--sim-camera-px", "64,48"]) == 2
+    h, w, _ = _policies.load_policies()[1].policy.image_shape  # the pose-input network, on the legacy camera
+    network = str(_policies.DEFAULT_CHECKPOINT_DIR / _policies.VIS_FILENAME)
+    assert execute_insert.main(["--seed", "1", "--grasp", "0,-4,0", "--vis-checkpoint", network,
+                                "--sim-camera-px", "64,48"]) == 2
     assert f"the sim camera renders 64x48: pass --sim-camera-px {w},{h}" in capsys.readouterr().err
+    # the default pi_vis, the locator, reads the realsense-roi camera's own window: the legacy camera is refused
+    assert execute_insert.main(["--seed", "1", "--grasp", "0,-4,0", "--sim-camera", "legacy-128"]) == 2
+    assert "trained on the realsense-roi camera" in capsys.readouterr().err
 
 
 def test_the_sim_camera_follows_pi_vis_unless_the_option_names_a_size():

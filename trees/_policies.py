@@ -7,10 +7,10 @@ trees/execute_insert.py and trees/evaluate.py share.
 (``QueryPiTac``, ``QueryPiVis``) call a ``TactilePolicy`` ``f(tactile_image)`` and a ``VisualPolicy``
 ``f(camera_image, (beta_rad, x_m, y_m))`` (the gripper relative to its goal, ``behaviours.policies.gripper_from_goal``). :class:`TacAdapter` and :class:`VisAdapter` bridge the two.
 
-Checkpoints are looked up in a folder (default ``models/checkpoints/``): ``pi_tac.pt`` and ``pi_vis.pt``
-(the names models/README.md uses), and for ``--approach vision-only`` / ``combined`` (behaviours/approaches.py)
-the vision-only pi_vis ``pi_vis_nopose.pt`` (image and beta, no x, y: ``--vis-pose-inputs beta``) or the file of
-``--vis-checkpoint``; an approach loads only the policies it uses (Tactile Only no pi_vis, Vision Only no pi_tac).
+Checkpoints are looked up in a folder (default ``models/checkpoints/``): ``pi_tac.pt``, and for pi_vis the receptacle
+locator ``pi_vis_locator.npz`` where the folder has one, else ``pi_vis.pt`` (Algorithm 1) or the vision-only
+``pi_vis_nopose.pt`` (``--approach vision-only`` / ``combined``, behaviours/approaches.py: image and beta, no x, y:
+``--vis-pose-inputs beta``), or the file of ``--vis-checkpoint``; an approach loads only the policies it uses (Tactile Only no pi_vis, Vision Only no pi_tac).
 A missing folder or file is :class:`NoCheckpoints`, whose message says what is missing and how to make it; the
 command-line tools turn it into exit status 2.
 
@@ -39,7 +39,7 @@ VIS_FILENAME = "pi_vis.pt"
 #: The vision-only pi_vis (image and beta, no x, y: the paper's Vision Only (No Rot) model, Sec. V-E) that the
 #: approaches vision-only and combined look for in the folder when no --vis-checkpoint is given.
 VIS_NOPOSE_FILENAME = "pi_vis_nopose.pt"
-#: The receptacle locator (models/locator.py): the vision-only pi_vis the vision approaches use when the folder has it.
+#: The receptacle locator (models/locator.py): the pi_vis every approach that queries one uses when the folder has it.
 VIS_LOCATOR_FILENAME = "pi_vis_locator.npz"
 #: How a record names the policy that produced it.
 STANDIN_LABEL = "standin (dry run: ConstantTactilePolicy(0, 0, 0) + ProportionalVisualPolicy; ignores images)"
@@ -189,13 +189,13 @@ def nopose_vis_path(args: argparse.Namespace) -> Path:
 
 def load_approach_policies(args: argparse.Namespace):
     """(pi_tac or None, pi_vis or None, description) of the checkpoints --approach uses: Algorithm 1 pi_tac.pt and
-    pi_vis.pt (or --vis-checkpoint), Tactile Only pi_tac.pt alone, Vision Only the vision-only pi_vis alone,
+    the receptacle locator pi_vis_locator.npz where the folder has one, else pi_vis.pt (or --vis-checkpoint), Tactile Only pi_tac.pt alone, Vision Only the vision-only pi_vis alone,
     Combined pi_tac.pt and the vision-only pi_vis. NoCheckpoints when one is missing, BadCheckpoint when one cannot
     be used (the vision approaches' pi_vis must not read x, y)."""
     a = get_approach(args.approach)
-    if a.name == DEFAULT_APPROACH and not args.vis_checkpoint:
-        return load_policies(args.checkpoints, args.policy_threads)
     d = Path(args.checkpoints) if args.checkpoints is not None else DEFAULT_CHECKPOINT_DIR
+    if a.name == DEFAULT_APPROACH and not args.vis_checkpoint and not (d / VIS_LOCATOR_FILENAME).is_file():
+        return load_policies(args.checkpoints, args.policy_threads)
     tac_path = vis_path = None
     if a.uses_pi_tac:
         tac_path = d / TAC_FILENAME
@@ -208,6 +208,8 @@ def load_approach_policies(args: argparse.Namespace):
     if a.uses_pi_vis:
         if a.pose_free_pi_vis:
             vis_path = nopose_vis_path(args)
+        elif not args.vis_checkpoint:
+            vis_path = d / VIS_LOCATOR_FILENAME
         else:
             vis_path = Path(args.vis_checkpoint)
             if not vis_path.is_file():
@@ -251,12 +253,13 @@ def add_policy_args(parser: argparse.ArgumentParser) -> None:
                              "then straight down), vision-only (no tactile; the vision-only pi_vis, image and beta), "
                              "combined (pi_tac aligns, then the vision-only pi_vis inserts)")
     parser.add_argument("--checkpoints", metavar="DIR", default=None,
-                        help="folder with pi_tac.pt and pi_vis.pt, and pi_vis_nopose.pt for --approach vision-only / "
-                             "combined (default models/checkpoints)")
+                        help="folder with pi_tac.pt and pi_vis: the receptacle locator pi_vis_locator.npz where it has "
+                             "one, else pi_vis.pt (Algorithm 1) or pi_vis_nopose.pt (vision-only, combined) (default "
+                             "models/checkpoints)")
     parser.add_argument("--vis-checkpoint", metavar="FILE", default=None,
-                        help="the pi_vis checkpoint to use instead of the folder's (for vision-only / combined: the "
-                             "vision-only pi_vis, trained with --vis-pose-inputs beta; default pi_vis_nopose.pt in "
-                             "--checkpoints)")
+                        help="the pi_vis to use instead of the folder's (a locator .npz or a network .pt; for "
+                             "vision-only / combined one that reads no x, y: a locator, or a network trained with "
+                             "--vis-pose-inputs beta); models/checkpoints/pi_vis.pt is the paper's pose-input network")
     parser.add_argument("--policy-threads", type=positive_int, default=None, metavar="N",
                         help="torch intra-op threads of the policies (default: the cores, at most 4); give 1 to each "
                              "of several processes sharing the cores, which otherwise slow each other down")
