@@ -1,8 +1,10 @@
 """Decorators that keep a subtree safe: WrenchGuard (wrench limit) and CellTimeout (cell-clock timeout).
 
 WrenchGuard reads the arm's wrench *before* ticking its child, so a crossing seen in this tick stops the
-child (and with it the arm, through the motion leaf's ``terminate``) in this same tick. CellTimeout is
-py_trees' Timeout on the cell clock, so simulated runs stay deterministic and as fast as the CPU allows.
+child (and with it the arm, through the motion leaf's ``terminate``) in this same tick. It also refuses a
+reading that stopped updating (its stamp older than ``max_age_s`` on the cell clock): a frozen stream would
+leave it blind. CellTimeout is py_trees' Timeout on the cell clock, so simulated runs stay deterministic and
+as fast as the CPU allows.
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from py_trees.common import Status
 
 from drivers.protocol import MotionStatus, Wrench, WrenchLimit
 
-from .params import TIME_EPS_S
+from .params import TIME_EPS_S, WRENCH_MAX_AGE_S
 
 
 def stop_wrench(arm, guard: "WrenchGuard") -> typing.Optional[Wrench]:
@@ -27,8 +29,12 @@ def stop_wrench(arm, guard: "WrenchGuard") -> typing.Optional[Wrench]:
 class WrenchGuard(py_trees.decorators.Decorator):
     """Tick the child only while the arm's wrench is within ``limit``; else stop it and FAIL.
 
-    A non-finite or unreadable wrench counts as a violation (fail safe). ``limit`` is public: the
-    static guard check reads it.
+    A non-finite or unreadable wrench counts as a violation (fail safe), and so does a stale one: a reading
+    whose ``stamp_s`` is more than ``max_age_s`` (``params.WRENCH_MAX_AGE_S``) older than the cell clock's
+    now (the stream stopped updating). The age is judged on the cell clock the guard is given through
+    py_trees' ``setup(clock=...)``, which the runner calls with its own (behaviours/runner.py); a guard that
+    was not set up, or a reading without a stamp, is not judged for its age. ``limit`` is public: the static
+    guard check reads it.
     """
 
     def __init__(self, name: str, child: py_trees.behaviour.Behaviour, arm, limit: WrenchLimit):
@@ -37,7 +43,15 @@ class WrenchGuard(py_trees.decorators.Decorator):
             raise TypeError(f"{name}: limit must be a drivers.protocol.WrenchLimit, got {type(limit).__name__}")
         self.arm = arm
         self.limit = limit
+        self.max_age_s = WRENCH_MAX_AGE_S
+        #: The cell clock the wrench's age is judged on (``setup``); None: no age check.
+        self.clock = None
         self.tripped_wrench: typing.Optional[Wrench] = None
+
+    def setup(self, **kwargs: typing.Any) -> None:
+        """Take the cell clock (``clock=``) on which the wrench's age is judged."""
+        if kwargs.get("clock") is not None:
+            self.clock = kwargs["clock"]
 
     def initialise(self) -> None:
         self.tripped_wrench = None
@@ -53,6 +67,11 @@ class WrenchGuard(py_trees.decorators.Decorator):
         if not w.is_finite():
             self.tripped_wrench = w
             return f"non-finite wrench {w}"
+        if self.clock is not None and w.stamp_s is not None:
+            age_s = self.clock.now() - w.stamp_s
+            if age_s > self.max_age_s + TIME_EPS_S:
+                return (f"wrench not updated for {age_s:.3f} s (stale: measured at {w.stamp_s:.3f} s of cell "
+                        f"time, limit {self.max_age_s:g} s)")
         if self.limit.exceeded_by(w):
             self.tripped_wrench = w
             return f"measured {w} exceeds {self.limit}"

@@ -37,6 +37,12 @@ PI_TAC_RANGE_MARGIN_RAD = 0.05
 TIME_EPS_S = 1e-9
 #: project: runner tick period on the cell clock (100 Hz tree over a 1 kHz driver loop).
 TICK_PERIOD_S = 0.01
+#: project: the oldest wrench reading a WrenchGuard accepts (s of cell time since its ``stamp_s``): five 1 kHz
+#: cycles, half a tick period. Every driver stamps a live reading within one cycle of the read (the sim's sensor
+#: updates each physics step, the fake stamps the read, the Franka's libfranka state streams at 1 kHz), so an
+#: older one is a stream that stopped; and a reading left over from an earlier tick is refused before the tree
+#: starts another motion on it.
+WRENCH_MAX_AGE_S = 0.005
 #: project: largest wrench any guard in a shipped tree may allow (the static check's ceiling).
 MAX_GUARD_LIMIT = WrenchLimit(force_n=30.0, torque_nm=3.0)
 #: project: opening width for OpenGripper (m).

@@ -1,9 +1,10 @@
 """The runner: tick a guard-checked tree at a fixed period on the cell clock, and always leave it stopped.
 
-Loop: tick the root, then ``clock.advance(period_s)``; until the root is SUCCESS/FAILURE, the tick
-budget runs out, or KeyboardInterrupt. Then ``root.stop(INVALID)`` if anything is still running, so
-every running leaf's ``terminate`` stops the arm, and (given the arm) a last ``arm.stop()`` if the
-driver still reports a motion. Returns a :class:`RunResult`.
+Before the first tick the runner hands the cell clock to every node through py_trees' ``setup(clock=...)``
+(the WrenchGuards judge the wrench's age on it). Loop: tick the root, then ``clock.advance(period_s)``;
+until the root is SUCCESS/FAILURE, the tick budget runs out, or KeyboardInterrupt. Then
+``root.stop(INVALID)`` if anything is still running, so every running leaf's ``terminate`` stops the arm,
+and (given the arm) a last ``arm.stop()`` if the driver still reports a motion. Returns a :class:`RunResult`.
 
 An interruption (Ctrl-C, or SIGTERM where a procedure's main turns it into :class:`Interrupted`) is an
 outcome of its own, not a failure: ``RunResult.interrupted`` and ``.signal`` say so, and
@@ -133,6 +134,7 @@ def run(root: py_trees.behaviour.Behaviour, clock, *, period_s: float = params.T
         check_guards(root, limit)  # again: the tree may have changed since it was built
     if render_svg:
         print_fn(render_tree(root, render_svg))
+    py_trees.trees.setup(root, clock=clock)
     t0 = clock.now()
     ticks, interrupted, signal_name, trace = 0, False, None, []
     try:

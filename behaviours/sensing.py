@@ -1,5 +1,5 @@
 """Sensing leaves: ReadTactile (median of N frames), ReadCamera, ReadWrench (opt. Kalman), WaitWrenchSettled,
-SettleOrTimeout, WaitWrenchWithin."""
+SettleOrTimeout, WaitWrenchWithin. The image readers refuse a frame without a new image (behaviours/frame_checks.py)."""
 from __future__ import annotations
 
 import math
@@ -14,10 +14,14 @@ from drivers.protocol import Wrench, WrenchLimit
 from . import keys, params
 from .params import TIME_EPS_S
 from .base import Leaf, check_image, check_pose, check_wrench
+from .frame_checks import RepeatWatch, blank
 
 
 class ReadTactile(Leaf):
-    """Read one tactile frame per tick; after ``n_frames`` write their per-pixel median (Sec. IV-B2)."""
+    """Read one tactile frame per tick; after ``n_frames`` write their per-pixel median (Sec. IV-B2).
+
+    A blank frame (black or one grey level, ``frame_checks.blank``) is FAILURE naming it; nothing is written.
+    """
 
     def __init__(self, name: str, tactile, *, n_frames: int = params.TACTILE_MEDIAN_FRAMES,
                  key: str = keys.TACTILE_IMAGE):
@@ -34,7 +38,12 @@ class ReadTactile(Leaf):
 
     def step(self) -> Status:
         shape = tuple(getattr(self.tactile, "frame_shape", ()) or ()) or None
-        frame = check_image(self.tactile.read(), f"tactile frame {len(self._frames) + 1}/{self.n_frames}", shape)
+        what = f"tactile frame {len(self._frames) + 1}/{self.n_frames}"
+        frame = check_image(self.tactile.read(), what, shape)
+        why = blank(frame)
+        if why is not None:
+            self.feedback_message = f"{what} is {why}"
+            return Status.FAILURE
         self._frames.append(frame)
         if len(self._frames) < self.n_frames:
             self.feedback_message = f"{len(self._frames)}/{self.n_frames} frames"
@@ -46,17 +55,29 @@ class ReadTactile(Leaf):
 
 
 class ReadCamera(Leaf):
-    """Read one wrist-camera frame (checked against the intrinsics) into the blackboard."""
+    """Read one wrist-camera frame (checked against the intrinsics) into the blackboard.
 
-    def __init__(self, name: str, camera, *, key: str = keys.CAMERA_IMAGE):
+    A blank frame is FAILURE naming it; given the ``arm``, so is a frame identical to the one this leaf read
+    before although the TCP moved in between (``frame_checks.RepeatWatch``). Nothing is written then.
+    """
+
+    def __init__(self, name: str, camera, *, key: str = keys.CAMERA_IMAGE, arm=None):
         super().__init__(name)
-        self.camera, self.key = camera, key
+        self.camera, self.key, self.arm = camera, key, arm
         self.writes(key)
+        self._repeats = RepeatWatch()
 
     def step(self) -> Status:
         k = getattr(self.camera, "intrinsics", None)
         shape = (k.height, k.width, 3) if k is not None else None
-        self.write(self.key, check_image(self.camera.read(), "camera frame", shape))
+        frame = check_image(self.camera.read(), "camera frame", shape)
+        why = blank(frame)
+        if why is None and self.arm is not None:
+            why = self._repeats.check(frame, check_pose(self.arm.pose(), "arm pose"))
+        if why is not None:
+            self.feedback_message = f"camera frame is {why}"
+            return Status.FAILURE
+        self.write(self.key, frame)
         self.feedback_message = f"frame written to {self.key}"
         return Status.SUCCESS
 

@@ -433,7 +433,7 @@ def _min_jerk(s: float) -> float:
 class DryRunRobot(FakeRobot):
     """``FakeRobot`` whose motions the fake world runs in 1 ms control steps (see the module docstring)."""
 
-    TEST_ONLY = FakeRobot.TEST_ONLY | {"world", "run_for", "dynamics", "reflexes", "time_s"}
+    TEST_ONLY = FakeRobot.TEST_ONLY | {"world", "run_for", "dynamics", "reflexes"}
 
     def __init__(self, world: DryRunWorld, relative_dynamics_factor=None):
         super().__init__(world.T_R_G_start, world.settings.robot.T_flange_tcp)
@@ -458,6 +458,10 @@ class DryRunRobot(FakeRobot):
 
     def _update_wrench(self) -> None:
         self.O_F_ext_hat_K = self.world.O_F_ext_hat_K(self._tcp(self.O_T_EE), (self.O_T_EE @ self.EE_T_K)[:3, 3])
+
+    def _next_state_time_s(self) -> float:
+        """The robot time of a state read now: the control loop's (``run_for`` moves it with the cell clock)."""
+        return self.time_s
 
     # --- a motion starts (move, or a reaction's motion)
     def _take(self, motion) -> None:

@@ -5,7 +5,8 @@ Everything advances only on ``FakeClock.advance`` (one call = one runner tick), 
 ``(name, args...)`` tuples. Scriptable:
 
 * ``FakeArm``: motion duration in ticks (``motion_ticks``, or ``max_step_m`` per tick for long
-  moves); a wrench sequence indexed by tick (held at its last value), or a ``wrench_fn(arm)``; a flat
+  moves); a wrench sequence indexed by tick (held at its last value), or a ``wrench_fn(arm)``, each reading
+  stamped with the clock's time unless it carries its own stamp; a flat
   contact plane at ``contact_height_m`` in F_R with a spring ``contact_stiffness_n_per_m`` (pressing
   down gives +fz in F_G when z_G points down); the reflex trips when the wrench exceeds the motion's
   limit at a tick, or by force after ``reflex_after_ticks``; ``refuse_next`` refuses one target.
@@ -139,9 +140,11 @@ class FakeArm:
             self._state = MotionState(MotionStatus.STOPPED, "stop() called", ended_at_s=self.clock.now())
 
     def wrench(self) -> Wrench:
+        """The tared wrench, stamped with the clock's time, or with the scripted reading's own stamp (a script
+        of readings that keep one stamp is a frozen sensor)."""
         w = self.raw_wrench()
         a = w.as_array() - self._tare
-        return Wrench(a[:3], a[3:])
+        return Wrench(a[:3], a[3:], stamp_s=self.clock.now() if w.stamp_s is None else w.stamp_s)
 
     def tare(self) -> None:
         self.calls.append(("tare",))
@@ -228,11 +231,17 @@ class FakeGripper:
         return self._holding
 
 
+#: The grey levels of the fake's pattern frames: a lit, textured band (a pattern frame is never blank, see
+#: behaviours/frame_checks.py) of PATTERN_LEVELS levels from PATTERN_DARKEST up.
+PATTERN_DARKEST = 64
+PATTERN_LEVELS = 128
+
+
 def pattern_frame(shape: tuple, index: int) -> np.ndarray:
-    """A deterministic uint8 frame that differs with ``index`` (for median tests)."""
+    """A deterministic uint8 frame that differs with ``index`` (for median tests), never blank."""
     h, w, c = shape
-    base = (np.arange(h * w * c, dtype=np.int64).reshape(h, w, c) + 7 * index) % 251
-    return base.astype(np.uint8)
+    ramp = (np.arange(h * w * c, dtype=np.int64).reshape(h, w, c) + 7 * index) % PATTERN_LEVELS
+    return (PATTERN_DARKEST + ramp).astype(np.uint8)
 
 
 class _FrameSource:

@@ -14,7 +14,8 @@ The faults (``FAULTS``; ``Fault.kind``), and what the wrapper does from the faul
 * ``wrench_spike``: the wrench reads the true one plus ``SPIKE_FORCE_N`` (above every guard of the shipped trees,
   ``behaviours.params.MAX_GUARD_LIMIT``: 30 N) along a seeded direction, for ``SPIKE_TICKS`` ticks; then the truth.
 * ``wrench_nan``: every wrench read from then on is NaN (a broken sensor).
-* ``wrench_stale``: every wrench read from then on is the last one before it (a frozen stream).
+* ``wrench_stale``: every wrench read from then on is the last one before it, its stamp included (a frozen
+  stream: the guards see its age grow).
 * ``tactile_missing`` / ``camera_missing``: that read raises :class:`FrameTimeout` (the frame did not come
   within the driver's timeout, as RealSenseCamera's ``CameraTimeoutError``); the next read works again.
 * ``tactile_black`` / ``camera_black``: every frame from then on is black (all zero: the lights or the
@@ -367,7 +368,7 @@ class FaultyArm(_Passthrough):
                 self._log.deliver(f"frozen at {frozen}")
         if self._spike_until is not None:
             if self._log.tick < self._spike_until:
-                return Wrench(w.force_n + self._spike, w.torque_nm)
+                return dataclasses.replace(w, force_n=w.force_n + self._spike)
             self._set(_spike_until=None)
         if self._broken == "nan":
             return Wrench(np.full(3, np.nan), np.full(3, np.nan))

@@ -10,7 +10,11 @@ the pose the robot is sent to.
 Wrench: libfranka's ``O_F_ext_hat_K`` is the wrench the robot applies to the environment at the
 stiffness frame K, in base axes (the protocol's sign: pressing down reads negative z in F_R and
 positive z in a downward-pointing F_G). It is moved to the TCP (``tau_G = tau_K + (p_K - p_G) x f``)
-and rotated into F_G.
+and rotated into F_G. Its stamp (``Wrench.stamp_s``) is the cell time at which the driver first read the
+robot state it comes from, told apart by the state's ``time`` (libfranka's robot timestamp, 1 ms steps):
+franky's ``Robot.state`` reads a new state (``readOnce``) outside a control loop and hands out the loop's
+latest, updated every 1 kHz cycle, inside one, so a live reading is at most about a cycle old and a state
+that stops streaming keeps its stamp while it ages.
 
 Tare: the bias of ``O_F_ext_hat_K`` (a payload or gravity-model error) is mostly fixed in the base frame
 (for a mass error its force is m*g along -z of F_R, whichever way the hand turns), so ``tare`` keeps the
@@ -41,6 +45,7 @@ the motion FAILED instead of escaping.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
 import threading
@@ -159,6 +164,9 @@ class FrankaArm:
         self._desk = desk
         #: The tare: ``O_F_ext_hat_K`` at the last ``tare`` (base axes, at K; see the module docstring).
         self._offset_R = np.zeros(6)
+        #: The robot time (ms) of the last state ``wrench`` read, and the cell time it was first read at.
+        self._state_time_ms: Optional[int] = None
+        self._state_received_at_s = 0.0
         self._state = MotionState(MotionStatus.IDLE)
         self._target: Optional[np.ndarray] = None
         self._force_limit_n = np.inf
@@ -189,7 +197,16 @@ class FrankaArm:
         return self._pose_of(self._robot.state)
 
     def wrench(self) -> Wrench:
-        return self._wrench_of(self._robot.state)
+        state = self._robot.state
+        return dataclasses.replace(self._wrench_of(state), stamp_s=self._received_at_s(state))
+
+    def _received_at_s(self, state) -> float:
+        """The cell time at which this driver first read the robot state of ``state.time`` (libfranka's
+        timestamp, strictly increasing while the robot's state streams): the stamp of its wrench."""
+        t_ms = state.time.to_msec()
+        if t_ms != self._state_time_ms:
+            self._state_time_ms, self._state_received_at_s = t_ms, self._clock.now()
+        return self._state_received_at_s
 
     def tare(self) -> None:
         self._offset_R = np.asarray(self._robot.state.O_F_ext_hat_K, dtype=float).reshape(6).copy()

@@ -8,6 +8,13 @@ moves and stop it on preemption.
 Wrench convention (the same as libfranka's ``K_F_ext_hat_K``): the wrench the tool exerts on the
 environment, expressed in F_G at the TCP, tared. Pressing the part down along the insertion axis
 (+z of F_G) reads a positive ``force_n[2]``.
+
+Freshness: every driver stamps each wrench reading with ``Wrench.stamp_s``, the cell-clock time of the
+measurement it reports (the sim: the physics step that measured it; the fake: the read; the Franka: when the
+driver first read the libfranka state that carries it, see drivers/franka.py). A stream that stops updating
+keeps its last stamp, so its age (``clock.now() - stamp_s``) grows; ``behaviours.guards.WrenchGuard`` trips on
+a reading older than ``behaviours.params.WRENCH_MAX_AGE_S``. A reading without a stamp (None: a derived
+value, such as a window mean, or a driver that cannot tell) is not judged for its age.
 """
 from __future__ import annotations
 
@@ -31,16 +38,20 @@ class Frame(str, enum.Enum):
 
 @dataclass(frozen=True)
 class Wrench:
-    """Force (N) and torque (N·m) the tool exerts on the environment, in F_G at the TCP."""
+    """Force (N) and torque (N·m) the tool exerts on the environment, in F_G at the TCP, and the cell-clock
+    time of its measurement (``stamp_s``, s; None: unstamped; see the module docstring)."""
 
     force_n: np.ndarray
     torque_nm: np.ndarray
+    stamp_s: Optional[float] = None
 
     def __post_init__(self):
         f = np.asarray(self.force_n, dtype=float).reshape(-1)
         t = np.asarray(self.torque_nm, dtype=float).reshape(-1)
         if f.shape != (3,) or t.shape != (3,):
             raise ValueError(f"Wrench: expected 3 force and 3 torque components, got {f.shape}, {t.shape}")
+        if self.stamp_s is not None and not math.isfinite(self.stamp_s):
+            raise ValueError(f"Wrench: stamp_s must be a finite cell time in s or None, got {self.stamp_s!r}")
         object.__setattr__(self, "force_n", f)
         object.__setattr__(self, "torque_nm", t)
 
@@ -164,7 +175,8 @@ class Arm(Protocol):
         """Stop the current motion now; the arm holds its current pose."""
 
     def wrench(self) -> Wrench:
-        """External wrench in F_G (see module docstring for the sign), tared."""
+        """External wrench in F_G (see module docstring for the sign), tared, stamped with the cell time of
+        its measurement."""
 
     def tare(self) -> None:
         """Take the current wrench reading as zero."""

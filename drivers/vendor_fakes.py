@@ -33,16 +33,22 @@ F_T_EE_HAND = frames.translation(0.0, 0.0, 0.1034) @ frames.rot_z(-np.pi / 4)
 
 # --- franky ---------------------------------------------------------------------------------------
 
+#: libfranka's state period: the robot streams a new state, with a new ``time``, every 1 ms control cycle (s).
+STATE_PERIOD_S = 0.001
+
+
 class FakeRobotState:
-    """Stands in for ``franky.RobotState``: the four fields the driver reads (python/bind_robot_state.cpp)."""
+    """Stands in for ``franky.RobotState``: the five fields the driver reads (python/bind_robot_state.cpp);
+    ``time`` is a ``franky.Duration`` since the robot started, strictly increasing from state to state."""
 
     VENDOR = ("franky:RobotState",)
-    VENDOR_ATTRIBUTES = ("O_T_EE", "F_T_EE", "EE_T_K", "O_F_ext_hat_K")
+    VENDOR_ATTRIBUTES = ("O_T_EE", "F_T_EE", "EE_T_K", "O_F_ext_hat_K", "time")
     TEST_ONLY = frozenset()
 
-    def __init__(self, O_T_EE, F_T_EE, EE_T_K, O_F_ext_hat_K):
+    def __init__(self, O_T_EE, F_T_EE, EE_T_K, O_F_ext_hat_K, time):
         self.O_T_EE, self.F_T_EE, self.EE_T_K = O_T_EE, F_T_EE, EE_T_K
         self.O_F_ext_hat_K = O_F_ext_hat_K
+        self.time = time
 
 
 class FakeRobot:
@@ -78,7 +84,7 @@ class FakeRobot:
     VENDOR_ATTRIBUTES = ("state", "has_errors", "is_in_control", "current_control_signal_type")
     TEST_ONLY = frozenset({"set_tcp_pose", "finish", "fail", "react", "motion", "moves", "recoveries",
                            "guiding", "collision_behavior", "T_F_G", "F_T_EE", "EE_T_K", "O_T_EE",
-                           "O_F_ext_hat_K", "polls_per_motion", "polls"})
+                           "O_F_ext_hat_K", "polls_per_motion", "polls", "time_s"})
 
     def __init__(self, T_R_G: np.ndarray, T_F_G: np.ndarray, F_T_EE: np.ndarray = F_T_EE_HAND,
                  EE_T_K: np.ndarray = np.eye(4), *, polls_per_motion: Optional[int] = None):
@@ -97,6 +103,7 @@ class FakeRobot:
         self.guiding = None
         self.collision_behavior = None
         self.polls = 0  # join_motion(timeout=0) and poll_motion() calls
+        self.time_s = 0.0  # the robot's clock, s: the ``time`` of the last state read
         self._running = False
         self._signal = None
         self._motion = None
@@ -135,7 +142,14 @@ class FakeRobot:
     @property
     def state(self) -> FakeRobotState:
         A = self._fk.Affine
-        return FakeRobotState(A(self.O_T_EE), A(self.F_T_EE), A(self.EE_T_K), self.O_F_ext_hat_K.copy())
+        return FakeRobotState(A(self.O_T_EE), A(self.F_T_EE), A(self.EE_T_K), self.O_F_ext_hat_K.copy(),
+                              self._fk.Duration(int(round(self._next_state_time_s() * 1e3))))
+
+    def _next_state_time_s(self) -> float:
+        """The robot time of a state read now: each read is the next state, one control cycle later (franky's
+        ``state`` reads a new one, ``readOnce``, outside a control loop: src/robot.cpp, ``Robot::state``)."""
+        self.time_s += STATE_PERIOD_S
+        return self.time_s
 
     @property
     def is_in_control(self) -> bool:

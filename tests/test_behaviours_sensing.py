@@ -6,10 +6,12 @@ import pytest
 from py_trees.common import Status
 
 from behaviours import keys, params
+from behaviours.frame_checks import REPEAT_MIN_MOVE_M, REPEAT_MIN_TURN_RAD
 from behaviours.sensing import (ReadCamera, ReadTactile, ReadWrench, SettleOrTimeout, TareWrench, WaitWrenchSettled,
                                 WaitWrenchWithin)
+from drivers import frames
 from drivers.fake import make_fake_cell, pattern_frame
-from drivers.protocol import Wrench, WrenchLimit
+from drivers.protocol import Frame, MotionStatus, Wrench, WrenchLimit
 from behaviours.testing import TEST_PERIOD_S
 
 R, S, F = Status.RUNNING, Status.SUCCESS, Status.FAILURE
@@ -32,8 +34,8 @@ def test_read_tactile_median_of_five_one_per_tick(tick):
 
 def test_read_tactile_median_rejects_an_outlier_frame(tick):
     shape = (2, 2, 3)
-    good = np.full(shape, 100, np.uint8)
-    spike = np.full(shape, 255, np.uint8)
+    good = pattern_frame(shape, 0)
+    spike = good + np.uint8(60)
     cell = make_fake_cell(tactile=dict(frame_shape=shape, frames=[good, spike, good, good, good]))
     leaf = ReadTactile("Tactile", cell.tactile)
     assert tick(leaf, cell.clock, 5)[-1] == S
@@ -49,12 +51,35 @@ def test_read_tactile_median_rejects_an_outlier_frame(tick):
 ])
 def test_read_tactile_bad_frame_fails_naming_it(tick, bad, words):
     shape = (2, 2, 3)
-    good = np.zeros(shape, np.uint8)
+    good = pattern_frame(shape, 0)
     cell = make_fake_cell(tactile=dict(frame_shape=shape, frames=[good, bad]))
     leaf = ReadTactile("Tactile", cell.tactile)
     assert tick(leaf, cell.clock, 2) == [R, F]
     assert "tactile frame 2/5" in leaf.feedback_message and words in leaf.feedback_message
     assert not py_trees.blackboard.Blackboard.exists(keys.TACTILE_IMAGE)
+
+
+@pytest.mark.parametrize("blank, words", [(np.zeros((6, 8, 3), np.uint8), "is black"),
+                                          (np.full((6, 8, 3), 128, np.uint8), "is one grey level")])
+def test_read_tactile_refuses_a_blank_frame_naming_the_sensor(tick, blank, words):
+    shape = (6, 8, 3)
+    cell = make_fake_cell(tactile=dict(frame_shape=shape, frames=[pattern_frame(shape, 0), blank]))
+    leaf = ReadTactile("Tactile", cell.tactile)
+    assert tick(leaf, cell.clock, 2) == [R, F]
+    assert "tactile frame 2/5" in leaf.feedback_message and words in leaf.feedback_message
+    assert not py_trees.blackboard.Blackboard.exists(keys.TACTILE_IMAGE)
+
+
+def test_read_tactile_takes_the_same_frame_again_a_still_gel_gives_it(tick):
+    """An identical tactile frame is no fault: the gel's image follows the contact, not the arm."""
+    shape = (6, 8, 3)
+    still = pattern_frame(shape, 3)
+    cell = make_fake_cell(tactile=dict(frame_shape=shape, frames=[still]))
+    leaf = ReadTactile("Tactile", cell.tactile)
+    assert tick(leaf, cell.clock, 5) == [R, R, R, R, S]
+    move_arm(cell, frames.translation(x_m=2 * REPEAT_MIN_MOVE_M))
+    assert tick(leaf, cell.clock, 5) == [R, R, R, R, S]
+    np.testing.assert_array_equal(bb_get(keys.TACTILE_IMAGE), still)
 
 
 def test_read_tactile_restarts_its_window_on_reentry(tick):
@@ -75,6 +100,58 @@ def test_read_camera_checks_intrinsics(tick):
     leaf2 = ReadCamera("Cam2", cell2.camera)
     assert tick(leaf2, cell2.clock, 1) == [F]
     assert "camera frame" in leaf2.feedback_message and "(4, 8, 3)" in leaf2.feedback_message
+
+
+@pytest.mark.parametrize("blank, words", [(np.zeros((4, 8, 3), np.uint8), "camera frame is black"),
+                                          (np.full((4, 8, 3), 200, np.uint8), "camera frame is one grey level")])
+def test_read_camera_refuses_a_blank_frame_naming_the_sensor(tick, blank, words):
+    cell = make_fake_cell(camera=dict(width=8, height=4, frames=[blank]))
+    leaf = ReadCamera("Cam", cell.camera)
+    assert tick(leaf, cell.clock, 1) == [F]
+    assert words in leaf.feedback_message
+    assert not py_trees.blackboard.Blackboard.exists(keys.CAMERA_IMAGE)
+
+
+def move_arm(cell, offset, ticks=5):
+    cell.arm.move_by(offset, Frame.ROBOT, WrenchLimit(10.0))
+    for _ in range(ticks):
+        cell.clock.advance(TEST_PERIOD_S)
+    assert cell.arm.motion_state().status == MotionStatus.DONE
+
+
+def test_read_camera_refuses_the_same_frame_again_after_the_tcp_moved(tick):
+    shape = (4, 8, 3)
+    first, second = pattern_frame(shape, 0), pattern_frame(shape, 1)
+    cell = make_fake_cell(camera=dict(width=8, height=4, frames=[first, first, second]))
+    leaf = ReadCamera("Cam", cell.camera, arm=cell.arm)
+    assert tick(leaf, cell.clock, 1) == [S]
+    move_arm(cell, frames.translation(x_m=2 * REPEAT_MIN_MOVE_M))
+    assert tick(leaf, cell.clock, 1) == [F]
+    assert "camera frame is repeated" in leaf.feedback_message and "moved 2.00 mm" in leaf.feedback_message
+    np.testing.assert_array_equal(bb_get(keys.CAMERA_IMAGE), first)  # nothing written
+    assert tick(leaf, cell.clock, 1) == [S]  # a new frame again
+    np.testing.assert_array_equal(bb_get(keys.CAMERA_IMAGE), second)
+
+
+def test_read_camera_refuses_the_same_frame_again_after_the_tcp_turned(tick):
+    shape = (4, 8, 3)
+    cell = make_fake_cell(camera=dict(width=8, height=4, frames=[pattern_frame(shape, 0)]))
+    leaf = ReadCamera("Cam", cell.camera, arm=cell.arm)
+    assert tick(leaf, cell.clock, 1) == [S]
+    move_arm(cell, frames.rot_y(2 * REPEAT_MIN_TURN_RAD))
+    assert tick(leaf, cell.clock, 1) == [F] and "turned 2.00 deg" in leaf.feedback_message
+
+
+def test_read_camera_takes_the_same_frame_while_the_tcp_stands_or_barely_moves(tick):
+    shape = (4, 8, 3)
+    cell = make_fake_cell(camera=dict(width=8, height=4, frames=[pattern_frame(shape, 0)]))
+    leaf = ReadCamera("Cam", cell.camera, arm=cell.arm)
+    assert tick(leaf, cell.clock, 2) == [S, S]  # a still camera may see the same frame
+    move_arm(cell, frames.translation(x_m=0.5 * REPEAT_MIN_MOVE_M))
+    assert tick(leaf, cell.clock, 1) == [S]  # less than about a pixel
+    unwatched = ReadCamera("Unwatched", cell.camera)  # without the arm, repeats are not judged
+    move_arm(cell, frames.translation(x_m=2 * REPEAT_MIN_MOVE_M))
+    assert tick(unwatched, cell.clock, 2) == [S, S]
 
 
 def test_read_wrench_raw_and_pose():
@@ -183,3 +260,29 @@ def test_wait_wrench_within_fails_at_its_timeout_and_refuses_a_bad_one(tick):
     assert out[:n] == [R] * n and out[n] == F and "still beyond" in leaf.feedback_message
     with pytest.raises(ValueError, match="timeout_s"):
         WaitWrenchWithin("Bad", cell.arm, cell.clock, limit=WrenchLimit(30.0), timeout_s=0.0)
+
+
+@pytest.mark.parametrize("model", ["legacy-128", "realsense-roi"])
+def test_the_sims_frames_pass_even_noise_free(tick, model):
+    """The pybullet cell with its image noise off (a renderer that repeats itself exactly): a still gel's and a
+    still camera's identical frames pass, and the insertion set's smallest step (1.25 mm in height) gives the
+    camera another frame."""
+    pytest.importorskip("pybullet")
+    from dataclasses import replace
+
+    from drivers.sim import make_sim_cell
+    from drivers.sim.config import SimConfig, with_camera_model
+
+    quiet = SimConfig(camera=replace(SimConfig().camera, noise_std=0.0), tactile_noise=False)
+    cell = make_sim_cell(seed=0, config=with_camera_model(quiet, model))
+    try:
+        camera, tactile = ReadCamera("Cam", cell.camera, arm=cell.arm), ReadTactile("Tactile", cell.tactile)
+        assert tick(camera, cell.clock, 2) == [S, S]
+        assert tick(tactile, cell.clock, 5)[-1] == S
+        cell.arm.move_by(frames.translation(z_m=0.00125), Frame.ROBOT, WrenchLimit(10.0))
+        while cell.arm.motion_state().status == MotionStatus.RUNNING:
+            cell.clock.advance(TEST_PERIOD_S)
+        assert tick(camera, cell.clock, 1) == [S], camera.feedback_message
+        assert tick(tactile, cell.clock, 5)[-1] == S
+    finally:
+        cell.close()

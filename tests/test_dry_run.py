@@ -129,6 +129,18 @@ def test_motions_reach_their_targets_on_the_cell_clock(cell):
     assert cell.arm._robot.is_in_control  # an impedance motion never ends on its own
 
 
+def test_the_wrench_is_stamped_with_the_cell_clock_as_the_robot_state_streams(cell):
+    t0 = cell.clock.now()
+    assert cell.arm.wrench().stamp_s == pytest.approx(t0)
+    cell.clock.advance(0.01)
+    assert cell.arm.wrench().stamp_s == pytest.approx(t0 + 0.01)
+    cell.arm.move_by(frames.translation(z_m=-0.02), Frame.GRIPPER, LIMIT)
+    cell.clock.advance(0.01)
+    assert cell.arm._robot.is_in_control  # in a control loop too
+    assert cell.arm.wrench().stamp_s == pytest.approx(t0 + 0.02)
+    settle(cell)
+
+
 def test_tare_takes_off_the_payload_bias_in_base_axes(cell):
     lift(cell)
     assert cell.arm.wrench().force_norm_n == pytest.approx(0.3, abs=0.1)  # DryRunParams.payload_bias_n

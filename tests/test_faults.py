@@ -59,7 +59,8 @@ def test_each_wrapper_delivers_its_fault_at_the_nth_call_and_logs_when():
     w.clock.advance(0.5)
     assert w.arm.wrench().force_n[0] == 0.0  # frozen at the read before
     w.clock.advance(0.5)
-    assert w.arm.wrench().force_n[0] == 0.0
+    frozen = w.arm.wrench()
+    assert frozen.force_n[0] == 0.0 and frozen.stamp_s == 0.0  # its stamp too: the reading ages
 
     log = faults.FaultLog(fault=faults.Fault("pi_vis_10cm", 2))
     pi = faults.wrap_policy(lambda img, pose: (0.001, 0.0, 0.0), "pi_vis", log)
@@ -186,6 +187,11 @@ def _run(references, tmp_path, kind, procedure, at_call, **kw):
     ("motion_error", "execute_insert", 5),
     ("gripper_no_force", "collect_insert", 1),
     ("tactile_missing", "collect_align", 8),  # the run names the read, not "the motion in did not fail"
+    ("tactile_black", "collect_align", 6),  # ReadTactile refuses the black frame: nothing of it is stored
+    ("camera_black", "collect_insert", 2),
+    ("wrench_stale", "refine_target", 100),  # the guard of the next grid move sees the reading age
+    ("wrench_stale", "execute_insert", 22),
+    ("wrench_stale", "collect_align", 12),  # frozen at the read a tick before the motion in: refused before it starts
 ])
 def test_representative_faults_stop_the_procedure_in_the_safe_state(references, tmp_path, kind, procedure, at_call):
     run_, ref, v = _run(references, tmp_path, kind, procedure, at_call, seed=1, error_after_ticks=2)
@@ -204,11 +210,22 @@ def test_a_gripper_that_does_not_reach_its_force_in_collect_align_is_a_rejected_
     assert run_.n_rejected == 1 and bf.data_loss(run_, ref)[0] == 0
 
 
-def test_a_black_tactile_stream_is_stored_unnoticed(references, tmp_path):
-    """Finding (issue 25, fault injection): nothing refuses an all-black tactile frame; collect_align stores it."""
-    run_, ref, v = _run(references, tmp_path, "tactile_black", "collect_align", 6)
-    assert v.safe and run_.status == "SUCCESS"
-    assert bf.data_loss(run_, ref)[2] >= 1  # bad samples stored after the fault
+def test_a_camera_frame_repeated_at_the_next_pose_ends_collect_insert_before_it_is_stored():
+    """The fourth read, the first at the plan's second translation, hands out the third pose's frame again."""
+    from recordings.cell_state import Calibration
+    from trees import collect_insert
+
+    w, log = faults.inject(make_fake_cell(), faults.Fault("camera_repeat", 4))
+    T0 = w.arm.pose()
+    cal = Calibration(T0, T0 @ frames.translation(0.0002, 0.0, 0.0), 0.012, "test_faults")
+    p = collect_insert.InsertCollectionParams(grasps=1, poses_per_grasp=6, refine="once")
+    root = collect_insert.build_tree(w, p, seed=1, calibration=lambda: cal)
+    r = run(root, w.clock, arm=w.arm, max_ticks=20_000, print_fn=lambda *_: None)
+    v = faults.judge(log, status=r.status.value.upper(), failure=f"{r.failed_node}: {r.message}",
+                     arm_running=w.arm.motion_state().status == MotionStatus.RUNNING, retreat_limit=RETREAT)
+    assert log.fault.delivered and v.safe and v.outcome == "stopped", (v, r.message)
+    assert r.failed_node.endswith("Pose/ReadCamera") and "camera frame is repeated" in r.message
+    assert len(root.store) == 3  # the three poses before it; nothing under the fourth pose's label
 
 
 @pytest.mark.parametrize("kind", ["pi_vis_10cm", "pi_tac_10cm"])

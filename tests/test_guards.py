@@ -9,10 +9,11 @@ from behaviours.introspect import deepest_failure
 from py_trees.common import Status
 
 from behaviours import params
-from behaviours.guard_check import check_guards
+from behaviours.guard_check import check_guards, checked
 from behaviours.guards import CellTimeout, WrenchGuard
 from behaviours.motion import MoveBy
 from behaviours.retreat import guarded, safe_retreat
+from behaviours.runner import run
 from behaviours.sensing import WaitWrenchSettled
 from drivers import frames
 from drivers.fake import make_fake_cell
@@ -91,6 +92,62 @@ def test_guard_unreadable_wrench_trips_and_stops():
     cell.arm.wrench = broken
     guard.tick_once()
     assert guard.status == F and "no FT data" in guard.feedback_message and cell.arm.count("stop") == 1
+
+
+def frozen(stamp_s=0.0, fz=0.0):
+    """A wrench script of a sensor that stopped updating at ``stamp_s``: every reading keeps that stamp."""
+    return lambda arm: Wrench([0.0, 0.0, fz], np.zeros(3), stamp_s=stamp_s)
+
+
+def test_guard_trips_on_a_wrench_that_stopped_updating_and_stops_the_arm(tick):
+    cell = make_fake_cell(arm=dict(motion_ticks=20, wrench_fn=frozen(stamp_s=0.0)))
+    guard, move = guarded_move(cell)
+    guard.setup(clock=cell.clock)
+    assert params.WRENCH_MAX_AGE_S < params.TICK_PERIOD_S  # a reading left over from the tick before is stale
+    assert tick(guard, cell.clock, 2) == [R, F]
+    assert "wrench not updated for 0.010 s" in guard.feedback_message and "stale" in guard.feedback_message
+    assert cell.arm.count("stop") == 1 and move.status == I
+    assert guard.tripped_wrench is None  # not a force: no stop wrench
+
+
+def test_guard_passes_a_live_wrench_over_a_long_motion(tick):
+    cell = make_fake_cell(arm=dict(motion_ticks=20))  # the fake stamps every reading with the clock's time
+    guard, _ = guarded_move(cell)
+    guard.setup(clock=cell.clock)
+    assert tick(guard, cell.clock, 21) == [R] * 20 + [S]
+
+
+def test_guard_without_a_clock_or_a_stamp_does_not_judge_the_age(tick):
+    cell = make_fake_cell(arm=dict(motion_ticks=10, wrench_fn=frozen(stamp_s=0.0)))
+    guard, _ = guarded_move(cell)  # never set up: no clock
+    assert tick(guard, cell.clock, 11)[-1] == S
+
+    class Unstamped:
+        """An arm whose readings carry no stamp (a driver that cannot tell their age)."""
+
+        def __init__(self, arm):
+            self._arm = arm
+
+        def __getattr__(self, name):
+            return getattr(self._arm, name)
+
+        def wrench(self):
+            w = self._arm.wrench()
+            return Wrench(w.force_n, w.torque_nm)
+
+    cell = make_fake_cell(arm=dict(motion_ticks=10, wrench_fn=frozen(stamp_s=0.0)))
+    arm = Unstamped(cell.arm)
+    guard = WrenchGuard("Guard", MoveBy("Move", arm, REFLEX, offset=frames.translation(z_m=0.01)), arm, GUARD)
+    guard.setup(clock=cell.clock)
+    assert tick(guard, cell.clock, 11)[-1] == S
+
+
+def test_the_runner_hands_its_clock_to_every_guard():
+    cell = make_fake_cell(arm=dict(motion_ticks=20, wrench_fn=frozen(stamp_s=0.0)))
+    root = checked(guarded(procedure_with_guard(cell), cell.arm, cell.clock), params.MAX_GUARD_LIMIT)
+    r = run(root, cell.clock, arm=cell.arm, print_fn=lambda *_: None)
+    assert r.status == F and r.failed_node.endswith("Proc/Guard") and "wrench not updated" in r.message
+    assert cell.arm.call_names() == ["move_by", "stop", "stop"]  # the retreat's guard is blind too: no back-off
 
 
 def test_guard_preempted_from_above_stops_arm_once(tick):

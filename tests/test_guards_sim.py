@@ -1,4 +1,4 @@
-"""Guards and the safe retreat on the pybullet cell: a guarded descent onto the board."""
+"""Guards and the safe retreat on the pybullet cell: a guarded descent onto the board, and one on a frozen wrench."""
 from __future__ import annotations
 
 import numpy as np
@@ -11,7 +11,7 @@ from behaviours.motion import MoveBy
 from behaviours.params import MAX_GUARD_LIMIT, RetreatParams
 from behaviours.retreat import guarded
 from behaviours.runner import run
-from drivers import frames
+from drivers import faults, frames
 from drivers.protocol import Frame, MotionStatus, WrenchLimit
 
 pytest.importorskip("pybullet")
@@ -50,3 +50,16 @@ def test_guarded_descent_stops_in_the_crossing_cycle_and_ends_safe_above_the_boa
     assert np.linalg.norm(cell.arm.pose()[:3, 3] - T_end[:3, 3]) < 1e-4  # holding still
     assert cell.scoring.insertion_depth_m() < -RetreatParams().distance_m + 0.005  # tip well above the face
     assert cell.arm.wrench().force_norm_n < 1.0
+
+
+def test_a_frozen_wrench_stops_the_guarded_descent_in_the_air():
+    """The sim's readings carry the physics step that measured them: a stream frozen mid-descent (the fault
+    repeats one reading, its stamp included) trips the guard on its age, long before the board."""
+    cell = make_sim_cell(seed=21, initial_grasp=OFF_OPENING_GRASP)
+    w, log = faults.inject(cell, faults.Fault("wrench_stale", 5))
+    result = run(_descent_tree(w, WrenchLimit(10.0, 1.0)), w.clock, period_s=0.01, max_ticks=3000, arm=w.arm,
+                 print_fn=lambda s: None)
+    assert result.status == py_trees.common.Status.FAILURE and log.fault.delivered
+    assert result.failed_node.endswith("Descent/DescentGuard") and "wrench not updated" in result.message
+    assert cell.arm.motion_state().status is MotionStatus.STOPPED  # the guard stopped the descent
+    assert cell.scoring.peak_contact_force_n() == 0.0  # nothing was touched

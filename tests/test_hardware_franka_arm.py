@@ -8,6 +8,7 @@ fk = pytest.importorskip("franky", reason="franky-control is not installed (pip 
 
 from drivers import frames  # noqa: E402
 from drivers.cell_file import load_cell_file  # noqa: E402
+from drivers.fake import FakeClock  # noqa: E402
 from drivers.franka import FrankaArm, FrankaGripper  # noqa: E402
 from drivers.hw_clock import RealTimeClock  # noqa: E402
 from drivers.protocol import Frame, MotionStatus, Stiffness, WrenchLimit  # noqa: E402
@@ -50,6 +51,19 @@ def test_wrench_in_gripper_frame_and_tare(arm, robot):
     np.testing.assert_allclose(arm.wrench().as_array(), 0.0, atol=1e-12)
     robot.O_F_ext_hat_K = np.array([0.0, 0.0, -10.0, 0.0, 0.0, 0.0])
     np.testing.assert_allclose(arm.wrench().force_n, [0.0, 0.0, 2.0], atol=1e-9)
+
+
+def test_a_wrench_is_stamped_with_the_cell_time_its_robot_state_was_first_read(robot, cell, monkeypatch):
+    clock = FakeClock()
+    arm = FrankaArm(robot, cell.robot, cell.workspace, clock, confirm=lambda: None)
+    assert arm.wrench().stamp_s == 0.0
+    clock.advance(0.01)
+    assert arm.wrench().stamp_s == pytest.approx(0.01)  # a new state: read now
+    monkeypatch.setattr(robot, "_next_state_time_s", lambda: robot.time_s)  # the state stops streaming
+    clock.advance(0.01)
+    assert arm.wrench().stamp_s == pytest.approx(0.01)  # the same robot time: the stamp stays, the reading ages
+    clock.advance(0.01)
+    assert arm.wrench().stamp_s == pytest.approx(0.01)
 
 
 @pytest.mark.parametrize("T_target, word", [

@@ -1,4 +1,5 @@
-"""The simulated wrench sensor's bandwidth: a one-step contact impulse is attenuated, a held force passes."""
+"""The simulated wrench sensor's bandwidth (a one-step contact impulse is attenuated, a held force passes) and its
+readings' stamps."""
 from __future__ import annotations
 
 import math
@@ -18,7 +19,7 @@ DT_S = 1e-3
 def sensor(bandwidth_hz, script):
     """A sensor on a stub world whose contact force along z of F_R follows ``script`` (one value a step)."""
     world = SimpleNamespace(config=SimpleNamespace(physics=SimpleNamespace(time_step_s=DT_S)),
-                            T_R_G=lambda: np.eye(4))
+                            T_R_G=lambda: np.eye(4), time_s=0.0)
     cfg = WrenchSensorConfig(force_noise_std_n=0.0, torque_noise_std_nm=0.0, force_drift_std_n=0.0,
                              torque_drift_std_nm=0.0, bandwidth_hz=bandwidth_hz)
     s = ContactWrenchSensor(world, cfg, np.random.default_rng(0))
@@ -31,6 +32,7 @@ def sensor(bandwidth_hz, script):
 def readings(s, n):
     out = []
     for _ in range(n):
+        s.world.time_s += DT_S  # the physics step the sensor measures after
         s.update()
         out.append(-s.reading().force_n[2])
     return np.array(out)
@@ -56,3 +58,12 @@ def test_no_bandwidth_is_unfiltered_and_a_bad_bandwidth_is_refused():
     assert list(readings(s, 2)) == pytest.approx([100.0, 0.0])
     with pytest.raises(ValueError, match="bandwidth_hz"):
         sensor(-1.0, [])
+
+
+def test_a_reading_is_stamped_with_the_physics_step_that_measured_it():
+    s = sensor(None, [1.0] * 3)
+    assert s.reading().stamp_s == 0.0
+    readings(s, 3)
+    assert s.reading().stamp_s == pytest.approx(3 * DT_S)
+    s.world.time_s += 5 * DT_S  # time passes without a measurement: the reading keeps its stamp
+    assert s.reading().stamp_s == pytest.approx(3 * DT_S)

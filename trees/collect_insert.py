@@ -312,7 +312,7 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
                                            convert=lambda v: v[1], speed_scale=p.move_speed_scale)),
         guarded_move("PoseGuard", MoveTo("MoveToPose", arm, free_motion_limit, target_key=KEY_POSE,
                                          convert=lambda v: v[2], speed_scale=p.descent_speed_scale)),
-        ReadCamera("ReadCamera", cell.camera),
+        ReadCamera("ReadCamera", cell.camera, arm=arm),
         store_insert_sample("StoreSample", store, arm),
     ])
     descent = guarded_move("ReinsertGuard", MoveTo("DescendToTarget", arm, reinsert_limit, target_key=KEY_GRASP,

@@ -31,6 +31,8 @@ class ContactWrenchSensor:
         self.offset = np.zeros(6)
         self.true_wrench = np.zeros(6)
         self.raw = np.zeros(6)
+        #: Cell time of the last measurement (the physics step of the last ``update``): the reading's stamp.
+        self.measured_at_s = world.time_s
         #: Largest part-or-gripper vs environment contact force since the last reset (scoring only).
         self.peak_contact_force_n = 0.0
         #: Largest |f| of the reading (filtered and tared: what the reflex and the guards see) at any physics
@@ -85,10 +87,11 @@ class ContactWrenchSensor:
         self.raw = self.raw + self._lowpass * (sample - self.raw)
         measured_n = float(np.linalg.norm(self.raw[:3] - self.offset[:3]))
         self.peak_measured_force_n = max(self.peak_measured_force_n, measured_n)
+        self.measured_at_s = self.world.time_s
 
     def reading(self) -> Wrench:
         w = self.raw - self.offset
-        return Wrench(w[:3], w[3:])
+        return Wrench(w[:3], w[3:], stamp_s=self.measured_at_s)
 
     def tare(self) -> None:
         self.offset = self.raw.copy()
