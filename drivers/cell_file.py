@@ -2,7 +2,8 @@
 
 A cell file describes one real cell: the Franka's host, the DIGIT's and the RealSense's serials, the
 flange-to-TCP and hand-to-camera transforms, the collision-free workspace box above the receptacle
-(the paper's assumption 4), force, stiffness and collision settings and the relative dynamics.
+(the paper's assumption 4), force, stiffness and collision settings and the relative dynamics, and optionally
+the fixed window of the camera's frame that the camera driver delivers (drivers/camera_window.py).
 ``drivers/cells/example.toml`` documents each field; this module is the single reader of the format.
 
 Frames: F_R the robot base, F_F the Franka flange (the hand and camera mount are fixed to it; the
@@ -16,11 +17,13 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from drivers import frames
+from drivers.camera_window import window_problem
 
 
 class CellFileError(ValueError):
@@ -93,7 +96,7 @@ class DigitSettings:
 
 @dataclass(frozen=True)
 class CameraSettings:
-    """The wrist RealSense colour stream."""
+    """The wrist RealSense colour stream, and the fixed window of its frame the driver delivers, if any."""
 
     serial: str
     width: int
@@ -101,6 +104,15 @@ class CameraSettings:
     fps: int
     frame_timeout_s: float
     T_hand_camera: np.ndarray  # F_C (optical frame) in F_F
+    #: The window (drivers/camera_window.py): its top-left pixel (u0, v0) in the frame and its size (W, H), px;
+    #: both None: the whole frame is delivered.
+    window_origin_px: Optional[tuple] = None
+    window_size_px: Optional[tuple] = None
+
+    @property
+    def image_size_px(self) -> tuple:
+        """(W, H) of the images the camera delivers: the window's where one is set, else the frame's."""
+        return self.window_size_px if self.window_size_px is not None else (self.width, self.height)
 
 
 @dataclass(frozen=True)
@@ -119,6 +131,10 @@ class CellSettings:
     def T_G_C(self) -> np.ndarray:
         """Camera optical frame in F_G."""
         return frames.inv(self.robot.T_flange_tcp) @ self.camera.T_hand_camera
+
+
+#: ``_Reader.raw``'s default for an optional field that has no value of its own.
+_ABSENT = object()
 
 
 class _Reader:
@@ -169,6 +185,16 @@ class _Reader:
                     else f"one of {sorted(allowed)}")
             raise self.fail(field, f"must be {what}, got {v!r}")
         return v
+
+    def pixels(self, field: str, lo: int) -> Optional[tuple]:
+        """An optional pair of integers >= ``lo``, px; None when the field is absent."""
+        v = self.raw(field, _ABSENT)
+        if v is _ABSENT:
+            return None
+        if (not isinstance(v, list) or len(v) != 2
+                or any(isinstance(x, bool) or not isinstance(x, int) or x < lo for x in v)):
+            raise self.fail(field, f"must be a list of 2 integers >= {lo} (px), got {v!r}")
+        return tuple(v)
 
     def choice(self, field: str, allowed: tuple, default: str) -> str:
         v = self.raw(field, default)
@@ -246,14 +272,7 @@ def load_cell_file(path: str | Path) -> CellSettings:
             flip_rows=r.flag("digit.flip_rows", False),
             flip_cols=r.flag("digit.flip_cols", False),
         ),
-        camera=CameraSettings(
-            serial=r.text("camera.serial"),
-            width=r.integer("camera.width", {424, 640, 848, 1280, 1920}),
-            height=r.integer("camera.height", {240, 360, 480, 720, 800, 1080}),
-            fps=r.integer("camera.fps", {6, 15, 30, 60}),
-            frame_timeout_s=r.number("camera.frame_timeout_s", 0.0, 10.0, lo_open=True),
-            T_hand_camera=r.transform("camera.T_hand_camera", MAX_MOUNT_OFFSET_M),
-        ),
+        camera=_camera(r),
         workspace=_workspace(r),
     )
     r.reject_unknown()
@@ -290,6 +309,29 @@ def _robot(r: _Reader) -> RobotSettings:
         done_tolerance_rad=r.number("robot.done_tolerance_rad", 0.0, 0.1, lo_open=True),
         desk_user=r.text("robot.desk_user", ""),
         desk_api=r.choice("robot.desk_api", DESK_APIS, "system5"),
+    )
+
+
+def _camera(r: _Reader) -> CameraSettings:
+    serial = r.text("camera.serial")
+    width = r.integer("camera.width", {424, 640, 848, 1280, 1920})
+    height = r.integer("camera.height", {240, 360, 480, 720, 800, 1080})
+    origin, size = r.pixels("camera.window_origin_px", 0), r.pixels("camera.window_size_px", 1)
+    if (origin is None) != (size is None):
+        absent = "camera.window_size_px" if size is None else "camera.window_origin_px"
+        raise r.fail(absent, "is missing (a window needs both camera.window_origin_px and camera.window_size_px)")
+    if origin is not None and window_problem(origin, size, width, height):
+        raise r.fail("camera.window_size_px", f"{list(size)} at camera.window_origin_px {list(origin)} must lie "
+                                              f"inside the {width}x{height} frame (camera.width x camera.height)")
+    return CameraSettings(
+        serial=serial,
+        width=width,
+        height=height,
+        fps=r.integer("camera.fps", {6, 15, 30, 60}),
+        frame_timeout_s=r.number("camera.frame_timeout_s", 0.0, 10.0, lo_open=True),
+        T_hand_camera=r.transform("camera.T_hand_camera", MAX_MOUNT_OFFSET_M),
+        window_origin_px=origin,
+        window_size_px=size,
     )
 
 

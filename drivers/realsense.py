@@ -3,6 +3,11 @@
 The colour stream is opened as ``bgr8`` (OpenCV's order) and converted to the protocol's RGB. The
 intrinsics are the colour sensor's own (``ppx``/``ppy`` become ``cx``/``cy``).
 
+Window: where the cell file's ``camera.window_origin_px`` / ``window_size_px`` set one, ``read()`` delivers that
+fixed window of the (undistorted) frame and ``intrinsics`` are the window's (drivers/camera_window.py), as the
+sim's ``realsense-roi`` camera does; ``sensor_intrinsics`` are always the whole frame's (recorded with a dataset,
+recordings/collection_metadata.py). Without one, the whole frame.
+
 Lens distortion: the protocol's camera is a pinhole. A colour stream whose distortion moves no pixel by
 more than ``MAX_IGNORED_DISTORTION_PX`` (D415/D435 colour report zero coefficients) is used as it comes. A
 larger Brown-Conrady distortion (``distortion.brown_conrady``, e.g. a D455's colour stream: the model and
@@ -17,6 +22,7 @@ from typing import Callable, Optional
 import cv2
 import numpy as np
 
+from drivers.camera_window import crop_window, window_intrinsics
 from drivers.cell_file import CameraSettings
 from drivers.protocol import CameraIntrinsics
 
@@ -93,17 +99,23 @@ def undistorter(rs_intrinsics) -> Optional[Callable[[np.ndarray], np.ndarray]]:
 class RealSenseCamera:
     """``drivers.protocol.WristCamera`` on a started ``pyrealsense2.pipeline`` (injected).
 
-    ``undistort``: applied to every RGB frame (see ``undistorter``); None when the lens needs none.
+    ``intrinsics``: the colour stream's (the whole frame). ``undistort``: applied to every RGB frame (see
+    ``undistorter``); None when the lens needs none. ``window``: (origin_px, size_px) of the frame that ``read()``
+    delivers, cropped after undistorting (None: the whole frame); ValueError when it does not fit the frame.
     """
 
     def __init__(self, pipeline, intrinsics: CameraIntrinsics, T_G_C: np.ndarray, serial: str,
-                 frame_timeout_s: float, undistort: Optional[Callable[[np.ndarray], np.ndarray]] = None):
+                 frame_timeout_s: float, undistort: Optional[Callable[[np.ndarray], np.ndarray]] = None,
+                 window: Optional[tuple] = None):
         self._pipeline = pipeline
-        self.intrinsics = intrinsics
+        #: The whole frame's intrinsics: the delivered image is that frame, or the window of it.
+        self.sensor_intrinsics = intrinsics
+        self.intrinsics = intrinsics if window is None else window_intrinsics(intrinsics, *window)
         self.T_G_C = T_G_C
         self._serial = serial
         self._timeout_ms = max(1, int(round(frame_timeout_s * 1000.0)))
         self._undistort = undistort
+        self._window = window
 
     def read(self) -> np.ndarray:
         ok, frames = self._pipeline.try_wait_for_frames(self._timeout_ms)
@@ -113,19 +125,21 @@ class RealSenseCamera:
                 f"RealSense camera.serial = {self._serial!r}: no colour frame within "
                 f"{self._timeout_ms} ms (camera.frame_timeout_s); is it on a USB 3 port and streaming?")
         bgr = np.asanyarray(color.get_data())
-        expected = (self.intrinsics.height, self.intrinsics.width, 3)
+        expected = (self.sensor_intrinsics.height, self.sensor_intrinsics.width, 3)
         if bgr.shape != expected:
             raise RuntimeError(f"RealSense {self._serial!r}: expected a {expected} bgr8 frame, got {bgr.shape}")
         rgb = np.ascontiguousarray(bgr[..., ::-1])
-        return rgb if self._undistort is None else np.ascontiguousarray(self._undistort(rgb))
+        if self._undistort is not None:
+            rgb = np.ascontiguousarray(self._undistort(rgb))
+        return rgb if self._window is None else crop_window(rgb, *self._window)
 
     def close(self) -> None:
         self._pipeline.stop()
 
 
 def open_realsense(settings: CameraSettings, T_G_C: np.ndarray, rs=None) -> RealSenseCamera:
-    """Start the colour stream of the RealSense with the cell's serial, size and rate (``rs``: the pyrealsense2
-    module, default the installed one; the dry run hands in its own)."""
+    """Start the colour stream of the RealSense with the cell's serial, size and rate, delivering the cell's window
+    where it sets one (``rs``: the pyrealsense2 module, default the installed one; the dry run hands in its own)."""
     if rs is None:
         import pyrealsense2 as rs
 
@@ -146,5 +160,6 @@ def open_realsense(settings: CameraSettings, T_G_C: np.ndarray, rs=None) -> Real
     except Exception as e:  # noqa: BLE001 - UnsupportedDistortion, or pyrealsense2's RuntimeError: wrapped
         pipeline.stop()
         raise ConnectionError(f"RealSense camera.serial = {settings.serial!r}: {e}") from e
+    window = None if settings.window_size_px is None else (settings.window_origin_px, settings.window_size_px)
     return RealSenseCamera(pipeline, intrinsics_from_rs(rs_intrinsics), T_G_C, settings.serial,
-                           settings.frame_timeout_s, undistort)
+                           settings.frame_timeout_s, undistort, window)

@@ -385,18 +385,41 @@ def test_execute_insert_dry_run_from_the_command_line_ends_in_an_outcome(walked)
     assert "DRY RUN" in proc.stdout and "outcome:" in proc.stdout
 
 
-def test_execute_insert_dry_run_with_the_shipped_checkpoints_ends_in_an_outcome(walked, capsys):
-    """The shipped pi_vis reads the sim's 128 x 128 images, not the cell's 640 x 480 camera: the dry run shows it
-    as a failed trial (exit 1) with the reason, the arm retreated, before any real cell would be at stake."""
+def test_execute_insert_dry_run_refuses_a_pi_vis_of_another_image_size_before_the_cell_opens(capsys, monkeypatch):
+    """The shipped pi_vis, the receptacle locator, reads the sim's 256 x 160 window; the example cell's camera
+    delivers its whole 640 x 480 frame: exit 2, one line naming both sizes, and nothing opened."""
+    from trees import cli, execute_insert
+    from trees._policies import has_checkpoints
+
+    if not has_checkpoints():
+        pytest.skip("no shipped checkpoints in models/checkpoints")
+    monkeypatch.setattr(cli, "make_cell", lambda *a, **k: pytest.fail("the cell was opened"))
+    code = execute_insert.main(["--driver", "hardware", "--cell", str(EXAMPLE_CELL), "--dry-run", "--seed", "1",
+                                "--policy-threads", "1"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert "trained on 256x160 px" in err and "delivers 640x480 px" in err
+
+
+def test_execute_insert_dry_run_with_the_shipped_checkpoints_and_the_window_ends_in_an_outcome(walked, capsys):
+    """With the sim's window in the cell file the shipped pi_vis gets images of its size; the dry run's frames are
+    not the sim's board, so a trial may fail (exit 1), with the reason and the arm retreated, before any real cell
+    would be at stake."""
     from trees import execute_insert
     from trees._policies import has_checkpoints
 
     if not has_checkpoints():
         pytest.skip("no shipped checkpoints in models/checkpoints")
+    text = EXAMPLE_CELL.read_text()
+    for key in ("window_origin_px", "window_size_px"):
+        assert f"# {key} = " in text, f"the example no longer documents {key}"
+        text = text.replace(f"# {key} = ", f"{key} = ", 1)
+    cell = walked["_tmp"] / "windowed.toml"
+    cell.write_text(text)
     py_trees.blackboard.Blackboard.clear()
-    code = execute_insert.main(["--driver", "hardware", "--cell", str(EXAMPLE_CELL), "--dry-run", "--state",
+    code = execute_insert.main(["--driver", "hardware", "--cell", str(cell), "--dry-run", "--state",
                                 str(walked["_tmp"] / "state"), "--seed", "1", "--policy-threads", "1"])
     out = capsys.readouterr()
-    assert code in (0, 1) and "Traceback" not in out.out + out.err
+    assert code in (0, 1) and "Traceback" not in out.out + out.err, out.out[-2000:] + out.err[-2000:]
     if code == 1:
         assert "pi_vis" in out.out

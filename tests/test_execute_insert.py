@@ -279,6 +279,30 @@ def test_the_sim_camera_follows_pi_vis_unless_the_option_names_a_size():
     assert _policies.sim_camera_mismatch(args, pi_vis) is None and args.sim_camera_px is None
 
 
+def test_on_hardware_a_pi_vis_of_another_image_size_than_the_cell_camera_delivers_is_refused(tmp_path):
+    from types import SimpleNamespace
+
+    from behaviours.policies import ProportionalVisualPolicy
+    from tests.test_hardware_fakes import EXAMPLE_CELL
+
+    meta = {"camera": {"class": "SimCamera", "model": "realsense-roi"}}
+    locator = SimpleNamespace(policy=SimpleNamespace(image_shape=(160, 256, 3), meta=meta))  # the sim's window
+    whole_frame = argparse.Namespace(driver="hardware", cell_file=str(EXAMPLE_CELL))  # 640 x 480, no window
+    why = _policies.hardware_camera_mismatch(whole_frame, locator)
+    assert why and "\n" not in why
+    assert "trained on 256x160 px" in why and "realsense-roi" in why and "delivers 640x480 px" in why
+    windowed = tmp_path / "cell.toml"
+    windowed.write_text(EXAMPLE_CELL.read_text().replace("# window_origin_px = ", "window_origin_px = [200, 160]  # ")
+                        .replace("# window_size_px = ", "window_size_px = [256, 160]  # "))
+    assert _policies.hardware_camera_mismatch(argparse.Namespace(driver="hardware", cell_file=str(windowed)),
+                                              locator) is None
+    assert "delivers 256x160 px (its window" in _policies.hardware_camera_mismatch(
+        argparse.Namespace(driver="hardware", cell_file=str(windowed)),
+        SimpleNamespace(policy=SimpleNamespace(image_shape=(480, 640, 3), meta={})))
+    assert _policies.hardware_camera_mismatch(whole_frame, ProportionalVisualPolicy(0.5)) is None  # no checkpoint
+    assert _policies.hardware_camera_mismatch(argparse.Namespace(driver="sim", cell_file=None), locator) is None
+
+
 def test_cli_bad_grasp_is_usage_error():
     with pytest.raises(SystemExit) as e:
         execute_insert.main(["--driver", "fake", "--grasp", "1,2"])

@@ -24,6 +24,7 @@ def test_example_cell_file_loads():
     frames.check_pose(s.T_G_C, "T_G_C")
     assert s.workspace.violation(frames.translation(0.5, 0.0, 0.15) @ frames.rot_x(math.pi)) == ""
     assert s.robot.desk_user == ""
+    assert s.camera.window_origin_px is None and s.camera.image_size_px == (640, 480)  # the window is optional
 
 
 def edited(tmp_path, old: str, new: str):
@@ -66,7 +67,23 @@ BAD = [
     ("empty string", r'^serial = "D20001".*$', 'serial = ""', "digit.serial"),
     ("misspelt key", r"^speed_m_per_s = .*$", "speed_mps = 0.02", "gripper.speed_m_per_s"),
     ("unknown key", r"^name = .*$", 'name = "x"\ncolour = "red"', "colour"),
+    ("window origin without its size", r"^# window_origin_px = .*$", "window_origin_px = [200, 160]",
+     "camera.window_size_px"),
+    ("window size without its origin", r"^# window_size_px = .*$", "window_size_px = [256, 160]",
+     "camera.window_origin_px"),
+    ("window of non-integers", r"^# window_origin_px = .*$",
+     "window_origin_px = [200, 160]\nwindow_size_px = [256.0, 160]", "camera.window_size_px"),
+    ("window origin outside the frame", r"^# window_origin_px = .*$",
+     "window_origin_px = [-1, 160]\nwindow_size_px = [256, 160]", "camera.window_origin_px"),
+    ("empty window", r"^# window_origin_px = .*$",
+     "window_origin_px = [200, 160]\nwindow_size_px = [0, 160]", "camera.window_size_px"),
+    ("window past the frame's edge", r"^# window_origin_px = .*$",
+     "window_origin_px = [400, 160]\nwindow_size_px = [256, 160]", "camera.window_size_px"),
 ]
+
+
+#: The cases of BAD refused as fields the format does not know; every other is a known field's value or absence.
+UNKNOWN = ("extra key in transform", "unknown key")
 
 
 @pytest.mark.parametrize("what, old, new, field", BAD, ids=[b[0] for b in BAD])
@@ -75,6 +92,16 @@ def test_bad_field_is_refused_naming_it(tmp_path, what, old, new, field):
     with pytest.raises(CellFileError) as e:
         load_cell_file(path)
     assert f"'{field}'" in str(e.value) and str(path) in str(e.value)
+    assert ("is not a known cell-file field" in str(e.value)) == (what in UNKNOWN), str(e.value)
+
+
+def test_the_example_window_is_the_sim_realsense_roi_window_and_loads_where_set(tmp_path):
+    from drivers.sim.config import REALSENSE_ROI_ORIGIN_PX, REALSENSE_ROI_SIZE_PX
+
+    path = edited(tmp_path, r"^# (window_origin_px = .*)\n# (window_size_px = .*)$", r"\1\n\2")
+    c = load_cell_file(path).camera
+    assert (c.window_origin_px, c.window_size_px) == (REALSENSE_ROI_ORIGIN_PX, REALSENSE_ROI_SIZE_PX)
+    assert c.image_size_px == REALSENSE_ROI_SIZE_PX and (c.width, c.height) == (640, 480)
 
 
 def test_not_toml_and_missing_file(tmp_path):

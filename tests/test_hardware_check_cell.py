@@ -1,4 +1,5 @@
-"""check_cell: reads every device, saves one tactile and one camera frame, moves only when asked."""
+"""check_cell: reads every device, saves one tactile and one camera frame (and the camera window where the cell
+file sets one), moves only when asked."""
 import numpy as np
 import pytest
 
@@ -67,6 +68,7 @@ def test_reads_every_device_saves_frames_and_moves_nothing(monkeypatch, tmp_path
     assert rc == 0 and arm.moves == [] and not arm.tared
     assert "TCP pose" in out and "+1.50" in out and "4.5 mm" in out and "all devices answered" in out
     assert (tmp_path / "tactile_D20001.png").is_file() and (tmp_path / "camera_123456789012.png").is_file()
+    assert not (tmp_path / "camera_123456789012_window.png").exists()  # the example sets no window
     assert tactile.closed and camera.closed
 
 
@@ -122,3 +124,24 @@ def test_a_negative_jog_is_bad_usage_before_anything_opens(monkeypatch, tmp_path
     with pytest.raises(SystemExit) as e:
         check_cell.main(["--cell", str(EXAMPLE_CELL), "--out", str(tmp_path), "--jog-up-mm", "-5"])
     assert e.value.code == 2 and "--jog-up-mm" in capsys.readouterr().err
+
+
+def test_a_cell_with_a_camera_window_saves_the_whole_frame_and_the_window_the_policy_reads(monkeypatch, tmp_path):
+    import cv2
+
+    (u0, v0), (w, h) = (200, 160), (256, 160)
+    text = EXAMPLE_CELL.read_text().replace("# window_origin_px = ", f"window_origin_px = [{u0}, {v0}]  # ", 1)
+    cell = tmp_path / "cell.toml"
+    cell.write_text(text.replace("# window_size_px = ", f"window_size_px = [{w}, {h}]  # ", 1))
+    frame = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    camera, opened = StubSensor((480, 640, 3)), []
+    camera.read = lambda: frame
+    monkeypatch.setattr(check_cell, "open_arm_and_gripper", lambda settings, clock: (StubArm(), StubGripper()))
+    monkeypatch.setattr(check_cell, "open_tactile", lambda settings: StubSensor((240, 320, 3)))
+    monkeypatch.setattr(check_cell, "open_camera", lambda settings: opened.append(settings.camera) or camera)
+    assert check_cell.main(["--cell", str(cell), "--out", str(tmp_path / "out")]) == 0
+    assert opened[0].window_size_px is None  # the camera is read whole; the window is cut from that frame
+    whole = cv2.imread(str(tmp_path / "out" / "camera_123456789012.png"))[..., ::-1]
+    window = cv2.imread(str(tmp_path / "out" / "camera_123456789012_window.png"))[..., ::-1]
+    np.testing.assert_array_equal(whole, frame)
+    np.testing.assert_array_equal(window, frame[v0:v0 + h, u0:u0 + w])

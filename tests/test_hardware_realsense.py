@@ -5,6 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from drivers.camera_window import window_intrinsics
 from drivers.protocol import CameraIntrinsics, WristCamera
 from drivers.realsense import CameraTimeoutError, RealSenseCamera, intrinsics_from_rs
 from tests.test_hardware_fakes import FakePipeline
@@ -62,8 +63,9 @@ D455_LIKE = [-0.0553, 0.0658, -0.00071, 0.00052, -0.0212]  # brown_conrady colou
 K = np.array([[615.0, 0.0, 321.0], [0.0, 615.5, 238.5], [0.0, 0.0, 1.0]])
 
 
-def open_with(monkeypatch, model, coeffs, frame=None):
-    """open_realsense against the fakes (pyrealsense2 replaced, installed or not); (camera, pipeline)."""
+def open_with(monkeypatch, model, coeffs, frame=None, cell=None):
+    """open_realsense against the fakes (pyrealsense2 replaced, installed or not) with the cell file ``cell``
+    (default the example); (camera, pipeline)."""
     import types
 
     from drivers.cell_file import load_cell_file
@@ -83,7 +85,7 @@ def open_with(monkeypatch, model, coeffs, frame=None):
     rs = types.SimpleNamespace(pipeline=Pipeline, config=FakeConfig, stream=types.SimpleNamespace(color="color"),
                                format=types.SimpleNamespace(bgr8="bgr8"))
     monkeypatch.setitem(sys.modules, "pyrealsense2", rs)
-    s = load_cell_file(EXAMPLE_CELL)
+    s = load_cell_file(EXAMPLE_CELL if cell is None else cell)
     camera = open_realsense(s.camera, s.T_G_C)
     return camera, built[0]
 
@@ -115,7 +117,7 @@ def test_negligible_distortion_is_used_as_the_pinhole(monkeypatch, model, coeffs
     bgr = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
     camera, _ = open_with(monkeypatch, model, coeffs, bgr)
     np.testing.assert_array_equal(camera.read(), bgr[..., ::-1])  # untouched
-    assert camera.intrinsics == INTRINSICS
+    assert camera.intrinsics == INTRINSICS == camera.sensor_intrinsics
 
 
 def test_brown_conrady_frames_are_undistorted_onto_the_pinhole(monkeypatch):
@@ -157,3 +159,55 @@ def test_distortion_model_names_of_pyrealsense2():
     assert distortion_model(i) == "brown_conrady" and undistorter(i) is not None
     i.model, i.coeffs = rs.distortion.inverse_brown_conrady, [0.0] * 5
     assert distortion_model(i) == "inverse_brown_conrady" and undistorter(i) is None
+
+
+# --- a fixed window of the frame (the cell file's camera.window_*, drivers/camera_window.py) ------------------
+ORIGIN_PX, SIZE_PX = (200, 160), (256, 160)
+
+
+def windowed_cell(tmp_path, origin_px):
+    """The example cell file with its commented window set: 256 x 160 at ``origin_px``."""
+    from tests.test_hardware_fakes import EXAMPLE_CELL
+
+    text = EXAMPLE_CELL.read_text()
+    for key, value in (("window_origin_px", origin_px), ("window_size_px", SIZE_PX)):
+        assert f"# {key} = " in text, f"the example no longer documents {key}"
+        text = text.replace(f"# {key} = ", f"{key} = [{value[0]}, {value[1]}]  # ", 1)
+    path = tmp_path / "cell.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_window_delivers_that_crop_of_the_frame_with_the_window_intrinsics():
+    bgr = np.random.default_rng(1).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    cam = RealSenseCamera(FakePipeline(bgr), INTRINSICS, np.eye(4), "123456789012", 0.25,
+                          window=(ORIGIN_PX, SIZE_PX))
+    (u0, v0), (w, h) = ORIGIN_PX, SIZE_PX
+    rgb = cam.read()
+    np.testing.assert_array_equal(rgb, bgr[v0:v0 + h, u0:u0 + w, ::-1])
+    assert rgb.flags.c_contiguous and rgb.shape == (h, w, 3)
+    assert cam.intrinsics == CameraIntrinsics(w, h, INTRINSICS.fx, INTRINSICS.fy, INTRINSICS.cx - u0,
+                                              INTRINSICS.cy - v0)
+    assert cam.sensor_intrinsics == INTRINSICS
+
+
+def test_the_window_is_cut_from_the_undistorted_frame(monkeypatch, tmp_path):
+    corner = (384, 320)  # the bottom-right window, where the lens moves the dots by pixels
+    pixels = np.array([[590.0, 440.0], [420.0, 350.0], [500.0, 400.0]])
+    points = 0.3 * (np.linalg.inv(K) @ np.c_[pixels, np.ones(len(pixels))].T).T
+    img, distorted, pinhole = dots(points, D455_LIKE)
+    assert np.max(np.linalg.norm(distorted - pinhole, axis=1)) > 3.0
+    camera, _ = open_with(monkeypatch, "brown_conrady", D455_LIKE, img, cell=windowed_cell(tmp_path, corner))
+    rgb = camera.read()
+    k = camera.intrinsics
+    assert rgb.shape == (SIZE_PX[1], SIZE_PX[0], 3) and (k.width, k.height) == SIZE_PX
+    for expected in pinhole:  # where the window's pinhole intrinsics put each point
+        in_window = expected - np.array([INTRINSICS.cx - k.cx, INTRINSICS.cy - k.cy])
+        np.testing.assert_allclose(centroid(rgb, in_window), in_window, atol=0.3)
+
+
+def test_a_window_outside_the_frame_is_refused():
+    with pytest.raises(ValueError, match=r"256x160 at \(400, 160\) does not fit the 640x480 frame"):
+        window_intrinsics(INTRINSICS, (400, 160), SIZE_PX)
+    with pytest.raises(ValueError, match="does not fit"):
+        RealSenseCamera(FakePipeline(None), INTRINSICS, np.eye(4), "123456789012", 0.25, window=((0, 0), (0, 160)))

@@ -90,8 +90,11 @@ def test_the_legacy_camera_model_is_the_default_and_unchanged():
 
 
 def test_the_realsense_window_is_the_crop_of_the_full_frame_through_its_intrinsics():
+    """The sim renders the window the RealSense driver cuts from the real frame (drivers/camera_window.py): the
+    same pixels, the same intrinsics."""
     import pybullet as pb
 
+    from drivers.camera_window import crop_window, window_intrinsics
     from drivers.sim.sensors import SimCamera
 
     config = _roi_config(supersampling=1)
@@ -104,7 +107,9 @@ def test_the_realsense_window_is_the_crop_of_the_full_frame_through_its_intrinsi
         (u0, v0), k = c.roi_origin_px, cam.intrinsics
         assert (k.width, k.height) == (c.width_px, c.height_px) and (k.fx, k.fy) == c.focal_px
         assert (k.cx, k.cy) == pytest.approx((c.principal_px[0] - u0, c.principal_px[1] - v0))
-        assert np.array_equal(full.read()[v0:v0 + c.height_px, u0:u0 + c.width_px], cam.read())
+        window = (c.roi_origin_px, (c.width_px, c.height_px))
+        assert np.array_equal(crop_window(full.read(), *window), cam.read())
+        assert window_intrinsics(full.intrinsics, *window) == k
         # a red dot 0.1 m in front of the camera lands where the intrinsics put it (pixel centres at integers: a
         # half-pixel convention error would be 0.5 px; the dot's shading biases its centroid by up to ~0.15 px)
         p_C = np.array([0.006, -0.004, 0.1])

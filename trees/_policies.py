@@ -231,7 +231,8 @@ def load_approach_policies(args: argparse.Namespace):
 
 # --- the procedures' policy options (trees/execute_insert.py, trees/evaluate.py) ------------------------------
 class CameraMismatch(ValueError):
-    """pi_vis was trained on camera images of another size than the sim camera renders."""
+    """pi_vis was trained on camera images of another size than the sim camera renders or the hardware cell's camera
+    delivers (or on another sim camera model)."""
 
 
 def positive_int(text: str) -> int:
@@ -332,6 +333,38 @@ def sim_camera_mismatch(args: argparse.Namespace, pi_vis) -> Optional[str]:
             f"{rendered[1]}x{rendered[0]}: pass --sim-camera-px {trained[1]},{trained[0]}")
 
 
+def hardware_camera_mismatch(args: argparse.Namespace, pi_vis) -> Optional[str]:
+    """Why pi_vis cannot read the hardware cell camera's images (``--driver hardware``, the dry run too), or None.
+
+    Compares image sizes only: the size pi_vis was trained on and accepts (the ``image_shape`` of its network
+    checkpoint or locator; its recorded camera, ``meta["camera"]``, only names it in the message) with what the cell
+    file's camera delivers (``camera.window_size_px`` where a window is set, else ``camera.width`` x
+    ``camera.height``). The recorded metadata does not suffice for more: the cell camera's focal lengths and
+    principal point are known only once it streams, and an older checkpoint records no camera; so a window of the
+    right size elsewhere in the frame, another lens or another mount pass this check. None also for a policy without a checkpoint (the stand-ins) and for a missing or
+    malformed cell file (opening the cell refuses it, naming the field)."""
+    from drivers.cell_file import CellFileError, load_cell_file
+
+    policy = getattr(pi_vis, "policy", None)
+    trained = getattr(policy, "image_shape", None)
+    if args.driver != "hardware" or trained is None or not getattr(args, "cell_file", None):
+        return None
+    try:
+        camera = load_cell_file(args.cell_file).camera
+    except CellFileError:
+        return None
+    w, h = camera.image_size_px
+    if tuple(int(n) for n in trained[:2]) == (h, w):
+        return None
+    recorded = (getattr(policy, "meta", None) or {}).get("camera") or {}
+    name = recorded.get("model") or recorded.get("class")
+    source = f"recorded camera {name}" if name else "no camera recorded"
+    delivers = "its window, camera.window_size_px" if camera.window_size_px is not None else "the whole frame"
+    return (f"pi_vis was trained on {trained[1]}x{trained[0]} px camera images ({source}); the cell camera of "
+            f"{args.cell_file} delivers {w}x{h} px ({delivers}): fit or train pi_vis on an insertion set of this cell "
+            "(trees/collect_insert.py with the same [camera] settings), or use --policy standin for a dry run")
+
+
 #: What get_policies raises for a bad input (the procedures exit 2 with its message).
 POLICY_ERRORS = (NoCheckpoints, BadCheckpoint, CameraMismatch)
 
@@ -339,8 +372,8 @@ POLICY_ERRORS = (NoCheckpoints, BadCheckpoint, CameraMismatch)
 def get_policies(args: argparse.Namespace):
     """(pi_tac, pi_vis, description) as --approach, --policy, --checkpoints, --vis-checkpoint and --policy-threads
     ask (a policy the approach does not use is None); NoCheckpoints when they are missing, BadCheckpoint when one
-    cannot be used, CameraMismatch when pi_vis cannot read the sim camera's images (see sim_camera_mismatch):
-    ``POLICY_ERRORS``."""
+    cannot be used, CameraMismatch when pi_vis cannot read the sim or hardware camera's images (see
+    sim_camera_mismatch, hardware_camera_mismatch): ``POLICY_ERRORS``."""
     approach = getattr(args, "approach", DEFAULT_APPROACH)
     if args.policy == "standin":
         pi_tac, pi_vis, desc = standin_policies() if approach == DEFAULT_APPROACH else standin_policies(approach=approach)
@@ -348,7 +381,7 @@ def get_policies(args: argparse.Namespace):
         pi_tac, pi_vis, desc = load_approach_policies(args)
     a = get_approach(approach)
     pi_tac, pi_vis = (pi_tac if a.uses_pi_tac else None), (pi_vis if a.uses_pi_vis else None)
-    mismatch = sim_camera_mismatch(args, pi_vis)
+    mismatch = sim_camera_mismatch(args, pi_vis) or hardware_camera_mismatch(args, pi_vis)
     if mismatch:
         raise CameraMismatch(mismatch)
     return pi_tac, pi_vis, desc

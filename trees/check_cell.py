@@ -2,6 +2,9 @@
 
     python -m trees.check_cell --cell drivers/cells/mycell.toml [--out DIR] [--jog-up-mm MM]
 
+Where the cell file sets a camera window (``camera.window_*``), the camera frame is saved whole and as that window,
+cut from the same frame: what the policy reads, to check that the receptacle's end and the board beside it are in it.
+
 Nothing moves unless ``--jog-up-mm`` is given: then the TCP goes up that far in F_R and back, slowly,
 under a low force limit, inside the workspace box; Ctrl-C or SIGTERM stops the arm where it is. Exit status:
 0 every device answered, 1 a device or its library failed (the message names it), 2 bad usage or a malformed
@@ -11,6 +14,7 @@ cell file (the message names the field), 130 / 143 interrupted. The report also 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
 from pathlib import Path
@@ -18,6 +22,7 @@ from pathlib import Path
 import cv2
 
 from drivers import frames
+from drivers.camera_window import crop_window, window_intrinsics
 from drivers.cell_file import CellFileError, CellSettings, load_cell_file
 from drivers.hardware import open_arm_and_gripper, open_camera, open_tactile
 from drivers.hw_clock import RealTimeClock
@@ -77,9 +82,17 @@ def _check_tactile(settings: CellSettings, out: Path):
 
 
 def _check_camera(settings: CellSettings, out: Path):
-    camera = open_camera(settings)
+    c = settings.camera
+    camera = open_camera(dataclasses.replace(settings, camera=dataclasses.replace(
+        c, window_origin_px=None, window_size_px=None)))  # the whole frame; its window is cut from it below
     _log.info(f"  intrinsics: {camera.intrinsics}")
-    _save_rgb(out / f"camera_{settings.camera.serial}.png", camera.read())
+    rgb = camera.read()
+    _save_rgb(out / f"camera_{c.serial}.png", rgb)
+    if c.window_size_px is not None:
+        window = (c.window_origin_px, c.window_size_px)
+        k = window_intrinsics(camera.intrinsics, *window)
+        _log.info(f"  window at {c.window_origin_px} px, what the policy reads: {k}")
+        _save_rgb(out / f"camera_{c.serial}_window.png", crop_window(rgb, *window))
     return camera
 
 

@@ -11,6 +11,7 @@ import pybullet as pb
 from scipy.spatial.transform import Rotation
 
 from drivers import frames
+from drivers.camera_window import window_intrinsics
 from drivers.protocol import CameraIntrinsics
 from drivers.sim.config import CameraConfig, DomainRandomization
 from drivers.sim.tactile import TactileConfig, TactileRenderer
@@ -38,15 +39,6 @@ class SimTactile:
 
     def read(self) -> np.ndarray:
         return self.renderer.frame(self.boxes_in_pad(), self.rng)
-
-
-def window_intrinsics(sensor: CameraIntrinsics, origin_px: tuple, size_px: tuple) -> CameraIntrinsics:
-    """The intrinsics of the window of ``size_px`` (W, H) at ``origin_px`` (u0, v0) of the ``sensor``'s frame: the
-    same focal lengths, the principal point moved by the origin. A window outside the frame is a ValueError."""
-    (u0, v0), (w, h) = origin_px, size_px
-    if not (0 <= u0 and 0 <= v0 and u0 + w <= sensor.width and v0 + h <= sensor.height and w > 0 and h > 0):
-        raise ValueError(f"camera window {w}x{h} at ({u0}, {v0}) does not fit the {sensor.width}x{sensor.height} frame")
-    return CameraIntrinsics(int(w), int(h), sensor.fx, sensor.fy, sensor.cx - u0, sensor.cy - v0)
 
 
 def projection_from_intrinsics(k: CameraIntrinsics, near_m: float, far_m: float) -> list:
