@@ -211,7 +211,8 @@ def servo_insert_children(cell, p: Algorithm1Params, pi_vis) -> list:
     p = servo_params(p, pi_vis)
 
     def query_vis(line: str):
-        return [ReadCamera(f"{line} ReadCamera", cell.camera), QueryPiVis(f"{line} QueryPiVis", pi_vis, arm),
+        return [ReadCamera(f"{line} ReadCamera", cell.camera, arm=arm),
+                QueryPiVis(f"{line} QueryPiVis", pi_vis, arm),
                 ActionNormAtMost(f"{line} StepWithinBound?", max_step_m=p.max_pi_vis_step_m)]
 
     servo_move = MoveBy("L8 MoveBy(dx,dy)", arm, p.move_limit, offset_key=keys.PI_VIS_ACTION,

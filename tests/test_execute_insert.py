@@ -673,3 +673,19 @@ def test_tactile_only_inserts_a_paper45_grasp_on_the_sim_without_noise(tmp_path)
     assert rec["approach"] == "tactile-only" and rec["iterations"] == 0 and rec["pi_vis_queries"] == []
     assert rec["policy"] == f"checkpoints {_policies.DEFAULT_CHECKPOINT_DIR / _policies.TAC_FILENAME}"
     assert rec["peak_force_outside_seating_check_n"] <= 15.0
+
+
+def test_a_camera_that_repeats_its_frame_while_the_arm_descends_ends_the_procedure():
+    """(project) The same wrist image at L5 after a d_z step (1.5 mm of motion) is a stale camera, not an
+    observation: the procedure fails naming it and retreats; it never servoes or descends on it."""
+    import dataclasses
+
+    from drivers.fake import FakeCamera, pattern_frame
+
+    cell = contact_cell(0.004)
+    still = FakeCamera(frames=[pattern_frame((48, 64, 3), 0)])
+    cell = dataclasses.replace(cell, camera=still)
+    root, result = run_tree(cell, ScriptedVis([(0.0, 0.0, 0.0)]))
+    assert result.status == Status.FAILURE and "L5 ReadCamera" in result.failed_node, result
+    assert "repeat" in result.message
+    assert py_trees.blackboard.Blackboard.get(KEY_DESCENTS) == 1  # the first step, then the stale frame
