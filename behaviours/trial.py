@@ -77,7 +77,7 @@ def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis,
               period_s: float = bp.TICK_PERIOD_S, max_ticks: int = 200_000, show_tree_every: int = 0,
               print_fn: Callable[[str], None] = print, print_tree: bool = True, print_phases: bool = False,
               answer_pi_vis: Optional[Callable] = None, render_svg: Optional[str] = None,
-              approach: str = DEFAULT_APPROACH) -> tuple:
+              approach: str = DEFAULT_APPROACH, recorder=None) -> tuple:
     """Run Algorithm 1 (or another ``approach`` of behaviours/approaches.py) once on ``cell``; (record dict, wrench
     trace). The cell stays open. An interrupted run (Ctrl-C, SIGTERM) raises ``behaviours.runner.Interrupted`` with
     the tree and the arm stopped: no record. The record of an approach other than Algorithm 1 names it
@@ -85,7 +85,8 @@ def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis,
 
     ``answer_pi_vis(log, pi_vis)`` makes the pi_vis the tree queries (default ``PiVisTruthLog.wrap``: pi_vis's
     answers, each logged against the truth); a diagnostic may answer otherwise (benchmarks/bench_vis_accuracy.py).
-    ``render_svg``: render the tree there before it runs (``--render-tree``).
+    ``render_svg``: render the tree there before it runs (``--render-tree``). ``recorder``: a run recorder
+    (recordings.run_record.RunRecorder) that sees every tick and every policy query, and the runner's result.
     """
     py_trees.blackboard.Blackboard.clear()
     T_given, (ndx, ndy) = noisy_target(np.asarray(setup.T_R_h, dtype=float), setup.target_noise_m, setup.seed)
@@ -95,6 +96,8 @@ def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis,
     vis_log = PiVisTruthLog(cell)
     if pi_vis is not None:
         pi_vis = (answer_pi_vis or log_pi_vis)(vis_log, pi_vis)
+    if recorder is not None:
+        pi_tac, pi_vis = recorder.observe("pi_tac", pi_tac), recorder.observe("pi_vis", pi_vis)
     root = approach_procedure(approach, cell, params, pi_tac, pi_vis)
     if print_tree:
         print_fn(py_trees.display.unicode_tree(root))
@@ -104,9 +107,12 @@ def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis,
     if cell.scoring is not None:
         cell.scoring.reset_peak()
     t_wall = time.perf_counter()
+    on_tick = probe if recorder is None else lambda ticks, node: (probe(ticks, node), recorder(ticks, node))
     result = run(root, cell.clock, period_s=period_s, max_ticks=max_ticks, arm=cell.arm,
-                 show_tree_every=show_tree_every, on_tick=probe, print_fn=print_fn, render_svg=render_svg)
+                 show_tree_every=show_tree_every, on_tick=on_tick, print_fn=print_fn, render_svg=render_svg)
     wall = time.perf_counter() - t_wall
+    if recorder is not None:
+        recorder.set_result(result)
     result.raise_if_interrupted()  # Ctrl-C / SIGTERM: no record, the trial is neither a success nor a failure
     pred = bb.get(keys.PI_TAC_GRASP) if bb.exists(keys.PI_TAC_GRASP) else None
     attempts = int(bb.get(keys.ATTEMPTS)) if bb.exists(keys.ATTEMPTS) else 0

@@ -28,3 +28,12 @@ def put():
         client.set(key, value)
 
     return _put
+
+
+@pytest.fixture(autouse=True)
+def run_records_in_tmp(tmp_path_factory, monkeypatch):
+    """Run records that a test leaves by default go to a temporary folder, never into the repository's
+    recordings/runs/ (the variable reaches the procedures a test starts as subprocesses too)."""
+    from recordings.run_layout import RUNS_ROOT_ENV
+
+    monkeypatch.setenv(RUNS_ROOT_ENV, str(tmp_path_factory.mktemp("runs")))

@@ -21,6 +21,7 @@ import numpy as np
 import py_trees
 
 from behaviours.runner import RunResult, run
+from trees._run_record import recording, run_recorded
 from drivers import frames
 from recordings import cell_state
 from trees import cli, params_cli
@@ -46,11 +47,12 @@ def obtained(procedure: str, params_obj: Any, args: argparse.Namespace, cell_tim
 
 
 def run_procedure(root, cell, args: argparse.Namespace, log: logging.Logger) -> tuple[RunResult, float]:
-    """Run ``root`` on ``cell`` with the common options (the cell stays open), its result on ``log``;
+    """Run ``root`` on ``cell`` with the common options and its run record (the cell stays open), its result on ``log``;
     (result, wall s)."""
     t0 = time.perf_counter()
-    result = run(root, cell.clock, period_s=args.period, max_ticks=args.max_ticks, arm=cell.arm,
-                 show_tree_every=args.show_tree, render_svg=args.render_tree)
+    with recording(args, cell, say=log.info) as recorder:
+        result = run_recorded(recorder, root, cell.clock, period_s=args.period, max_ticks=args.max_ticks,
+                              arm=cell.arm, show_tree_every=args.show_tree, render_svg=args.render_tree)
     wall = time.perf_counter() - t0
     log.info(f"{root.name}: {result}; wall time {wall:.1f} s")
     result.raise_if_interrupted()  # Ctrl-C / SIGTERM: nothing is saved; cli.main_entry exits 130 / 143
@@ -73,7 +75,7 @@ def main(argv, *, description: str, name: str, tag: str, params_cls: type, needs
     (``taught``, ``refined``), ``pose`` its name, ``made_by`` the procedure that writes it;
     ``step(cell, args, params, state, path, log)`` runs the step and gives the exit code (0 done, 1 failed).
     """
-    parser = cli.add_common_args(argparse.ArgumentParser(description=description))
+    parser = cli.add_common_args(argparse.ArgumentParser(description=description), procedure=name)
     add_state_args(parser)
     params_cli.add_params_options(parser, params_cls, skip=SKIP)
     args = parser.parse_args(argv)

@@ -22,7 +22,8 @@ import py_trees
 
 from behaviours.base import BadInput
 from behaviours.insert_collection import KEY_CALIBRATION, calibration_keys, progress
-from behaviours.runner import Interrupted, RunResult, run
+from behaviours.runner import Interrupted, RunResult
+from trees._run_record import recording, run_recorded
 from recordings import cell_state
 from recordings.collection_metadata import insert_metadata_as_current, insertions_summary
 from trees import params_cli
@@ -213,10 +214,12 @@ class Monitor:
 
 
 def run_monitored(root, cell, args: argparse.Namespace, monitor: Monitor, min_ticks: int) -> RunResult:
-    """Run ``root`` with the common options (a tick budget of at least ``min_ticks``), ``monitor`` on every
-    tick; then the sim's peak contact force into ``monitor.peak_n``. The caller closes monitor, store, cell."""
-    result = run(root, cell.clock, period_s=args.period, max_ticks=max(args.max_ticks, min_ticks),
-                 arm=cell.arm, show_tree_every=args.show_tree, render_svg=args.render_tree, on_tick=monitor)
+    """Run ``root`` with the common options (a tick budget of at least ``min_ticks``) and its run record,
+    ``monitor`` on every tick; then the sim's peak contact force into ``monitor.peak_n``. The caller closes monitor, store, cell."""
+    with recording(args, cell, say=monitor.bar.write) as recorder:
+        result = run_recorded(recorder, root, cell.clock, period_s=args.period,
+                              max_ticks=max(args.max_ticks, min_ticks), arm=cell.arm, show_tree_every=args.show_tree,
+                              render_svg=args.render_tree, on_tick=monitor)
     if cell.scoring is not None:
         monitor.peak_n = cell.scoring.peak_contact_force_n()
     return result

@@ -9,12 +9,16 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from behaviours import params
-from behaviours.runner import Interrupted, RunResult, run
+from behaviours.runner import Interrupted, RunResult
+from trees._run_record import add_run_record_args, recording, run_recorded
 
 
-def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+def add_common_args(parser: argparse.ArgumentParser, procedure: Optional[str] = None) -> argparse.ArgumentParser:
     """--driver, --cell (alias --cell-file), --dry-run, --seed, --gui, --show-tree [N], --render-tree FILE.svg,
-    --period, --max-ticks, --sim-camera-px."""
+    --period, --max-ticks, --sim-camera-px; with ``procedure`` (its name) also --run-record DIR / --no-run-record
+    (trees/_run_record.py: every run of the procedure leaves a record by default)."""
+    if procedure is not None:
+        add_run_record_args(parser, procedure)
     parser.add_argument("--driver", choices=("sim", "hardware", "fake"), default="sim",
                         help="which cell: pybullet sim (default), the real cell, or the fake cell (dry run)")
     parser.add_argument("--cell", "--cell-file", dest="cell_file", default=None, metavar="CELL.toml",
@@ -192,10 +196,11 @@ def make_cell(args: argparse.Namespace, fake_factory: Optional[Callable[[], obje
 
 
 def run_from_args(root, cell, args: argparse.Namespace) -> RunResult:
-    """Run ``root`` on ``cell`` with the common options, print the result, close the cell."""
+    """Run ``root`` on ``cell`` with the common options (and its run record), print the result, close the cell."""
     try:
-        result = run(root, cell.clock, period_s=args.period, max_ticks=args.max_ticks, arm=cell.arm,
-                     show_tree_every=args.show_tree, render_svg=args.render_tree)
+        with recording(args, cell) as recorder:
+            result = run_recorded(recorder, root, cell.clock, period_s=args.period, max_ticks=args.max_ticks,
+                                  arm=cell.arm, show_tree_every=args.show_tree, render_svg=args.render_tree)
     finally:
         cell.close()
     print(f"{root.name}: {result}")

@@ -315,7 +315,7 @@ def warn_if_targets_differ(log, T_set, T_state, what: str) -> None:
 
 
 def main(argv=None) -> int:
-    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]), "collect_align")
     add_store_args(parser, DEFAULT_OUT)
     parser.add_argument("--target-from", choices=("auto", "teach", "state"), default="auto",
                         help="target pose the labels are offsets from: ask the operator (teach), the refined T~_R_h "

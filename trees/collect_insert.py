@@ -359,7 +359,7 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
 
 
 def main(argv=None) -> int:
-    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]), "collect_insert")
     add_state_args(parser)
     add_store_args(parser, DEFAULT_OUT)
     parser.add_argument("--calibration", choices=("auto", "state", "run"), default="auto",

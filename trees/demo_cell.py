@@ -78,7 +78,7 @@ def main(argv=None) -> int:
     from drivers.sim import make_sim_cell
     from trees import cli, params_cli
 
-    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]), "demo_cell")
     params_cli.add_params_options(parser, DemoParams, skip=("safety",))
     args = parser.parse_args(argv)
     p = params_cli.resolve(parser, args, DemoParams)

@@ -91,7 +91,7 @@ from behaviours.trial import TrialSetup, run_trial
 from drivers.fake import make_fake_insertion_cell
 from recordings import cell_state
 from recordings.jsonio import jsonable
-from trees import _policies, cli, params_cli
+from trees import _policies, _run_record, cli, params_cli
 
 
 def build_tree(cell, params: Optional[Algorithm1Params] = None, pi_tac=None, pi_vis=None,
@@ -110,7 +110,7 @@ def build_tree(cell, params: Optional[Algorithm1Params] = None, pi_tac=None, pi_
 
 
 def command_line_parser() -> argparse.ArgumentParser:
-    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]), "execute_insert")
     parser.set_defaults(seed=None, max_ticks=200_000)
     parser.add_argument("--grasp", metavar="X_MM,Z_MM,BETA_RAD", default=None,
                         help="initial grasp relative to the taught grasp (default: drawn from the paper's test ranges); "
@@ -174,13 +174,17 @@ def main(argv=None) -> int:
                  f"H {p.horizon}, stop at F_z > {p.seat_force_n:g} N")
         setup = TrialSetup(T_R_h=T_R_h, z_min_m=z_min, grasp_h=grasp, seed=seed,
                            target_noise_m=args.target_noise_mm * 1e-3, policy=policy_desc, teach_grasp=teach_g)
-        record, _ = run_trial(cell, setup, p, pi_tac, pi_vis, period_s=args.period, max_ticks=args.max_ticks,
-                              show_tree_every=args.show_tree, print_fn=log.info, print_phases=True,
-                              render_svg=args.render_tree, approach=args.approach)
+        with _run_record.recording(args, cell, seed=seed, argv=sys.argv[1:] if argv is None else argv,
+                                   say=log.info) as recorder:
+            record, _ = run_trial(cell, setup, p, pi_tac, pi_vis, period_s=args.period, max_ticks=args.max_ticks,
+                                  show_tree_every=args.show_tree, print_fn=log.info, print_phases=True,
+                                  render_svg=args.render_tree, approach=args.approach, recorder=recorder)
+            record["params"] = jsonable(p)
+            if recorder is not None:
+                recorder.summary = record
     finally:
         cell.close()
     report(record, log.info)
-    record["params"] = jsonable(p)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(record, indent=1, default=float) + "\n")

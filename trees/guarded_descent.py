@@ -75,7 +75,7 @@ def _fake_cell():
 def main(argv=None) -> int:
     from trees import cli, params_cli
 
-    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    parser = cli.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]), "guarded_descent")
     params_cli.add_params_options(parser, DescentParams, skip=("safety",))
     args = parser.parse_args(argv)
     p = params_cli.resolve(parser, args, DescentParams)

@@ -32,6 +32,8 @@ except ModuleNotFoundError:  # Python 3.10
 #: the word (command line) or string (file) that sets an optional field to None.
 NONE_WORD = "none"
 _DEST_PREFIX = "param__"
+#: ``resolve`` leaves the effective parameters on the namespace under this name, for the run record (trees/cli.py).
+RESOLVED_PARAMS_ATTR = "resolved_params"
 _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
 
 
@@ -294,8 +296,9 @@ def build(params_cls, values: dict, base=None):
 
 def resolve(parser: argparse.ArgumentParser, args: argparse.Namespace, params_cls, base=None,
             skip: Sequence[str] = ()):
-    """The effective parameters: defaults (or ``base``) <- ``--params`` file <- command-line options.
-    Bad usage (exit 2) names the option or key; with ``--print-params``, prints them as TOML and exits 0."""
+    """The effective parameters: defaults (or ``base``) <- ``--params`` file <- command-line options; also left on
+    ``args`` (``RESOLVED_PARAMS_ATTR``) for the run record. Bad usage (exit 2) names the option or key; with
+    ``--print-params``, prints them as TOML and exits 0."""
     try:
         values = load_file(args.params, params_cls, base) if getattr(args, "params", None) else {}
         for f in fields_of(params_cls, base):
@@ -308,6 +311,7 @@ def resolve(parser: argparse.ArgumentParser, args: argparse.Namespace, params_cl
     if getattr(args, "print_params", False):
         sys.stdout.write(to_toml(p))
         parser.exit(0)
+    setattr(args, RESOLVED_PARAMS_ATTR, p)
     return p
 
 
