@@ -22,7 +22,8 @@ from drivers.protocol import Frame, WrenchLimit
 from . import keys, params as bp
 from .composites import DoUntil, While
 from .conditions import (ActionNormAbove, ActionNormAtMost, AttemptsBelow, GraspWithinBounds, IncrementAttempts,
-                         ResetAttempts, grasp_bounds)
+                         ResetAttempts, WithinServoRange, grasp_bounds)
+from .frame_checks import RepeatWatch
 from .guard_check import checked
 from .guards import CellTimeout, WrenchGuard
 from .insertion import (AlignmentGoal, AtSeatedHeight, CountDescent, InsertionDescent, MeasureFz,
@@ -37,7 +38,8 @@ from .sensing import ReadCamera, ReadTactile, TareWrench
 class Algorithm1Params:
     """Algorithm 1's parameters (paper, Sec. IV-D) and the project's motion and safety settings."""
 
-    #: Action norm threshold epsilon on ||(dx, dy)||, m (paper).
+    #: Action norm threshold epsilon on ||(dx, dy)||, m (paper); a receptacle locator for pi_vis converges at
+    #: locator_epsilon_m instead.
     epsilon_m: float = bp.ACTION_EPSILON_M
     #: Step d_z along the insertion axis, m (paper).
     d_z_m: float = bp.INSERTION_STEP_D_Z_M
@@ -51,7 +53,8 @@ class Algorithm1Params:
     #: insertion axis, m; none: the paper's loop, servo at every height (project). Below, the part's tip is
     #: inside the receptacle (z_min is where it leaves the walls, Sec. IV-B), the walls guide it, and a lateral
     #: move of a stiff arm only presses them; one z_min step (1 mm) of margin. A negative margin stops the
-    #: servo that far above z_min (-1 mm: at T_unplug's height, where the insertion set's images end).
+    #: servo that far above z_min (-1 mm: at T_unplug's height, where the insertion set's images end). A receptacle
+    #: locator for pi_vis takes locator_servo_engaged_margin_m instead.
     servo_engaged_margin_m: Optional[float] = 1e-3
     #: The same where pi_vis is a receptacle locator (models/locator.py: it says where the gripper is over the
     #: receptacle), in every approach: -1 mm, servo only above T_unplug (z_min + the insertion collection's unplug
@@ -64,14 +67,17 @@ class Algorithm1Params:
     #: it uncorrected: the servo never moved and the part met the rim.
     locator_epsilon_m: Optional[float] = 1e-4
     #: How far pi_tac's grasp may lie outside the alignment set's ranges (the paper's: x in [-3, 3] mm, z in
-    #: [-8, -2] mm, beta in [-pi/15, pi/15]), m for x and z, rad for beta, before it is a fault that ends the
-    #: procedure (L2 GraspWithinRange?) instead of an alignment goal (project).
+    #: [-8, -2] mm, beta in [-pi/15, pi/15]) in x and z, m, before it is a fault that ends the procedure
+    #: (L2 GraspWithinBounds?) instead of an alignment goal (project).
     pi_tac_range_margin_m: float = bp.PI_TAC_RANGE_MARGIN_M
     #: The same margin for pi_tac's beta, rad (project).
     pi_tac_range_margin_rad: float = bp.PI_TAC_RANGE_MARGIN_RAD
     #: The largest lateral step ||(dx, dy)|| pi_vis may ask for, m; a larger answer is a fault that ends the
-    #: procedure (L5/L10 StepWithinBound?), never a move (project).
+    #: procedure (L5/L10 ||(dx,dy)||<=max), never a move (project).
     max_pi_vis_step_m: float = bp.MAX_PI_VIS_STEP_M
+    #: The servo may take the gripper at most this far from the alignment goal in x and in y of F_h, m (the
+    #: insertion set's +-5 mm); a move beyond is a fault that ends the procedure (L8 WithinServoRange?) (project).
+    max_servo_offset_m: float = bp.MAX_SERVO_OFFSET_M
     #: Guard and reflex of the alignment move and of every servo move (force: the paper's 15 N; torque: project).
     move_limit: WrenchLimit = WrenchLimit(force_n=bp.INSERTION_FORCE_LIMIT_N, torque_nm=1.5)
     #: Guard and reflex of the d_z descent (project): above seat_force_n, so that a step stopped there with
@@ -125,7 +131,8 @@ class Algorithm1Params:
         def finite(v) -> bool:
             return isinstance(v, (int, float)) and math.isfinite(v)
 
-        require(("epsilon_m", "d_z_m", "seat_force_n", "start_height_factor", "budget_s", "max_pi_vis_step_m"),
+        require(("epsilon_m", "d_z_m", "seat_force_n", "start_height_factor", "budget_s", "max_pi_vis_step_m",
+                 "max_servo_offset_m"),
                 lambda v: finite(v) and v > 0, "a positive number")
         require(("horizon",), lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
         if self.descent_limit.force_n <= self.seat_force_n:
@@ -169,10 +176,12 @@ def descent_step(cell, p: Algorithm1Params) -> tuple:
                                  MeasureFz("L12 MeasureFz", arm, descend_guard, seat_stop=seat_stop)]
 
 
-def seated_check(cell, p: Algorithm1Params) -> list:
-    """After line 14: "L14 AtSeatedHeight?" where ``p.seated_height_tolerance_m`` is set, else nothing."""
+def seated_check(cell, p: Algorithm1Params, seated_heights_m: tuple = (0.0, 0.0)) -> list:
+    """After line 14: "L14 AtSeatedHeight?" (the part seats ``seated_heights_m`` above the seated goal) where
+    ``p.seated_height_tolerance_m`` is set, else nothing."""
     tol = p.seated_height_tolerance_m
-    return [] if tol is None else [AtSeatedHeight("L14 AtSeatedHeight?", cell.arm, tolerance_m=tol)]
+    return [] if tol is None else [AtSeatedHeight("L14 AtSeatedHeight?", cell.arm, tolerance_m=tol,
+                                                  seated_heights_m=seated_heights_m)]
 
 
 def align_children(cell, p: Algorithm1Params, pi_tac) -> list:
@@ -186,7 +195,7 @@ def align_children(cell, p: Algorithm1Params, pi_tac) -> list:
     return children + [
         ReadTactile("L2 ReadTactile(median5)", cell.tactile),
         QueryPiTac("L2 QueryPiTac", pi_tac),
-        GraspWithinBounds("L2 GraspWithinRange?",
+        GraspWithinBounds("L2 GraspWithinBounds?",
                           bounds=grasp_bounds(p.pi_tac_range_margin_m, p.pi_tac_range_margin_rad)),
         AlignmentGoal("L3 AlignmentGoal", factor=p.start_height_factor),
         WrenchGuard("L3 AlignGuard", align, arm, p.move_limit),
@@ -202,18 +211,21 @@ def servo_params(p: Algorithm1Params, pi_vis) -> Algorithm1Params:
                                epsilon_m=p.epsilon_m if p.locator_epsilon_m is None else p.locator_epsilon_m)
 
 
-def servo_insert_children(cell, p: Algorithm1Params, pi_vis) -> list:
+def servo_insert_children(cell, p: Algorithm1Params, pi_vis, seated_heights_m: tuple = (0.0, 0.0)) -> list:
     """Lines 4-14: attempts = 0, then while True: pi_vis (lines 5, 10), the servo while ||(dx, dy)|| > eps and
     attempts < H (lines 7-9), a d_z step (line 11), F_z (line 12), until F_z > 15 N or attempts >= H (line 13);
-    hold, and the outcome. Reads the goal pi_vis steers to from keys.GOAL_T_R_G. A receptacle locator for pi_vis
+    hold, and the outcome, and whether it was met where the part seats (``seated_heights_m``: see
+    :func:`seated_check`). Reads the goal pi_vis steers to from keys.GOAL_T_R_G. A receptacle locator for pi_vis
     (:func:`servo_params`) servoes with the locator's floor and threshold."""
     arm = cell.arm
     p = servo_params(p, pi_vis)
 
+    watch = RepeatWatch()  # one camera: L5's and L10's reads are checked against each other
+
     def query_vis(line: str):
-        return [ReadCamera(f"{line} ReadCamera", cell.camera, arm=arm),
+        return [ReadCamera(f"{line} ReadCamera", cell.camera, arm=arm, watch=watch),
                 QueryPiVis(f"{line} QueryPiVis", pi_vis, arm),
-                ActionNormAtMost(f"{line} StepWithinBound?", max_step_m=p.max_pi_vis_step_m)]
+                ActionNormAtMost(f"{line} ||(dx,dy)||<=max", max_step_m=p.max_pi_vis_step_m)]
 
     servo_move = MoveBy("L8 MoveBy(dx,dy)", arm, p.move_limit, offset_key=keys.PI_VIS_ACTION,
                         convert=action_to_offset, frame=Frame.ROBOT, speed_scale=p.servo_speed_scale)
@@ -226,6 +238,7 @@ def servo_insert_children(cell, p: Algorithm1Params, pi_vis) -> list:
             AttemptsBelow("L7 attempts<H", horizon=p.horizon),
         ]),
         body=py_trees.composites.Sequence("ServoStep", memory=True, children=[
+            WithinServoRange("L8 WithinServoRange?", arm, max_offset_m=p.max_servo_offset_m),
             WrenchGuard("L8 ServoGuard", servo_move, arm, p.move_limit),
             IncrementAttempts("L9 attempts+=1"),
             *query_vis("L10"),
@@ -246,7 +259,7 @@ def servo_insert_children(cell, p: Algorithm1Params, pi_vis) -> list:
                 max_iterations=p.max_outer_iterations),
         StopArm("L13 HoldHere", arm),
         SeatingForceReached("L14 SeatingForceReached", horizon=p.horizon),
-        *seated_check(cell, p),
+        *seated_check(cell, p, seated_heights_m),
     ]
 
 

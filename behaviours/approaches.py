@@ -4,14 +4,16 @@ noisy-target ablation (Sec. V-E, Table IV). trees/execute_insert.py and trees/ev
 guarded() retreat (``behaviours.algorithm1.guarded_procedure``), and is statically checked.
 
     algorithm1    Algorithm 1 itself (``behaviours.algorithm1.algorithm1``): pi_tac aligns (lines 1-3), pi_vis
-                  with the image, beta and the gripper's x, y relative to its goal servoes, d_z at a time (4-14).
+                  servoes, d_z at a time (4-14); pi_vis is the receptacle locator (image, beta and height: where
+                  the gripper is over the receptacle) or the paper's network (image, beta and the gripper's x, y
+                  relative to its goal). With the locator it runs the same nodes as ``combined``.
     tactile-only  "Tactile Only": the tactile alignment (Align: lines 1-3: tare, tactile image, pi_tac, the move to
                   T~_R_h T_p_G raised 2 z_min), then straight down along the insertion axis in d_z steps until
                   F_z > 15 N (StraightDown: line 11's step, 12, and 13 on the force alone; no vision, no horizon).
     vision-only   "Vision Only (No Rot)": no tactile: the start above T~_R_h itself (Start: tare, the goal with
                   T_p_G = identity raised 2 z_min, the move), then Algorithm 1's servo and d_z descent (Insert:
-                  lines 4-14) with a pi_vis that reads the image and beta only (ModelConfig.vis_pose_inputs
-                  ("beta",)); its dbeta is unused, as in Algorithm 1.
+                  lines 4-14) with a pi_vis that reads no x, y relative to the goal: the receptacle locator, or a
+                  network of ModelConfig.vis_pose_inputs ("beta",); its dbeta is unused, as in Algorithm 1.
     combined      "Tactile + Vision (No Rot)": the Tactile Only approach's Align phase, then the Insert phase with
                   that vision-only pi_vis.
 
@@ -21,7 +23,6 @@ paper's pseudo-code whatever the approach; the trial harness (behaviours/trial.p
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Callable
 
@@ -31,6 +32,7 @@ from .algorithm1 import (Algorithm1Params, algorithm1, align_children, descent_s
                          seated_check, servo_insert_children)
 from . import keys
 from .composites import DoUntil
+from .grasp_sets import TRAINING_Z_RANGE_M
 from .guards import WrenchGuard
 from .insertion import AlignmentGoal, CountDescent, SeatingForceReached, Terminate
 from .motion import MoveTo, StopArm
@@ -80,25 +82,32 @@ def _check_pose_free(pi_vis, approach: str) -> None:
                          "--vis-pose-inputs beta, models/README.md)")
 
 
-def _insert_phase(cell, p: Algorithm1Params, pi_vis) -> py_trees.behaviour.Behaviour:
+def _insert_phase(cell, p: Algorithm1Params, pi_vis,
+                  seated_heights_m: tuple = (0.0, 0.0)) -> py_trees.behaviour.Behaviour:
     """Algorithm 1 lines 4-14 as the phase "Insert"."""
-    return py_trees.composites.Sequence("Insert", memory=True, children=servo_insert_children(cell, p, pi_vis))
+    return py_trees.composites.Sequence("Insert", memory=True,
+                                        children=servo_insert_children(cell, p, pi_vis, seated_heights_m))
+
+
+#: Without a grasp estimate, the heights above T~_R_h (T_p_G = I) at which the TCP seats the part: those of the
+#: trained grasp range, T~_R_h @ grasp_offset(0, z, 0) for z in the alignment set's z range (the TCP stands -z
+#: above T~_R_h along the insertion axis, z of F_h).
+VISION_ONLY_SEATED_HEIGHTS_M = tuple(sorted(-z for z in TRAINING_Z_RANGE_M))
 
 
 def vision_only(cell, p: Algorithm1Params, pi_tac, pi_vis) -> py_trees.behaviour.Behaviour:
     """Vision Only (No Rot) (Sec. V-E): no tactile image, no grasp correction: Start above T~_R_h (T_p_G =
     identity) raised ``start_height_factor`` z_min, then the Insert phase (Algorithm 1 lines 4-14) with a pi_vis
-    that reads the image and beta only. ``pi_tac`` is not used (may be None). Without a grasp estimate the seated
-    height is not known: no L14 AtSeatedHeight? (``p.seated_height_tolerance_m`` is not used)."""
+    that reads the image and beta only. ``pi_tac`` is not used (may be None). Without a grasp estimate L14
+    AtSeatedHeight? accepts the heights of the whole trained grasp range (:data:`VISION_ONLY_SEATED_HEIGHTS_M`)."""
     _check_pose_free(pi_vis, "vision-only")
-    p = dataclasses.replace(p, seated_height_tolerance_m=None)
     move = MoveTo("L3 MoveToStart", cell.arm, p.move_limit, target_key=keys.GOAL_T_R_G, speed_scale=p.align_speed_scale)
     start = [TareWrench("L1 TareInFreeAir", cell.arm)] if p.tare_first else []
     start += [AlignmentGoal("L3 StartGoal(T_p_G=I)", factor=p.start_height_factor, grasp_key=None),
               WrenchGuard("L3 StartGuard", move, cell.arm, p.move_limit)]
     return py_trees.composites.Sequence("VisionOnly", memory=True, children=[
         py_trees.composites.Sequence("Start", memory=True, children=start),
-        _insert_phase(cell, p, pi_vis),
+        _insert_phase(cell, p, pi_vis, VISION_ONLY_SEATED_HEIGHTS_M),
     ])
 
 

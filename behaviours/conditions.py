@@ -9,7 +9,7 @@ import numpy as np
 from py_trees.common import Status
 
 from . import keys, params
-from .base import BadInput, Leaf, check_finite_vector, check_wrench
+from .base import BadInput, Leaf, check_finite_vector, check_pose, check_wrench
 from .grasp_sets import TRAINING_BETA_RANGE_RAD, TRAINING_X_RANGE_M, TRAINING_Z_RANGE_M
 
 #: Axis names WrenchBelow understands: components in F_G, and the two norms.
@@ -90,6 +90,34 @@ class ActionNormAtMost(Leaf):
         self.feedback_message = (f"pi_vis's step ||(dx, dy)|| = {n * 1e3:.3f} mm "
                                  + (f"<= {self.max_step_m * 1e3:g} mm" if ok else
                                     f"exceeds {self.max_step_m * 1e3:g} mm: a fault, not a move"))
+        return Status.SUCCESS if ok else Status.FAILURE
+
+
+class WithinServoRange(Leaf):
+    """(project) Before each servo move: SUCCESS when the TCP, moved by the pi_vis action (dx, dy in F_R), stays
+    within ``max_offset_m`` of the alignment goal in x and in y of F_h (the target's frame); FAILURE beyond: the
+    servo has walked out of the range the insertion set covers (a stale image, a policy that keeps asking for the
+    same move), a fault and the retreat, never a move."""
+
+    def __init__(self, name: str, arm, *, max_offset_m: float = params.MAX_SERVO_OFFSET_M,
+                 action_key: str = keys.PI_VIS_ACTION, goal_key: str = keys.GOAL_T_R_G,
+                 target_key: str = keys.TARGET_T_R_H):
+        super().__init__(name)
+        if not (math.isfinite(max_offset_m) and max_offset_m > 0):
+            raise ValueError(f"{name}: max_offset_m must be a positive number, got {max_offset_m!r}")
+        self.arm, self.max_offset_m = arm, float(max_offset_m)
+        self.action_key, self.goal_key, self.target_key = action_key, goal_key, target_key
+        self.reads(action_key, goal_key, target_key)
+
+    def step(self) -> Status:
+        a = check_finite_vector(self.read(self.action_key), 3, f"blackboard key {self.action_key}")
+        T_R_h, goal = self.read_pose(self.target_key), self.read_pose(self.goal_key)
+        p_after = check_pose(self.arm.pose(), "arm pose")[:3, 3] + np.array([a[0], a[1], 0.0])
+        dx, dy = (T_R_h[:3, :3].T @ (p_after - goal[:3, 3]))[:2]
+        ok = max(abs(dx), abs(dy)) <= self.max_offset_m
+        self.feedback_message = (f"after the move ({dx * 1e3:+.2f}, {dy * 1e3:+.2f}) mm from the alignment goal in F_h, "
+                                 + (f"within +-{self.max_offset_m * 1e3:g} mm" if ok else
+                                    f"beyond +-{self.max_offset_m * 1e3:g} mm: the servo left the trained range, a fault"))
         return Status.SUCCESS if ok else Status.FAILURE
 
 

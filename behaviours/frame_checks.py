@@ -8,9 +8,9 @@ or a dataset: the reading leaf FAILs naming the sensor and the fault, and the pr
   the stream failed) or whose spread over every pixel and channel is at most ``FLAT_MAX_STD`` (one grey
   level: no image at all). A lit DIGIT gel shades and colours under its three LEDs, and a wrist camera sees
   the board, the receptacle and the fingertips: both lie far above these.
-* **Repeated** (the wrist camera only): a frame identical, byte for byte, to the previous frame the same leaf
-  read, although the TCP moved at least ``REPEAT_MIN_MOVE_M`` or turned at least ``REPEAT_MIN_TURN_RAD``
-  between the two reads: the camera rides on the hand, so a moved camera sees another view, and a real
+* **Repeated** (the wrist camera only): a frame identical, byte for byte, to the previous frame read through
+  the same watch, although the TCP moved at least ``REPEAT_MIN_MOVE_M`` or turned at least ``REPEAT_MIN_TURN_RAD``
+  since that frame was first read: the camera rides on the hand, so a moved camera sees another view, and a real
   sensor's noise alone makes two fresh frames differ. A still camera may legitimately give the same frame
   twice (a noise-free renderer), and so may one moved by less than about a pixel; neither is judged.
   The tactile sensor has no such rule: its image follows the contact between the gel and the part, not
@@ -52,19 +52,21 @@ def blank(img: np.ndarray) -> Optional[str]:
 
 
 class RepeatWatch:
-    """Remembers the last frame of one camera and the TCP pose it was read at; ``check`` says whether the next
-    frame repeats it although the camera moved (see the module docstring)."""
+    """Remembers one camera's last frame and the TCP pose at which that frame was first read; ``check`` says
+    whether the next frame repeats it although the camera moved since (see the module docstring). The pose is
+    kept while the frame stays identical, so that a stalled stream is caught however small each move is, and
+    one watch may serve several reading leaves of the same camera."""
 
     def __init__(self):
-        self._last: Optional[tuple] = None  # (frame, T_R_G at its read)
+        self._last: Optional[tuple] = None  # (frame, T_R_G when it was first read)
 
     def check(self, img: np.ndarray, T_R_G: np.ndarray) -> Optional[str]:
-        """Why ``img``, read at ``T_R_G``, is a repeated frame, or None; a frame that is not is remembered."""
-        if self._last is not None:
-            last, T_last = self._last
-            moved_m, turned_rad = frames.distance(T_last, T_R_G)
-            if (moved_m >= REPEAT_MIN_MOVE_M or turned_rad >= REPEAT_MIN_TURN_RAD) and np.array_equal(img, last):
-                return (f"repeated: the same frame as the previous read although the TCP moved "
-                        f"{moved_m * 1e3:.2f} mm and turned {math.degrees(turned_rad):.2f} deg since (a stale stream)")
+        """Why ``img``, read at ``T_R_G``, is a repeated frame, or None; a new frame is remembered."""
+        if self._last is not None and np.array_equal(img, self._last[0]):
+            moved_m, turned_rad = frames.distance(self._last[1], T_R_G)
+            if moved_m >= REPEAT_MIN_MOVE_M or turned_rad >= REPEAT_MIN_TURN_RAD:
+                return (f"repeated: the same frame as when first read, although the TCP moved {moved_m * 1e3:.2f} mm "
+                        f"and turned {math.degrees(turned_rad):.2f} deg since (a stale stream)")
+            return None
         self._last = (np.array(img, copy=True), np.array(T_R_G, dtype=float, copy=True))
         return None

@@ -180,7 +180,8 @@ class SeatingForceStop(py_trees.decorators.Decorator):
     """L11 (project): end the d_z step (the child) as soon as F_z exceeds ``seat_force_n``: line 13's criterion is
     met within the step, and the rest of a step against a seated part only presses harder (a stiff arm adds its
     stiffness times what is left of d_z). SUCCESS, with the wrench of that tick kept in ``seat_wrench`` for line
-    12; otherwise the child's own status. An unreadable wrench is left to the step's WrenchGuard above."""
+    12; otherwise the child's own status. A non-finite or stale wrench is the step's WrenchGuard's (above) to refuse;
+    a wrench that cannot be read at all is FAILURE here too (fail safe)."""
 
     def __init__(self, name: str, child: py_trees.behaviour.Behaviour, arm, *, seat_force_n: float):
         super().__init__(name=name, child=child)
@@ -197,11 +198,19 @@ class SeatingForceStop(py_trees.decorators.Decorator):
     def tick(self):
         if self.status != Status.RUNNING:
             self.initialise()
-        w = self.arm.wrench()
+        try:
+            w = self.arm.wrench()
+        except Exception as e:  # noqa: BLE001 - fail safe: no reading, no step
+            self.feedback_message = f"could not read the wrench ({type(e).__name__}: {e})"
+            self.stop(Status.FAILURE)
+            yield self
+            return
         fz = float(w.force_n[2]) if isinstance(w, Wrench) and w.is_finite() else float("nan")
         if fz > self.seat_force_n:
             self.seat_wrench = w
-            self.feedback_message = f"stopped the step on F_z = {fz:+.2f} N > {self.seat_force_n:g} N"
+            moved = self.decorated.status == Status.RUNNING
+            self.feedback_message = (f"stopped the step on F_z = {fz:+.2f} N > {self.seat_force_n:g} N"
+                                     + ("" if moved else ", before it moved"))
             self.stop(Status.SUCCESS)  # a RUNNING child is stopped (INVALID): its terminate stops the arm now
             yield self
             return
@@ -285,24 +294,30 @@ class SeatingForceReached(Leaf):
 
 
 class AtSeatedHeight(Leaf):
-    """After line 13 (project): SUCCESS when the TCP stands within ``tolerance_m`` of the seated goal T~_R_h T_p_G
-    along the insertion axis; FAILURE (a fault: the retreat follows) otherwise. Line 13 terminates on F_z alone,
-    so a part stopped on the rim, jammed, or a force spike would read as inserted; the seated height is known
-    from the refined target and pi_tac's grasp."""
+    """After line 13 (project): SUCCESS when the TCP stands within ``tolerance_m`` of where the part seats along the
+    insertion axis: ``seated_heights_m`` (low, high) above the seated goal T~_R_h T_p_G, (0, 0) where pi_tac gave the
+    grasp; FAILURE (a fault: the retreat follows) otherwise. Line 13 terminates on F_z alone, so a part stopped on
+    the rim, jammed, or a force spike would read as inserted; the seated height is known from the refined target
+    and the grasp (Vision Only, without a grasp estimate: the heights of the trained grasp range)."""
 
-    def __init__(self, name: str, arm, *, tolerance_m: float, seated_key: str = KEY_SEATED_GOAL,
-                 target_key: str = keys.TARGET_T_R_H):
+    def __init__(self, name: str, arm, *, tolerance_m: float, seated_heights_m: tuple = (0.0, 0.0),
+                 seated_key: str = KEY_SEATED_GOAL, target_key: str = keys.TARGET_T_R_H):
         super().__init__(name)
         if not (isinstance(tolerance_m, (int, float)) and math.isfinite(tolerance_m) and tolerance_m > 0):
             raise ValueError(f"{name}: tolerance_m must be a positive number (m), got {tolerance_m!r}")
-        self.arm, self.tolerance_m = arm, float(tolerance_m)
+        lo, hi = (float(v) for v in seated_heights_m)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ValueError(f"{name}: seated_heights_m must be (low, high) in m, got {seated_heights_m!r}")
+        self.arm, self.tolerance_m, self.seated_heights_m = arm, float(tolerance_m), (lo, hi)
         self.seated_key, self.target_key = seated_key, target_key
         self.reads(seated_key, target_key)
 
     def step(self) -> Status:
         height = height_above_seated(self, self.arm, self.seated_key, self.target_key)
-        ok = abs(height) <= self.tolerance_m
-        self.feedback_message = (f"TCP {height * 1e3:+.2f} mm from the seated goal along the insertion axis, "
+        lo, hi = self.seated_heights_m
+        ok = lo - self.tolerance_m <= height <= hi + self.tolerance_m
+        where = "" if lo == hi == 0.0 else f" ({lo * 1e3:+.1f} to {hi * 1e3:+.1f} mm where it seats)"
+        self.feedback_message = (f"TCP {height * 1e3:+.2f} mm from the seated goal along the insertion axis{where}, "
                                  f"{'within' if ok else 'beyond'} {self.tolerance_m * 1e3:g} mm"
                                  + ("" if ok else ": the seating force was met where the part does not seat"))
         return Status.SUCCESS if ok else Status.FAILURE

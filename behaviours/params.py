@@ -29,6 +29,10 @@ INSERTION_FORCE_LIMIT_N = 15.0
 #: project: the largest lateral step ||(dx, dy)|| pi_vis may ask for (m). The insertion set's commanded offsets
 #: span +-5 mm in x and y (7.1 mm at the corners); a larger answer is a fault that ends the procedure, not a move.
 MAX_PI_VIS_STEP_M = 0.010
+#: project: the servo may take the gripper at most this far from the alignment goal in x and in y of F_h (m): the
+#: insertion set's poses span +-5 mm around the target (trees/collect_insert.py x_range_m, y_range_m; paper [-5, 5]
+#: mm), so a pi_vis asking to go further is answering outside what it was trained on.
+MAX_SERVO_OFFSET_M = 0.005
 #: project: how far pi_tac's grasp may lie outside the alignment set's ranges (m for x and z, rad for beta) before
 #: it is a fault that ends the procedure instead of an alignment goal.
 PI_TAC_RANGE_MARGIN_M = 0.002

@@ -57,15 +57,17 @@ class ReadTactile(Leaf):
 class ReadCamera(Leaf):
     """Read one wrist-camera frame (checked against the intrinsics) into the blackboard.
 
-    A blank frame is FAILURE naming it; given the ``arm``, so is a frame identical to the one this leaf read
-    before although the TCP moved in between (``frame_checks.RepeatWatch``). Nothing is written then.
+    A blank frame is FAILURE naming it; given the ``arm``, so is a frame identical to the one read before through
+    the same ``watch`` (default: this leaf's own) although the TCP moved since (``frame_checks.RepeatWatch``).
+    Nothing is written then.
     """
 
-    def __init__(self, name: str, camera, *, key: str = keys.CAMERA_IMAGE, arm=None):
+    def __init__(self, name: str, camera, *, key: str = keys.CAMERA_IMAGE, arm=None,
+                 watch: Optional[RepeatWatch] = None):
         super().__init__(name)
         self.camera, self.key, self.arm = camera, key, arm
         self.writes(key)
-        self._repeats = RepeatWatch()
+        self._repeats = RepeatWatch() if watch is None else watch
 
     def step(self) -> Status:
         k = getattr(self.camera, "intrinsics", None)

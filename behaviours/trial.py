@@ -149,7 +149,8 @@ def run_trial(cell, setup: TrialSetup, params: Algorithm1Params, pi_tac, pi_vis,
         peak_f_n = max(peak_f_n, cell.scoring.peak_measured_force_n())
     # The 15 N bar holds for every motion but the final seating check: the descent whose F_z ended the loop.
     # A trial that a fault or the horizon ended had no seating check, so all of its motions count.
-    seating_check = outcome == "seating_force"
+    # A seating force the tree refused (L14 AtSeatedHeight?: met off the seat) was no seating check either.
+    seating_check = outcome == "seating_force" and tree_ok
     true_g = None
     if cell.scoring is not None:
         true_g = grasp_in_h(cell.scoring.true_grasp(), setup.teach_grasp)

@@ -1,6 +1,8 @@
 """The insertion approaches (behaviours/approaches.py, paper Sec. V-E / Table IV) at tick level on the fake cell:
 each tree's nodes in the order of the paper's definition, Algorithm 1's tree as it was, and each approach's run
 (which sensors and policies it reads, its motions, its end)."""
+import dataclasses
+
 import numpy as np
 import py_trees
 import pytest
@@ -31,7 +33,7 @@ ALGORITHM1_TREE = """{o} ExecuteInsert
             --> L1 TareInFreeAir
             --> L2 ReadTactile(median5)
             --> L2 QueryPiTac
-            --> L2 GraspWithinRange?
+            --> L2 GraspWithinBounds?
             --> L3 AlignmentGoal
             -^- L3 AlignGuard
                 --> L3 MoveToAlignment
@@ -41,19 +43,20 @@ ALGORITHM1_TREE = """{o} ExecuteInsert
                 {-} Iteration
                     --> L5 ReadCamera
                     --> L5 QueryPiVis
-                    --> L5 StepWithinBound?
+                    --> L5 ||(dx,dy)||<=max
                     --> L7 ServoWhile
                         {-} L7 NotConverged&BelowH
                             --> L7 PartAboveReceptacle?
                             --> L7 ||(dx,dy)||>eps
                             --> L7 attempts<H
                         {-} ServoStep
+                            --> L8 WithinServoRange?
                             -^- L8 ServoGuard
                                 --> L8 MoveBy(dx,dy)
                             --> L9 attempts+=1
                             --> L10 ReadCamera
                             --> L10 QueryPiVis
-                            --> L10 StepWithinBound?
+                            --> L10 ||(dx,dy)||<=max
                     {o} L11 Step
                         -^- L11 DescendGuard
                             -^- L11 SeatingForceStop
@@ -78,14 +81,15 @@ ALGORITHM1_TREE = """{o} ExecuteInsert
         --> ProcedureFailed
 """
 
-ALIGN = ["L1 TareInFreeAir", "L2 ReadTactile(median5)", "L2 QueryPiTac", "L2 GraspWithinRange?", "L3 AlignmentGoal",
+ALIGN = ["L1 TareInFreeAir", "L2 ReadTactile(median5)", "L2 QueryPiTac", "L2 GraspWithinBounds?", "L3 AlignmentGoal",
          "L3 AlignGuard", "L3 MoveToAlignment"]
 STEP = ["L11 Step", "L11 DescendGuard", "L11 SeatingForceStop", "L11 Descend(d_z)", "L11 StoppedBySeatingForce?", "L11 descents+=1",
         "L12 MeasureFz"]
 INSERT = ["L4 attempts=0", "L4 descents=0", "L6 WhileTrue", "Iteration", "L5 ReadCamera", "L5 QueryPiVis",
-          "L5 StepWithinBound?", "L7 ServoWhile", "L7 NotConverged&BelowH", "L7 PartAboveReceptacle?",
-          "L7 ||(dx,dy)||>eps", "L7 attempts<H", "ServoStep", "L8 ServoGuard", "L8 MoveBy(dx,dy)", "L9 attempts+=1",
-          "L10 ReadCamera", "L10 QueryPiVis", "L10 StepWithinBound?",
+          "L5 ||(dx,dy)||<=max", "L7 ServoWhile", "L7 NotConverged&BelowH", "L7 PartAboveReceptacle?",
+          "L7 ||(dx,dy)||>eps", "L7 attempts<H", "ServoStep", "L8 WithinServoRange?", "L8 ServoGuard",
+          "L8 MoveBy(dx,dy)", "L9 attempts+=1",
+          "L10 ReadCamera", "L10 QueryPiVis", "L10 ||(dx,dy)||<=max",
           *STEP, "L13 Terminate?", "L13 HoldHere", "L14 SeatingForceReached"]
 SEATED = ["L14 AtSeatedHeight?"]
 #: Each approach's nodes below Budget, depth first, as the paper defines it (Sec. IV-D Algorithm 1, Sec. V-E).
@@ -95,9 +99,9 @@ NODE_ORDER = {
     "tactile-only": ["TactileOnly", "Align", *ALIGN, "StraightDown", "L4 descents=0", "L6 WhileTrue", "Iteration",
                      *STEP, "L13 Terminate?", "L13 HoldHere", "L14 SeatingForceReached", *SEATED],
     # Vision Only (No Rot): no tactile: the start above T~_R_h itself, then Algorithm 1's servo and descent; with
-    # no grasp estimate, no seated height to check
+    # no grasp estimate, the seated height of the whole trained grasp range
     "vision-only": ["VisionOnly", "Start", "L1 TareInFreeAir", "L3 StartGoal(T_p_G=I)", "L3 StartGuard",
-                    "L3 MoveToStart", "Insert", *INSERT],
+                    "L3 MoveToStart", "Insert", *INSERT, *SEATED],
     # Tactile + Vision (No Rot): Tactile Only's Align phase, then the Insert phase with the vision-only pi_vis
     "combined": ["Combined", "Align", *ALIGN, "Insert", *INSERT, *SEATED],
 }
@@ -216,7 +220,8 @@ def vision_cell(plane_below_start_m, stiffness=5000.0):
 
 def test_vision_only_starts_above_the_target_itself_and_servoes_on_the_image_and_beta():
     p = Algorithm1Params()
-    cell = vision_cell(0.004)
+    # the part seats 5 mm above T~_R_h (a grasp at z = -5 mm, which vision-only does not know): 1 mm below the start
+    cell = vision_cell(0.001, stiffness=20000.0)
     vis = pose_free([(0.0010, -0.0005, 0.2), (0.0, 0.0, 0.0)])
     root, result = run_approach("vision-only", cell, tac=ConstantTactilePolicy(0.002, -0.003, 0.1), vis=vis)
     assert result.status == Status.SUCCESS, result
@@ -284,3 +289,37 @@ def test_a_locator_servoes_above_its_floor_and_to_its_epsilon_in_every_approach_
     assert servo_nodes(build(name, cell, p)) == ([2e-3], [5e-4])
     plain = Algorithm1Params(locator_servo_engaged_margin_m=None, locator_epsilon_m=None)
     assert servo_nodes(build(name, cell, plain, vis=FakeLocator())) == ([], [plain.epsilon_m])
+
+
+class WalkingLocator(FakeLocator):
+    """A locator whose answer never changes (a stale image): the gripper 0.6 mm short of the goal in x, always (the
+    goal lies at pi_tac's grasp x in F_h)."""
+
+    def __call__(self, image, gripper_pose):
+        return GRASP[0] - 0.0006, 0.0, 0.0
+
+
+@pytest.mark.parametrize("name", ["algorithm1", "combined"])
+def test_a_frozen_camera_never_walks_the_servo_away(name):
+    """A stalled camera with a locator: each servo move is under 1 mm, but the frames stay identical while the TCP
+    moves on; the shared watch of L5 and L10 catches it once the moves add up to 1 mm (the second move)."""
+    from drivers.fake import FakeCamera, pattern_frame
+
+    cell = contact_cell(0.004, stiffness=5000.0)
+    cell = dataclasses.replace(cell, camera=FakeCamera(frames=[pattern_frame((48, 64, 3), 0)]))
+    root, result = run_approach(name, cell, vis=WalkingLocator())
+    assert result.status == Status.FAILURE and "L10 ReadCamera" in result.failed_node, result
+    assert "repeated" in result.message and bb.get(keys.ATTEMPTS) == 2
+    servo = [c for c in motions(cell) if c[0] == "move_by" and c[1][2, 3] == 0.0]
+    assert len(servo) == 2  # 1.2 mm in all, then the stale frame stops it
+
+
+def test_the_servo_stays_within_the_trained_range_of_the_alignment_goal():
+    """Fresh frames, but a pi_vis that keeps asking for 1.2 mm in x: four moves end 4.8 mm from the alignment goal,
+    the fifth would end 6 mm from it, beyond the insertion set's +-5 mm: L8 WithinServoRange? fails before it and
+    the arm retreats."""
+    cell = contact_cell(0.004, stiffness=5000.0)
+    root, result = run_approach("algorithm1", cell, vis=ScriptedVis([(0.0012, 0.0, 0.0)]))
+    assert result.status == Status.FAILURE and "L8 WithinServoRange?" in result.failed_node, result
+    servo = [c for c in motions(cell) if c[0] == "move_by" and c[1][2, 3] == 0.0 and c[2] == Frame.ROBOT]
+    assert len(servo) == 4 and "beyond +-5 mm" in result.message

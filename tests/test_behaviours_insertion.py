@@ -233,3 +233,33 @@ def test_seating_force_reached_is_the_outcome():
     assert once(leaf) == S
     bb.set(KEY_OUTCOME, "horizon")
     assert once(leaf) == F and "H=200" in leaf.feedback_message
+
+
+def test_at_seated_height_takes_a_range_where_the_grasp_is_unknown():
+    cell = make_fake_cell()
+    put_target()
+    leaf = AtSeatedHeight("L14 at?", cell.arm, tolerance_m=0.002, seated_heights_m=(0.002, 0.008))
+    for height_m, status in [(0.0, S), (0.005, S), (0.0099, S), (-0.0005, F), (0.0105, F), (0.017, F)]:
+        cell.arm._pose = frames.translation(z_m=height_m) @ SEATED
+        assert once(leaf) == status, (height_m, leaf.feedback_message)
+    assert "+2.0 to +8.0 mm where it seats" in leaf.feedback_message
+    with pytest.raises(ValueError, match="seated_heights_m"):
+        AtSeatedHeight("bad", cell.arm, tolerance_m=0.002, seated_heights_m=(0.008, 0.002))
+
+
+def test_the_seating_force_stop_fails_safe_on_an_unreadable_wrench_and_forgets_a_stop_on_the_next_step(tick):
+    cell = pressing_cell(0.0005, stiffness_n_per_m=40000.0)
+    put_target()
+    stop = SeatingForceStop("stop", descent(cell), cell.arm, seat_force_n=15.0)
+    statuses = tick(stop, cell.clock, 10)
+    assert S in statuses and stop.seat_wrench is not None
+    cell.arm._pose = frames.translation(z_m=0.02) @ SEATED  # a new step in free air
+    stop.stop(Status.INVALID)
+    assert tick(stop, cell.clock, 1) == [Status.RUNNING] and stop.seat_wrench is None
+
+    def broken(arm):
+        raise ConnectionError("FCI connection lost")
+
+    cell.arm.wrench_fn = broken
+    assert tick(stop, cell.clock, 1) == [F] and "could not read the wrench" in stop.feedback_message
+    assert cell.arm.call_names()[-1] == "stop"  # the step in flight was stopped

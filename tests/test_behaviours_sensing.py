@@ -286,3 +286,21 @@ def test_the_sims_frames_pass_even_noise_free(tick, model):
         assert tick(tactile, cell.clock, 5)[-1] == S
     finally:
         cell.close()
+
+
+def test_a_frame_that_stays_the_same_over_small_moves_is_caught_once_they_add_up():
+    """Each move under the 1 mm rule, but the frame never changes: the watch keeps the pose of its first read, so
+    the third read (1.2 mm from it) is a repeat; a watch shared by two leaves sees both leaves' reads."""
+    from behaviours.frame_checks import RepeatWatch
+
+    img = np.full((48, 64, 3), 100, np.uint8)
+    img[::2] = 140
+    watch = RepeatWatch()
+    T0 = np.eye(4)
+    assert watch.check(img, T0) is None
+    assert watch.check(img, frames.translation(0.0006, 0.0, 0.0) @ T0) is None
+    why = watch.check(img, frames.translation(0.0012, 0.0, 0.0) @ T0)
+    assert why is not None and "moved 1.20 mm" in why
+    fresh = img.copy()
+    fresh[0, 0] = 0
+    assert watch.check(fresh, frames.translation(0.0012, 0.0, 0.0) @ T0) is None  # a new frame starts over

@@ -584,12 +584,17 @@ def test_cli_approach_dry_run_on_the_fake_cell(tmp_path, capsys, approach, root)
     out = tmp_path / "r.json"
     rc = execute_insert.main(["--driver", "fake", "--policy", "standin", "--seed", "5", "--grasp", "0,0,0",
                               "--approach", approach, "--out", str(out)])
-    assert rc == 0
     rec = json.loads(out.read_text())
-    assert rec["success"] and rec["outcome"] == "seating_force" and "standin" in rec["policy"]
+    assert rec["outcome"] == "seating_force" and "standin" in rec["policy"]
     assert rec.get("approach") == (None if approach == "algorithm1" else approach)
     text = capsys.readouterr().out
-    assert f"{{-}} {root}" in text and "outcome: INSERTED" in text
+    assert f"{{-}} {root}" in text
+    if approach == "vision-only":
+        # the fake cell's plane lies at T~_R_h: a part held at z = 0, outside the trained grasp range, which is
+        # where vision-only, without a grasp estimate, expects the part to seat
+        assert rc == 1 and not rec["success"] and "L14 AtSeatedHeight?" in rec["failure_reason"]
+    else:
+        assert rc == 0 and rec["success"] and "outcome: INSERTED" in text
     assert ("L2 QueryPiTac" in text) == (approach != "vision-only")
     assert ("L5 QueryPiVis" in text) == (approach != "tactile-only")
 

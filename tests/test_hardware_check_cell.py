@@ -25,6 +25,9 @@ class StubArm:
     def move_by(self, T_offset, frame, limit, *, speed_scale=1.0):
         self.moves.append((T_offset[2, 3], frame, limit, speed_scale))
 
+    def move_to(self, T_R_G, limit, *, speed_scale=1.0):
+        self.moves.append(("to", T_R_G.copy(), limit, speed_scale))
+
     def motion_state(self):
         return MotionState(MotionStatus.DONE)
 
@@ -75,7 +78,8 @@ def test_reads_every_device_saves_frames_and_moves_nothing(monkeypatch, tmp_path
 def test_jog_goes_up_and_back_slowly_under_a_low_limit(monkeypatch, tmp_path):
     rc, arm, _, _ = run(monkeypatch, tmp_path, "--jog-up-mm", "5")
     assert rc == 0 and arm.tared
-    assert [round(m[0], 6) for m in arm.moves] == [0.005, -0.005]
+    (up, frame, _, _), (to, T_back, _, _) = arm.moves
+    assert round(up, 6) == 0.005 and to == "to" and np.array_equal(T_back, T_R_G_HOME)  # back to the start pose
     assert all(m[2] == check_cell.JOG_LIMIT and m[3] == check_cell.JOG_SPEED_SCALE for m in arm.moves)
 
 
@@ -145,3 +149,20 @@ def test_a_cell_with_a_camera_window_saves_the_whole_frame_and_the_window_the_po
     window = cv2.imread(str(tmp_path / "out" / "camera_123456789012_window.png"))[..., ::-1]
     np.testing.assert_array_equal(whole, frame)
     np.testing.assert_array_equal(window, frame[v0:v0 + h, u0:u0 + w])
+
+
+class ReflexArm(StubArm):
+    """A jog whose leg up the reflex stops partway."""
+
+    def motion_state(self):
+        return MotionState(MotionStatus.STOPPED_BY_REFLEX, "force limit")
+
+
+def test_a_leg_up_stopped_by_the_reflex_does_not_return_by_the_full_distance(monkeypatch, tmp_path, capsys):
+    arm = ReflexArm()
+    monkeypatch.setattr(check_cell, "open_arm_and_gripper", lambda settings, clock: (arm, StubGripper()))
+    monkeypatch.setattr(check_cell, "open_tactile", lambda settings: StubSensor((240, 320, 3)))
+    monkeypatch.setattr(check_cell, "open_camera", lambda settings: StubSensor((480, 640, 3)))
+    assert check_cell.main(["--cell", str(EXAMPLE_CELL), "--out", str(tmp_path), "--jog-up-mm", "5"]) == 0
+    assert len(arm.moves) == 1 and "no return" in capsys.readouterr().out
+

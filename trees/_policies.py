@@ -5,7 +5,10 @@ trees/execute_insert.py and trees/evaluate.py share.
 ``models.inference`` offers ``TacPolicy.predict(tactile_rgb_uint8) -> (x_m, z_m, beta_rad)`` and
 ``VisPolicy.predict(camera_rgb_uint8, beta_rad, x_m, y_m) -> (dx_m, dy_m, dbeta_rad)``; the behaviours
 (``QueryPiTac``, ``QueryPiVis``) call a ``TactilePolicy`` ``f(tactile_image)`` and a ``VisualPolicy``
-``f(camera_image, (beta_rad, x_m, y_m))`` (the gripper relative to its goal, ``behaviours.policies.gripper_from_goal``). :class:`TacAdapter` and :class:`VisAdapter` bridge the two.
+``f(camera_image, (beta_rad, x_m, y_m))`` (the gripper relative to its goal, ``behaviours.policies.gripper_from_goal``):
+:class:`TacAdapter` and :class:`VisAdapter` bridge the two. The receptacle locator (``models.locator``) answers the
+gripper's position in F_h from the image, beta and height instead (:class:`LocatorAdapter`; ``QueryPiVis`` makes
+the move of it).
 
 Checkpoints are looked up in a folder (default ``models/checkpoints/``): ``pi_tac.pt``, and for pi_vis the receptacle
 locator ``pi_vis_locator.npz`` where the folder has one, else ``pi_vis.pt`` (Algorithm 1) or the vision-only

@@ -26,7 +26,7 @@ from drivers.camera_window import crop_window, window_intrinsics
 from drivers.cell_file import CellFileError, CellSettings, load_cell_file
 from drivers.hardware import open_arm_and_gripper, open_camera, open_tactile
 from drivers.hw_clock import RealTimeClock
-from drivers.protocol import Frame, WrenchLimit
+from drivers.protocol import Frame, MotionStatus, WrenchLimit
 from trees import cli, params_cli
 
 #: Default folder for the saved frames.
@@ -46,20 +46,34 @@ def _save_rgb(path: Path, rgb) -> None:
     _log.info(f"  saved {path} ({rgb.shape[1]}x{rgb.shape[0]})")
 
 
+def _leg(arm, clock: RealTimeClock, start) -> object:
+    """Start a jog leg (``start()``) and wait for it; the arm is stopped whenever the leg does not end by itself
+    (its timeout, an interruption, an error while it moves, or while its state is read). Its final state."""
+    state = None
+    try:
+        start()
+        t0_s = clock.now()
+        while not arm.motion_state().terminal and clock.now() - t0_s < JOG_TIMEOUT_S:
+            clock.advance(POLL_PERIOD_S)
+        state = arm.motion_state()
+    finally:
+        if state is None or not state.terminal:
+            arm.stop()
+    return state
+
+
 def _jog(arm, clock: RealTimeClock, up_m: float) -> None:
-    """Up ``up_m`` and back; the arm is stopped whenever a leg does not end by itself (its timeout, an
-    interruption, an error while it moves)."""
-    for dz_m in (up_m, -up_m):
-        arm.move_by(frames.translation(0.0, 0.0, dz_m), Frame.ROBOT, JOG_LIMIT, speed_scale=JOG_SPEED_SCALE)
-        try:
-            start_s = clock.now()
-            while not arm.motion_state().terminal and clock.now() - start_s < JOG_TIMEOUT_S:
-                clock.advance(POLL_PERIOD_S)
-        finally:
-            state = arm.motion_state()
-            if not state.terminal:
-                arm.stop()
-        _log.info(f"  jog {dz_m * 1000:+.1f} mm along z of F_R: {state.status.value} {state.reason}")
+    """Up ``up_m`` along z of F_R, then back to the pose it started from, but only after a leg up that ended
+    DONE: a leg stopped partway (its timeout, the reflex) does not return by the full distance."""
+    T_start = arm.pose()
+    up = _leg(arm, clock, lambda: arm.move_by(frames.translation(0.0, 0.0, up_m), Frame.ROBOT, JOG_LIMIT,
+                                              speed_scale=JOG_SPEED_SCALE))
+    _log.info(f"  jog {up_m * 1000:+.1f} mm along z of F_R: {up.status.value} {up.reason}")
+    if up.status != MotionStatus.DONE:
+        _log.info("  the leg up did not end DONE: no return; the arm holds where it stopped")
+        return
+    back = _leg(arm, clock, lambda: arm.move_to(T_start, JOG_LIMIT, speed_scale=JOG_SPEED_SCALE))
+    _log.info(f"  jog back to the start pose: {back.status.value} {back.reason}")
 
 
 def _check_arm(settings: CellSettings, clock: RealTimeClock, jog_up_m: float):

@@ -6,19 +6,27 @@ behaviours/algorithm1.py, the leaves behaviours/insertion.py):
     1  input: o_rho, o_psi, pi_tac, pi_vis, T~_R_h, z_min, eps, d_z   -> blackboard + Algorithm1Params
        (project) TareWrench in free air, so that F_z is the contact force
     2  T_p_G = pi_tac(o_rho(t))               L2 ReadTactile (median of 5), L2 QueryPiTac
-       (project) a grasp pi_tac was trained near   L2 GraspWithinRange? (the alignment set's ranges + 2 mm, 0.05 rad)
+       (project) a grasp pi_tac was trained near   L2 GraspWithinBounds? (the alignment set's ranges + 2 mm, 0.05 rad)
     3  move gripper to T~_R_h T_p_G + 2 z_min L3 AlignmentGoal, L3 AlignGuard -> L3 MoveToAlignment
                                               (T_p_G = grasp_offset(x, z, beta); raised along +z of F_R)
     4  attempts = 0                           L4 ResetAttempts
     6  while True:                            L6 WhileTrue (DoUntil: body, then the exit test)
-    5/10   (dx, dy, dbeta) = pi_vis(...)      L5 ReadCamera, L5 QueryPiVis (pi_vis sees the gripper relative to its goal: gripper_from_goal)
-           (project) a step the insertion set taught   L5 StepWithinBound? (||(dx, dy)|| <= 10 mm)
-    7      while ||(dx, dy)|| > eps and attempts < H:   L7 ServoWhile (While: condition, body)
-           (project) and the part above the opening   L7 PartAboveReceptacle? (TCP higher than z_min - 1 mm above
-                                              T~_R_h T_p_G; below, the walls guide the part: no lateral moves)
-    8          move gripper by (dx, dy)       L8 ServoGuard -> L8 MoveBy(dx,dy) in F_R (dbeta unused)
+    5/10   (dx, dy, dbeta) = pi_vis(...)      L5 ReadCamera, L5 QueryPiVis: the default pi_vis, the receptacle
+                                              locator, reads the image, beta and height and says where the
+                                              gripper is over the receptacle, the move is to the goal from there;
+                                              the paper's network (--vis-checkpoint models/checkpoints/pi_vis.pt)
+                                              reads the gripper relative to its goal (gripper_from_goal)
+           (project) a step the insertion set taught   L5 ||(dx,dy)||<=max (||(dx, dy)|| <= 10 mm)
+    7      while ||(dx, dy)|| > eps and attempts < H:   L7 ServoWhile (While: condition, body); eps 0.1 mm
+                                              with a locator, the paper's 0.5 mm with a network
+           (project) and the part above the opening   L7 PartAboveReceptacle? (TCP higher than z_min + 1 mm above
+                                              T~_R_h T_p_G with a locator, the lowest height it was fitted on;
+                                              z_min - 1 mm with a network; below, no lateral moves)
+    8          move gripper by (dx, dy)       L8 WithinServoRange? (project: the move stays within +-5 mm of the
+                                              alignment goal, the insertion set's range), L8 ServoGuard ->
+                                              L8 MoveBy(dx,dy) in F_R (dbeta unused)
     9          attempts += 1                  L9 IncrementAttempts
-    10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis, L10 StepWithinBound?
+    10         (dx, dy, dbeta) = pi_vis(...)  L10 ReadCamera, L10 QueryPiVis, L10 ||(dx,dy)||<=max
     11     translate by d_z along the insertion axis    L11 Step: DescendGuard -> L11 SeatingForceStop -> L11 Descend
                                               (z of F_h, in F_R; slower when it starts pressing or near the
                                               bottom, at a middle speed where it may meet the face, project;
@@ -31,7 +39,8 @@ behaviours/algorithm1.py, the leaves behaviours/insertion.py):
                                               blocked descent is released; the part stays where it is)
        (project) the outcome                  L14 SeatingForceReached (FAILURE when the horizon ended it)
        (project) where the part seats         L14 AtSeatedHeight? (TCP within 2 mm of T~_R_h T_p_G: else the
-                                              force was met on the rim, a jam or a spike: a fault)
+                                              force was met on the rim, a jam or a spike: a fault; Vision Only,
+                                              without a grasp estimate: the heights of the trained grasp range)
 
 One reading choice: the pseudo-code queries pi_vis once before the outer loop (line 5) and then only
 inside the servo loop, so after the first convergence it would descend without ever looking again;
@@ -43,7 +52,8 @@ same parameters, guards, budget and retreat: ``tactile-only`` (the Align phase, 
 at a time until F_z > 15 N; no vision), ``vision-only`` (no tactile: the start above T~_R_h itself, then lines
 4-14 with the vision-only pi_vis, which reads the image and beta only) and ``combined`` (the Align phase, then
 lines 4-14 with that pi_vis): the noisy-target ablation of Sec. V-E / Table IV. The vision-only pi_vis is
-``--vis-checkpoint FILE`` or ``pi_vis_nopose.pt`` in ``--checkpoints`` (exit 2 when it is missing).
+``--vis-checkpoint FILE``, else ``pi_vis_locator.npz`` or ``pi_vis_nopose.pt`` in ``--checkpoints`` (exit 2 when
+none is there). With the locator, Algorithm 1 and ``combined`` run the same nodes.
 
 Safety: every motion sits under a WrenchGuard (alignment and servo at the paper's 15 N; the descent at
 ``descent_limit`` > 15 N, because F_z > 15 N after a descent is the seating criterion and the descent's
