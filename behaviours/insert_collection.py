@@ -46,6 +46,8 @@ from .zmin import ZminKeys, zmin_subtree
 
 #: How the target of each grasp is found (paper Table II): per-grasp (ZAWFG), once (ZAWF), none (ZA).
 REFINE_MODES = tuple(PAPER_NAMES)
+#: What a re-insertion that misses T~_R_h(g) does (InsertCollectionParams.on_missed_reinsertion).
+MISSED_REINSERTION_MODES = ("recover", "stop")
 #: Reason logged (rejected log) for a failed re-insertion.
 REJECT_REINSERTION = "re-insertion failed"
 #: The largest unplug margin accepted (m): a larger one is more likely mm typed as m.
@@ -81,6 +83,10 @@ class GraspInFlight:
     T_target: Optional[np.ndarray] = None  # T~_R_h(g)
     T_unplug: Optional[np.ndarray] = None
     next_pose: int = 0
+    #: The TCP pose measured once the gripper had closed on the seated part: where this grasp holds it seated.
+    T_R_G_held: Optional[np.ndarray] = None
+    #: Why the re-insertion at T~_R_h(g) missed, when it did and the part was put back at T_R_G_held instead.
+    first_miss: Optional[str] = None
 
     def record(self) -> dict:
         return {"grasp_order": self.order, "grasp_id": self.grasp_id, "x_m": self.x_m, "z_m": self.z_m,
@@ -374,36 +380,60 @@ class DescentStopped(Leaf):
 
 
 class ReachedTarget(Leaf):
-    """SUCCESS when the TCP is within ``tol`` of T~_R_h(g) along the insertion axis (z of the target),
-    however the descent ended; FAILURE (a miss or a jam: the plug stopped short) otherwise."""
+    """SUCCESS when the TCP is within ``tol`` of T~_R_h(g) (or of the pose ``target`` names: "T_R_G_held" for the
+    recovery) along the insertion axis (z of the target), however the descent ended; FAILURE (a miss or a jam:
+    the plug stopped short) otherwise."""
 
-    def __init__(self, name: str, arm, tol_m: float, stopped: Optional[DescentStopped] = None):
+    def __init__(self, name: str, arm, tol_m: float, stopped: Optional[DescentStopped] = None, *,
+                 target: str = "T_target"):
         super().__init__(name)
-        self.arm, self.tol_m, self.stopped = arm, float(tol_m), stopped
+        self.arm, self.tol_m, self.stopped, self.target = arm, float(tol_m), stopped, target
         self.last: Optional[tuple] = None  # (grasp_order, message) of the last check
         self.reads(KEY_GRASP)
 
     def step(self) -> Status:
         g = self.read(KEY_GRASP)
         T = check_pose(self.arm.pose(), "arm pose")
-        err = float(np.dot(T[:3, 3] - g.T_target[:3, 3], g.T_target[:3, 2]))
+        T_goal = check_pose(getattr(g, self.target), f"grasp {g.order}'s {self.target}")
+        err = float(np.dot(T[:3, 3] - T_goal[:3, 3], T_goal[:3, 2]))
         g.reinsert_axis_error_m = err
         ok = abs(err) <= self.tol_m
         how = ""
         if self.stopped is not None and self.stopped.status == Status.SUCCESS:
             how = f" (the descent was stopped: {self.stopped.last})"
         g.reinsert_how = "stopped at the bottom" if how else "reached"
+        where = "T~_R_h(g)" if self.target == "T_target" else self.target
         if ok:
-            self.feedback_message = f"re-inserted: {err * 1e3:+.3f} mm from T~_R_h(g) along the axis{how}"
+            self.feedback_message = f"re-inserted: {err * 1e3:+.3f} mm from {where} along the axis{how}"
         else:
-            self.feedback_message = (f"the descent ended {err * 1e3:+.3f} mm from T~_R_h(g) along the axis "
+            self.feedback_message = (f"the descent ended {err * 1e3:+.3f} mm from {where} along the axis "
                                      f"(tolerance {self.tol_m * 1e3:g} mm){how}")
         self.last = (g.order, self.feedback_message)
         return Status.SUCCESS if ok else Status.FAILURE
 
 
-class RecordFailedReinsertion(Leaf):
-    """Log the failed re-insertion (rejected log + insertion log) and FAIL: the run ends here."""
+class RecordHeldPose(Leaf):
+    """After the gripper closed on the seated part: keep the measured TCP pose, where this grasp holds the part
+    seated (the compliant arm yields to the closing fingers, so it may lie a few tenths of a mm from the commanded
+    grasp pose); the re-insertion's recovery puts the part back there."""
+
+    def __init__(self, name: str, arm):
+        super().__init__(name)
+        self.arm = arm
+        self.reads(KEY_GRASP)
+
+    def step(self) -> Status:
+        g = self.read(KEY_GRASP)
+        g.T_R_G_held = check_pose(self.arm.pose(), "arm pose").copy()
+        d_mm = float(np.linalg.norm(g.T_R_G_held[:3, 3] - np.asarray(g.T_R_G_grasp)[:3, 3])) * 1e3
+        self.feedback_message = f"held pose kept, {d_mm:.3f} mm from the commanded grasp pose"
+        return Status.SUCCESS
+
+
+class NoteMissedReinsertion(Leaf):
+    """The re-insertion at T~_R_h(g) missed: log it in the rejected log, keep why on the grasp (the insertion
+    log's entry says the grasp was not re-inserted at its target: the ablation's figure counts it as the first
+    failure), and SUCCEED, so that the recovery puts the part back where the grasp held it seated."""
 
     def __init__(self, name: str, store, clock, descent: py_trees.behaviour.Behaviour, reached: ReachedTarget):
         super().__init__(name)
@@ -412,10 +442,42 @@ class RecordFailedReinsertion(Leaf):
 
     def step(self) -> Status:
         g = self.read(KEY_GRASP)
-        if self.reached.last is not None and self.reached.last[0] == g.order:
-            why = self.reached.last[1]
-        else:
-            why = f"the descent was stopped: {self.descent.feedback_message}"
+        if g.T_R_G_held is None:
+            self.feedback_message = f"grasp {g.order}: no held pose to recover to"
+            return Status.FAILURE
+        g.first_miss = miss_reason(g, self.descent, self.reached)
+        try:
+            self.store.reject(REJECT_REINSERTION, dict(g.record(), why=g.first_miss, recovered_at="T_R_G_held",
+                                                       cell_time_s=float(self.clock.now()),
+                                                       T_target=np.asarray(g.T_target).tolist()))
+        except (ValueError, OSError) as e:
+            raise BadInput(f"store: {e}") from None
+        self.feedback_message = f"re-insertion of grasp {g.order} at T~_R_h(g) missed: {g.first_miss}; recovering"
+        return Status.SUCCESS
+
+
+def miss_reason(g: GraspInFlight, descent: py_trees.behaviour.Behaviour, reached: ReachedTarget) -> str:
+    """Why the re-insertion of ``g`` missed: the check's message, else how the descent ended."""
+    if reached.last is not None and reached.last[0] == g.order:
+        return reached.last[1]
+    return f"the descent was stopped: {descent.feedback_message}"
+
+
+class RecordFailedReinsertion(Leaf):
+    """Log the failed re-insertion (rejected log + insertion log) and FAIL: the run ends here. ``recovery``: the
+    recovery's (descent, check), whose failure is said after the first miss."""
+
+    def __init__(self, name: str, store, clock, descent: py_trees.behaviour.Behaviour, reached: ReachedTarget,
+                 recovery: Optional[tuple] = None):
+        super().__init__(name)
+        self.store, self.clock, self.descent, self.reached, self.recovery = store, clock, descent, reached, recovery
+        self.reads(KEY_GRASP)
+
+    def step(self) -> Status:
+        g = self.read(KEY_GRASP)
+        why = miss_reason(g, self.descent, self.reached)
+        if g.first_miss is not None and self.recovery is not None:
+            why = f"{g.first_miss}; the recovery at the held pose failed too: {miss_reason(g, *self.recovery)}"
         rec = dict(g.record(), why=why, cell_time_s=float(self.clock.now()),
                    T_target=np.asarray(g.T_target).tolist())
         try:
@@ -428,7 +490,8 @@ class RecordFailedReinsertion(Leaf):
 
 
 class RecordReinsertion(Leaf):
-    """Log the successful re-insertion of the grasp in flight (the resume point moves past it)."""
+    """Log the finished grasp (the part back in; the resume point moves past it), and whether it went in at
+    T~_R_h(g) or only by the recovery at the held pose."""
 
     def __init__(self, name: str, store, clock):
         super().__init__(name)
@@ -438,7 +501,8 @@ class RecordReinsertion(Leaf):
     def step(self) -> Status:
         g = self.read(KEY_GRASP)
         try:
-            self.store.append_log(dict(g.record(), success=True, cell_time_s=float(self.clock.now()),
+            self.store.append_log(dict(g.record(), success=True, reinserted_at_target=g.first_miss is None,
+                                       first_miss=g.first_miss, cell_time_s=float(self.clock.now()),
                                        axis_error_m=getattr(g, "reinsert_axis_error_m", None),
                                        how=getattr(g, "reinsert_how", None)))
         except (ValueError, OSError) as e:

@@ -157,11 +157,15 @@ def insert_metadata_as_current(stored: dict) -> dict:
 
 
 def insertions_summary(log_entries: list, p) -> dict:
-    """The ablation's figure from the insertion log: successful re-insertions before the first failure, and
-    where it failed."""
+    """The ablation's figure from the insertion log: re-insertions at T~_R_h(g) before the first that missed (a
+    grasp the recovery put back counts as that miss), and where it missed."""
     log = list(log_entries)
-    first_fail = next((e for e in log if not e.get("success")), None)
-    n_ok = sum(1 for e in (log[: log.index(first_fail)] if first_fail else log) if e.get("success"))
+    at_target = [bool(e.get("reinserted_at_target", e.get("success"))) for e in log]  # older logs: success
+    first = next((i for i, ok in enumerate(at_target) if not ok), None)
+    first_fail = None if first is None else log[first]
+    n_ok = sum(at_target[: len(log) if first is None else first])
     return {"refine": p.refine, "paper_name": PAPER_NAMES[p.refine], "grasps_planned": int(p.grasps),
             "successful_before_first_failure": n_ok, "attempted": len(log),
-            "first_failure": first_fail, "complete": first_fail is None and n_ok >= int(p.grasps)}
+            "first_failure": first_fail,
+            # every planned grasp finished (a recovered one too), none failed for good
+            "complete": all(e.get("success") for e in log) and len(log) >= int(p.grasps)}

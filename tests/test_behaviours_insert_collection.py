@@ -12,8 +12,8 @@ from behaviours import keys
 from behaviours.base import BadInput
 from behaviours.insert_collection import (KEY_CALIBRATION, KEY_GRASP, KEY_POSE, REJECT_REINSERTION,
                                           CalibrationFromBlackboard, DescentStopped, GraspInFlight, GraspTool,
-                                          NextGrasp, NextPose, ReachedTarget, RecordFailedReinsertion,
-                                          RecordReinsertion, SetCalibration, SetGraspTarget, SetRefineStart,
+                                          NextGrasp, NextPose, NoteMissedReinsertion, ReachedTarget,
+                                          RecordFailedReinsertion, RecordHeldPose, RecordReinsertion, SetCalibration, SetGraspTarget, SetRefineStart,
                                           attach_tool, check_unplug_margin, grasps_done, poses_done, progress,
                                           store_insert_sample)
 from behaviours.insert_plan import PlannedPose, grasp_grid, grasp_order, label_action, pose_plan
@@ -246,3 +246,28 @@ def test_reinsertions_are_logged_and_a_failed_one_ends_the_run():
     assert failed.status == F and not store.log_entries[1]["success"]
     assert store.rejected[0]["reason"] == REJECT_REINSERTION and store.rejected[0]["record"]["why"] == reached.last[1]
     assert progress(store_with(4, store.log_entries), P)[2]  # the run ends here: a resume refuses it
+
+
+def test_the_held_pose_is_kept_and_a_miss_without_one_cannot_recover():
+    cell = make_fake_cell()
+    store = MemoryStore()
+    g = grasp(order=2)
+    g.T_target = cell.arm.pose()
+    put(KEY_GRASP, g)
+    reached = ReachedTarget("ReachedTarget", cell.arm, 0.001)
+    note = NoteMissedReinsertion("Note", store, cell.clock, py_trees.behaviours.Failure(name="ReinsertGuard"), reached)
+    note.tick_once()
+    assert note.status == F and "no held pose" in note.feedback_message and not store.rejected
+    held = RecordHeldPose("RecordHeldPose", cell.arm)
+    held.tick_once()
+    assert held.status == S and np.array_equal(g.T_R_G_held, cell.arm.pose())
+    note.tick_once()
+    assert note.status == S and g.first_miss and store.rejected[0]["record"]["recovered_at"] == "T_R_G_held"
+    back = ReachedTarget("ReachedHeldPose", cell.arm, 0.001, target="T_R_G_held")
+    back.tick_once()
+    assert back.status == S and "from T_R_G_held" in back.feedback_message
+    ok = RecordReinsertion("RecordReinsertion", store, cell.clock)
+    ok.tick_once()
+    e = store.log_entries[-1]
+    assert e["success"] and not e["reinserted_at_target"] and e["first_miss"] == g.first_miss
+

@@ -162,22 +162,59 @@ def test_fake_cell_default_tree_calibrates_first():
     assert cell.arm.count("teach") == 1
 
 
+def _reflex_on(cell, names):
+    """A runner hook: the fake arm's reflex trips every motion after 2 ticks while a node in ``names`` runs."""
+    def arm_reflex(ticks, root):
+        tip = root.tip()
+        cell.arm.reflex_after_ticks = 2 if tip is not None and tip.name in names else None
+    return arm_reflex
+
+
 def test_failed_reinsertion_is_logged_and_ends_the_run():
-    # the fake arm's reflex trips every motion after 2 ticks once armed: arm it for the descent only
+    # the paper's protocol (stop): the first missed re-insertion ends the run
     cell = make_fake_cell()
     cal = _fake_calibration(cell)
     store = MemoryStore()
-    root = collect_insert.build_tree(cell, _fake_params(refine="once"), store=store, seed=0, calibration=lambda: cal)
-
-    def arm_reflex(ticks, root):
-        tip = root.tip()
-        cell.arm.reflex_after_ticks = 2 if tip is not None and tip.name == "DescendToTarget" else None
-    result = run(root, cell.clock, arm=cell.arm, max_ticks=50000, on_tick=arm_reflex)
+    root = collect_insert.build_tree(cell, _fake_params(refine="once", on_missed_reinsertion="stop"), store=store,
+                                     seed=0, calibration=lambda: cal)
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=50000, on_tick=_reflex_on(cell, {"DescendToTarget"}))
     assert not result.succeeded and "RecordFailedReinsertion" in (result.failed_node or "")
     assert len(store) == 5 and store.n_rejected == 1 and store.rejected[0]["reason"] == REJECT_REINSERTION
     assert store.rejected[0]["record"]["grasp_order"] == 0
     summary = insertions_summary(store.log_entries, _fake_params())
     assert summary["successful_before_first_failure"] == 0 and summary["first_failure"]["grasp_order"] == 0
+
+
+def test_a_missed_reinsertion_is_recovered_at_the_held_pose_and_the_collection_goes_on():
+    """(project, the default) The re-insertion at T~_R_h(g) misses (the reflex stops it): the part is lifted to
+    T_unplug(g) and put back at the pose the grasp held it seated at; every grasp is collected, and the log keeps
+    the miss, which the ablation's figure counts as the first failure."""
+    cell = make_fake_cell()
+    cal = _fake_calibration(cell)
+    store = MemoryStore()
+    p = _fake_params(refine="once")
+    root = collect_insert.build_tree(cell, p, store=store, seed=0, calibration=lambda: cal)
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=50000, on_tick=_reflex_on(cell, {"DescendToTarget"}))
+    assert result.succeeded, result
+    assert len(store) == p.total_samples and store.n_rejected == p.grasps  # each grasp's miss, in the rejected log
+    first = store.log_entries[0]
+    assert first["success"] and not first["reinserted_at_target"] and "from T~_R_h(g)" in first["first_miss"]
+    summary = insertions_summary(store.log_entries, p)
+    assert summary["successful_before_first_failure"] == 0 and summary["complete"]
+    assert summary["first_failure"]["grasp_order"] == 0
+    assert store.rejected[0]["record"]["recovered_at"] == "T_R_G_held"
+
+
+def test_a_recovery_that_fails_too_ends_the_run_saying_both():
+    cell = make_fake_cell()
+    cal = _fake_calibration(cell)
+    store = MemoryStore()
+    root = collect_insert.build_tree(cell, _fake_params(refine="once"), store=store, seed=0, calibration=lambda: cal)
+    result = run(root, cell.clock, arm=cell.arm, max_ticks=50000,
+                 on_tick=_reflex_on(cell, {"DescendToTarget", "DescendToHeld"}))
+    assert not result.succeeded and "RecordFailedReinsertion" in (result.failed_node or "")
+    assert "the recovery at the held pose failed too" in result.message and "T_R_G_held" in result.message
+    assert not store.log_entries[-1]["success"] and not insertions_summary(store.log_entries, _fake_params())["complete"]
 
 
 def test_resume_redoes_the_grasp_setup_and_continues_at_the_next_pose(tmp_path):
@@ -315,7 +352,7 @@ def _sim_run(tmp_path, mode, grasps, poses, name):
         T_true = sc.T_R_rec() @ sc.T_rec_p_seated() @ frames.inv(cell.scoring.T_G_p())
         cal = Calibration(T_taught, T_true, SIM_ZMIN_M, "test: ground truth")
         p = InsertCollectionParams(grasps=grasps, poses_per_grasp=poses, refine=mode, refine_params=small_refine(),
-                            **SIM_REFINE)
+                                   on_missed_reinsertion="stop", **SIM_REFINE)  # the ablation's protocol
         out = tmp_path / name
         store = ZarrStore(out, insert_arrays(cell), INSERT, resume=False)
         root = collect_insert.build_tree(cell, p, store=store, seed=1, calibration=lambda: cal)

@@ -307,6 +307,11 @@ def test_the_insertion_logs_summary_counts_the_successes_before_the_first_failur
     assert (s["paper_name"], s["successful_before_first_failure"], s["attempted"]) == ("ZAWF", 2, 4)
     assert s["first_failure"]["why"] == "jammed" and not s["complete"]
     assert insertions_summary([{"success": True}] * 4, p)["complete"]
+    # a grasp the recovery put back (in, but not at its target) is the ablation's first failure; the run completes
+    recovered = [{"success": True}, {"success": True, "reinserted_at_target": False, "first_miss": "rim"},
+                 {"success": True, "reinserted_at_target": True}, {"success": True}]
+    s = insertions_summary(recovered, p)
+    assert s["successful_before_first_failure"] == 1 and s["first_failure"]["first_miss"] == "rim" and s["complete"]
 
 
 def test_a_resumed_store_gives_back_its_target_or_calibration():

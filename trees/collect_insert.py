@@ -23,10 +23,14 @@ paper's, and x, y and the rotation of T~_R_h(g) come by default from the project
 trees/refine_target.py's do; ``--refine-params-centre-estimate argmin`` takes the argmin of Eq. (1) instead, the
 paper's pick (``--calibration-refine-centre-estimate argmin`` likewise for the in-tree calibration's refinement).
 
-A failed re-insertion (the TCP stopped further than ``reached_tolerance_m`` from T~_R_h(g) along the axis)
-is logged and ends the run, as in the paper's ablation (Sec. VI-A, Table II): the successful
-re-insertions before the first failure are the ZA / ZAWF / ZAWFG figure, kept in the store's root
-attribute ``insertions``.
+A re-insertion that misses T~_R_h(g) (the TCP stopped further than ``reached_tolerance_m`` from it along the axis)
+is the paper's ablation's failure (Sec. VI-A, Table II): the re-insertions at T~_R_h(g) before the first miss are
+the ZA / ZAWF / ZAWFG figure, kept in the store's root attribute ``insertions``. With ``--on-missed-reinsertion
+recover`` (the default, project) the collection goes on: the part is lifted to T_unplug(g) and put back where
+this grasp held it seated (the TCP pose measured once the gripper had closed on the seated part, RecordHeldPose;
+the compliant arm yields to the closing fingers by a few tenths of a mm, which can exceed the receptacle's
+clearance), and the insertion log says the grasp missed its target; ``stop`` ends the run at the miss, the
+paper's protocol. A recovery that fails too ends the run.
 
 Calibration (``--calibration``): ``state`` takes T_R_h, T~_R_h and z_min from the cell state file
 (``recordings.cell_state``; trees/teach.py, refine_target.py, find_zmin.py write it; exit 2 naming what
@@ -51,7 +55,8 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
             Grasp (Sequence)
               NextGrasp                              k, g, first pose j (from the store and the log)
               Regrasp: OpenGripper, OutGuard -> MoveOut, OverGuard -> MoveOver, TareWrench,
-                       NearGuard -> MoveNear, InGuard -> MoveIn (slow), CloseGripper (70 N, must hold)
+                       NearGuard -> MoveNear, InGuard -> MoveIn (slow), CloseGripper (70 N, must hold),
+                       RecordHeldPose
               GraspTarget: SetRefineStart, RefineTargetPerGrasp, SetGraspTarget | SetGraspTarget
               UnplugGuard -> Unplug                  straight up (+z of F_R) to the highest layer
               PoseLoop (until this grasp's poses are stored)
@@ -59,7 +64,11 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
                       (straight down), ReadCamera, StoreSample
               AboveGuard -> MoveOverUnplug, UnplugHeightGuard -> MoveToUnplug
               Reinsert (Selector): [ReinsertAndCheck: DescendOrStop (ReinsertGuard -> DescendToTarget |
-                                    DescentStopped), ReachedTarget] | RecordFailedReinsertion (FAILURE)
+                                    DescentStopped), ReachedTarget]
+                                   | [Recover (recover): NoteMissedReinsertion, LiftGuard -> LiftToUnplug,
+                                      DescendOrStop (RecoverGuard -> DescendToHeld | DescentStopped),
+                                      ReachedHeldPose]
+                                   | RecordFailedReinsertion (FAILURE)
               ResetPart (OpenGripper), RecordReinsertion
           OpenAtEnd, LeaveGuard -> LeaveSeatedPart
         OnFailure: NoteFailure, SafeRetreat, ProcedureFailed
@@ -92,9 +101,11 @@ from behaviours.grasp_sets import TRAINING_BETA_RANGE_RAD, TRAINING_X_RANGE_M, T
 from behaviours.gripper import CloseGripper, OpenGripper
 from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard
-from behaviours.insert_collection import (KEY_CALIBRATION, KEY_GRASP, KEY_POSE, REFINE_MODES, DescentStopped,
-                                          NextGrasp, NextPose, ReachedTarget, RecordFailedReinsertion,
-                                          RecordReinsertion, SetCalibration, check_unplug_margin, grasp_target,
+from behaviours.insert_collection import (KEY_CALIBRATION, KEY_GRASP, KEY_POSE, MISSED_REINSERTION_MODES,
+                                          REFINE_MODES, DescentStopped, NextGrasp, NextPose, NoteMissedReinsertion,
+                                          ReachedTarget,
+                                          RecordFailedReinsertion, RecordHeldPose, RecordReinsertion,
+                                          SetCalibration, check_unplug_margin, grasp_target,
                                           grasps_done, in_tree_calibration, poses_done,
                                           store_insert_sample)
 from behaviours.insert_plan import unplug_pose, via_at_height
@@ -207,6 +218,10 @@ class InsertCollectionParams:
     #: A miss or a jam stops the plug millimetres short (usually by the reflex); a part that slipped in the
     #: grasp while seated seats with the TCP that much off.
     reached_tolerance_m: float = 0.001
+    #: project: what a re-insertion that misses T~_R_h(g) does: "recover" puts the part back where the grasp held
+    #: it seated and goes on (the log keeps the miss, the ablation's figure counts it), "stop" ends the run there
+    #: (the paper's ablation protocol, Sec. VI-A).
+    on_missed_reinsertion: str = "recover"
     #: project: guard of the teach hold in the in-tree calibration (the operator's push leaves a few N).
     teach_hold_limit: WrenchLimit = WrenchLimit(force_n=20.0, torque_nm=2.0)
     #: the in-tree calibration's refinement (--calibration run); paper: Sec. IV-B-1.
@@ -222,6 +237,9 @@ class InsertCollectionParams:
         if int(self.poses_per_grasp) < 1 or int(self.poses_per_grasp) > 3 * self.n_translations:
             raise ValueError(f"poses_per_grasp: must be in [1, {3 * self.n_translations}], "
                              f"got {self.poses_per_grasp!r}")
+        if self.on_missed_reinsertion not in MISSED_REINSERTION_MODES:
+            raise ValueError(f"on_missed_reinsertion: expected one of {MISSED_REINSERTION_MODES}, "
+                             f"got {self.on_missed_reinsertion!r}")
         if self.refine not in REFINE_MODES:
             raise ValueError(f"refine: expected one of {REFINE_MODES}, got {self.refine!r}")
         if self.refine_grid_frame not in ("F_h", "gripper"):
@@ -303,6 +321,7 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
         OpenGripper("OpenGripper", gripper, width_m=p.open_width_m),
         *regrasp_moves(arm, free_motion_limit, p, key=KEY_GRASP, grasp_pose=lambda g: g.T_R_G_grasp),
         CloseGripper("CloseGripper", gripper, force_n=p.grasp_force_n, require_object=True),
+        RecordHeldPose("RecordHeldPose", arm),
     ])
     top = float(max(p.height_range_m))
 
@@ -320,6 +339,20 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
                            reinsert_limit)
     stopped = DescentStopped("DescentStopped", descent)
     reached = ReachedTarget("ReachedTarget", arm, p.reached_tolerance_m, stopped)
+
+    # the recovery of a missed re-insertion (on_missed_reinsertion "recover"): lift, put the part back at the held pose
+    to_held = guarded_move("RecoverGuard", MoveTo("DescendToHeld", arm, reinsert_limit, target_key=KEY_GRASP,
+                                                  convert=lambda g: g.T_R_G_held, speed_scale=p.reinsert_speed_scale),
+                           reinsert_limit)
+    held_stopped = DescentStopped("HeldDescentStopped", to_held)
+    held_reached = ReachedTarget("ReachedHeldPose", arm, p.reached_tolerance_m, held_stopped, target="T_R_G_held")
+    recover = py_trees.composites.Sequence("Recover", memory=True, children=[
+        NoteMissedReinsertion("NoteMissedReinsertion", store, clock, descent, reached),
+        guarded_move("LiftGuard", MoveTo("LiftToUnplug", arm, unplug_limit, target_key=KEY_GRASP,
+                                         convert=lambda g: g.T_unplug, speed_scale=p.descent_speed_scale),
+                     unplug_limit),
+        py_trees.composites.Selector("DescendToHeldOrStop", memory=True, children=[to_held, held_stopped]),
+        held_reached])
     grasp = py_trees.composites.Sequence("Grasp", memory=True, children=[
         NextGrasp("NextGrasp", store, seed, p),
         regrasp,
@@ -336,7 +369,9 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
         py_trees.composites.Selector("Reinsert", memory=True, children=[
             py_trees.composites.Sequence("ReinsertAndCheck", memory=True, children=[
                 py_trees.composites.Selector("DescendOrStop", memory=True, children=[descent, stopped]), reached]),
-            RecordFailedReinsertion("RecordFailedReinsertion", store, clock, descent, reached)]),
+            *([recover] if p.on_missed_reinsertion == "recover" else []),
+            RecordFailedReinsertion("RecordFailedReinsertion", store, clock, descent, reached,
+                                    recovery=(to_held, held_reached))]),
         OpenGripper("ResetPart", gripper, width_m=p.open_width_m),
         RecordReinsertion("RecordReinsertion", store, clock),
     ])
@@ -422,8 +457,10 @@ def main(argv=None) -> int:
         cell.close()
     failure = summary["first_failure"]
     ablation = (f"  {PAPER_NAMES[p.refine]}: {summary['successful_before_first_failure']} successful re-insertions "
-                f"before the first failure (of {p.grasps} grasps planned)"
-                + (f"; first failure: grasp {failure['grasp_order']} (id {failure['grasp_id']}): {failure['why']}"
+                f"at T~_R_h(g) before the first failure (of {p.grasps} grasps planned)"
+                + (f"; first failure: grasp {failure['grasp_order']} (id {failure['grasp_id']}): "
+                   f"{failure.get('first_miss') or failure.get('why')}"
+                   + ("; recovered at the held pose, the collection went on" if failure.get("success") else "")
                    if failure else ""))
     log_summary(log, "collect_insert", result, args.out, store, monitor, extra=[ablation], per=100)
     return exit_code(result, summary["complete"])
