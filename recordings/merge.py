@@ -16,7 +16,8 @@ import sys
 from pathlib import Path
 
 if __package__ in (None, ""):  # run as a script: python recordings/merge.py
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    # the repository instead of this folder, whose inspect.py (recordings.inspect) would hide the stdlib's inspect
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import numpy as np
 
