@@ -13,6 +13,8 @@ from typing import List, Optional, Sequence
 
 import numpy as np
 
+from recordings.trial_traces import trials_jsonl, with_traces_from, without_traces
+
 
 #: The paper's noisy-target ablation (Sec. V-E, Table IV: the paper45 set, uniform +-1 mm on the target's x and y):
 #: approach (``--approach``, behaviours/approaches.py) -> (its column in the table, the paper's Success/Total).
@@ -25,6 +27,10 @@ TABLE_IV = {
 APPROACH_TITLES = {"algorithm1": "Algorithm 1", **{k: v[0] for k, v in TABLE_IV.items()}}
 #: The setting of Table IV: the grasp set and the target noise (mm).
 TABLE_IV_SETTING = ("paper45", 1.0)
+#: The dashed line of the wrench plots: the insertion's force limit (behaviours.params.INSERTION_FORCE_LIMIT_N).
+FORCE_LIMIT_LINE_N = 15.0
+#: The slowest trials whose wrench traces every report plots.
+SLOWEST_PLOTTED = 2
 
 
 def approach_of(meta: dict) -> str:
@@ -96,9 +102,28 @@ def summary_line(s: dict, approach: Optional[str] = None) -> str:
 Grid = Sequence[Sequence[float]]
 
 
-def write_report(md_path: Path, results: dict, traces: dict, success_grid: Optional[Grid] = None) -> List[Path]:
+def _plot_wrench(plt, chosen: List[dict], traces: dict):
+    """A figure of the wrench traces (F_z, |f| against cell time) of the trial records ``chosen``, one axis each;
+    a trial without a trace in ``traces`` (index -> [(t_s, f_z_n, f_norm_n), ...]) shows a flat zero."""
+    fig, axes = plt.subplots(len(chosen), 1, figsize=(8, 2.6 * len(chosen)), squeeze=False)
+    for ax, t in zip(axes[:, 0], chosen):
+        tr = np.asarray(traces.get(t.get("index")) or [(0.0, 0.0, 0.0)])
+        ax.plot(tr[:, 0], tr[:, 1], label="F_z (F_G)")
+        ax.plot(tr[:, 0], tr[:, 2], label="|f|", alpha=0.7)
+        ax.axhline(FORCE_LIMIT_LINE_N, color="k", ls="--", lw=0.8)
+        ax.set_title(f"trial {t.get('index')}: wall {t['wall_s']:.2f} s, robot {t['robot_s']:.2f} s, "
+                     f"{'success' if t['success'] else 'failure'}", fontsize=9)
+        ax.set_ylabel("N")
+        ax.legend(fontsize=7)
+    axes[-1, 0].set_xlabel("cell time (s)")
+    return fig
+
+
+def write_report(md_path: Path, results: dict, traces: dict, success_grid: Optional[Grid] = None,
+                 plot_trials: Sequence[int] = ()) -> List[Path]:
     """The Markdown report and its PNGs next to ``md_path``; returns the files written. ``success_grid``:
-    the (betas, xs, zs) of the set's grid (the paper's 45), None for a set off any grid."""
+    the (betas, xs, zs) of the set's grid (the paper's 45), None for a set off any grid. ``traces``: trial index
+    -> wrench trace; the report plots the slowest trials' and those of the indices ``plot_trials``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -126,23 +151,17 @@ def write_report(md_path: Path, results: dict, traces: dict, success_grid: Optio
             ax.set_xlabel(f"pi_tac error {k.split('_')[0]} ({unit})")
         axes[0].set_ylabel("trials")
         lines += ["## Tactile (pi_tac) errors", "", f"![tactile errors]({save(fig, 'tactile_errors').name})", ""]
-    # wrench traces of the two slowest trials
-    slow = sorted(range(len(trials)), key=lambda i: trials[i]["wall_s"], reverse=True)[:2]
+    indexed = [dict(t, index=t.get("index", i)) for i, t in enumerate(trials)]
+    slow = sorted(indexed, key=lambda t: t["wall_s"], reverse=True)[:SLOWEST_PLOTTED]
     if slow:
-        fig, axes = plt.subplots(len(slow), 1, figsize=(8, 2.6 * len(slow)), squeeze=False)
-        for ax, i in zip(axes[:, 0], slow):
-            tr = np.asarray(traces.get(trials[i].get("index", i)) or [(0.0, 0.0, 0.0)])
-            ax.plot(tr[:, 0], tr[:, 1], label="F_z (F_G)")
-            ax.plot(tr[:, 0], tr[:, 2], label="|f|", alpha=0.7)
-            ax.axhline(15.0, color="k", ls="--", lw=0.8)
-            t = trials[i]
-            ax.set_title(f"trial {t.get('index', i)}: wall {t['wall_s']:.2f} s, robot {t['robot_s']:.2f} s, "
-                         f"{'success' if t['success'] else 'failure'}", fontsize=9)
-            ax.set_ylabel("N")
-            ax.legend(fontsize=7)
-        axes[-1, 0].set_xlabel("cell time (s)")
-        lines += ["## Wrench traces of the two slowest trials", "",
-                  f"![wrench traces]({save(fig, 'slowest_wrench').name})", ""]
+        lines += [f"## Wrench traces of the {len(slow)} slowest trials", "",
+                  f"![wrench traces]({save(_plot_wrench(plt, slow, traces), 'slowest_wrench').name})", ""]
+    chosen = [t for t in indexed if t["index"] in set(plot_trials)]
+    if chosen:
+        names = ", ".join(str(t["index"]) for t in chosen)
+        lines += [f"## Wrench traces of trials {names}", "",
+                  f"![wrench traces of trials {names}]({save(_plot_wrench(plt, chosen, traces), 'trials_wrench').name})",
+                  ""]
     lines += _trial_rows(trials)
     md_path.write_text("\n".join(lines) + "\n")
     return written
@@ -252,14 +271,15 @@ def _trial_rows(trials: list) -> List[str]:
 def merge_results(inputs: list, out: Path, command: str) -> dict:
     """One results file from parts of a set run in several processes (``--start``/``--limit``): the trials of
     each input (a results.json, or the .trials.jsonl an interrupted run left), in index order, summarised
-    again; ``command`` is the merge's command line, for the record. Refuses a trial index that appears twice."""
+    again; ``command`` is the merge's command line, for the record. Refuses a trial index that appears twice. The
+    trials' traces (a .trials.jsonl's, or those of the one beside a results.json) go to OUT's .trials.jsonl."""
     trials, metas = [], []
     for path in map(Path, inputs):
         if path.suffix == ".jsonl":
             trials += [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
         else:
             d = json.loads(path.read_text())
-            trials += d["trials"]
+            trials += with_traces_from(d["trials"], trials_jsonl(path))
             metas.append(d.get("meta", {}))
     trials.sort(key=lambda t: t["index"])
     idx = [t["index"] for t in trials]
@@ -268,7 +288,9 @@ def merge_results(inputs: list, out: Path, command: str) -> dict:
     policy_results = all(str(t.get("policy", "")).startswith("checkpoints") for t in trials)
     meta = dict(metas[0] if metas else {}, merged_from=[str(p) for p in inputs], trial_indices=idx,
                 command=command)
-    results = {"summary": summarise(trials, policy_results=policy_results), "trials": trials, "meta": meta}
+    results = {"summary": summarise(trials, policy_results=policy_results), "trials": without_traces(trials),
+               "meta": meta}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=1, default=float))
+    trials_jsonl(out).write_text("".join(json.dumps(t, default=float) + "\n" for t in trials))
     return results

@@ -5,6 +5,7 @@ import json
 
 import pytest
 
+from recordings.trial_traces import without_traces
 from trees import evaluate
 
 
@@ -106,6 +107,10 @@ def test_merge_joins_the_parts_of_a_split_set_in_index_order(tmp_path):
     assert [t["index"] for t in m["trials"]] == [0, 1, 2, 3]
     assert [t["grasp"] for t in m["trials"]] == [t["grasp"] for t in whole["trials"]]
     assert m["summary"]["trials"] == 4 and m["summary"]["successes"] == whole["summary"]["successes"]
+    # the traces of both parts (b's from the .trials.jsonl beside its results.json) are kept beside the merge
+    merged_lines = [json.loads(ln) for ln in merged.with_suffix(".trials.jsonl").read_text().splitlines()]
+    assert [t["index"] for t in merged_lines] == [0, 1, 2, 3] and all(t["trace"] for t in merged_lines)
+    assert "trace" not in m["trials"][0]
     assert evaluate.main(["--merge", str(tmp_path / "dup.json"), str(parts["a"]), str(parts["a"])]) == 2
 
 
@@ -186,7 +191,10 @@ def test_resume_keeps_the_finished_trials_and_runs_the_rest(tmp_path, capsys):
     d = json.loads(out.read_text())
     assert [t["index"] for t in d["trials"]] == [0, 1, 2, 3] and d["meta"]["status"] == "complete"
     assert d["meta"]["resumed_trials"] == [0, 1]
-    assert d["trials"][:2] == [json.loads(ln) for ln in first]  # kept as they were, not run again
+    kept = [json.loads(ln) for ln in first]
+    assert d["trials"][:2] == without_traces(kept)  # kept as they were, not run again
+    lines = [json.loads(ln) for ln in jsonl.read_text().splitlines()]
+    assert lines[:2] == kept and all(t["trace"] for t in lines)  # the kept trials keep their traces
     assert [(t["grasp"], t["seed"]) for t in d["trials"]] == [(t["grasp"], t["seed"]) for t in whole["trials"]]
     assert [json.loads(ln)["index"] for ln in jsonl.read_text().splitlines()] == [0, 1, 2, 3]
     assert "2 of 4 trials finished earlier" in capsys.readouterr().out
@@ -350,3 +358,40 @@ def test_vision_approaches_need_the_vision_only_pi_vis_else_exit_2(tmp_path, cap
     with pytest.raises(SystemExit) as e:
         evaluate.main(["--approach", "vision", "--driver", "fake"])
     assert e.value.code == 2
+
+
+def test_plot_trials_plots_those_trials_and_from_results_plots_others_without_running(tmp_path, capsys):
+    out = tmp_path / "results.json"
+    assert evaluate.main(FAKE + ["--grasps", "random:4", "--out", str(out), "--plot-trials", "1,3"]) in (0, 1)
+    lines = [json.loads(ln) for ln in out.with_suffix(".trials.jsonl").read_text().splitlines()]
+    for t in lines:  # cell time, F_z, |f| per tick, time running on
+        assert len(t["trace"]) > 1 and all(len(row) == 3 and row[2] >= abs(row[1]) - 0.01 for row in t["trace"])
+        assert [row[0] for row in t["trace"]] == sorted(row[0] for row in t["trace"])
+    assert all("trace" not in t for t in json.loads(out.read_text())["trials"])  # results.json stays small
+    png = tmp_path / "results_trials_wrench.png"
+    md = out.with_suffix(".md").read_text()
+    assert "## Wrench traces of trials 1, 3" in md and png.name in md and png.read_bytes()[:4] == b"\x89PNG"
+    png.unlink()
+    assert evaluate.main(["--plot-trials", "0,2", "--from-results", str(out)]) == 0
+    md = out.with_suffix(".md").read_text()
+    assert "## Wrench traces of trials 0, 2" in md and "trials 1, 3" not in md and png.exists()
+    assert [json.loads(ln) for ln in out.with_suffix(".trials.jsonl").read_text().splitlines()] == lines  # not rerun
+    capsys.readouterr()
+    assert evaluate.main(["--plot-trials", "7", "--from-results", str(out)]) == 2
+    assert "[7]" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value, named", [("4", "[4]"), ("2,9", "[9]"), ("1", "[1]")])
+def test_plot_trials_outside_the_run_are_refused_before_anything_runs(tmp_path, capsys, value, named):
+    out = tmp_path / "r.json"
+    assert evaluate.main(FAKE + ["--grasps", "random:4", "--start", "2", "--out", str(out), "--plot-trials",
+                                 value]) == 2
+    err = capsys.readouterr().err
+    assert "--plot-trials" in err and named in err and len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+@pytest.mark.parametrize("value", ["x", "3,", "-1", ""])
+def test_plot_trials_that_are_no_indices_are_bad_usage(tmp_path, capsys, value):
+    with pytest.raises(SystemExit) as e:
+        evaluate.main(FAKE + ["--grasps", "random:2", "--out", str(tmp_path / "r.json"), f"--plot-trials={value}"])
+    assert e.value.code == 2 and "--plot-trials" in capsys.readouterr().err

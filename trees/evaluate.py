@@ -33,7 +33,9 @@ Writes ``--out results.json``::
 and next to it ``results.md`` (the paper's Table II form, a success grid over beta x x x z, the tactile
 error histogram and the wrench traces of the two slowest trials as PNGs; recordings/report.py) and the
 run's log ``evaluate.log``. ``meta.status`` is ``running`` while the set runs (each finished trial is also a
-line of ``results.trials.jsonl`` as it ends), then ``complete`` or ``interrupted``.
+line of ``results.trials.jsonl`` as it ends, with its wrench trace: recordings/trial_traces.py), then ``complete``
+or ``interrupted``. ``--plot-trials 3,17`` adds those trials' wrench traces to the report;
+``--plot-trials 3,17 --from-results OUT.json`` writes the report of a finished run again with them, running nothing.
 
 An existing ``--out`` is refused (exit 2, before anything runs) unless ``--overwrite`` (replace it) or
 ``--resume`` (keep its finished trials and run the rest; refused when the set, seed, policy, target noise or
@@ -74,6 +76,8 @@ from drivers.fake import make_fake_insertion_cell
 from recordings import cell_state
 from recordings.jsonio import jsonable
 from recordings.report import approach_of, merge_results, summarise, summary_line, write_report
+from recordings.trial_traces import (TRACE_KEY, compact, read_jsonl, traces_of, trials_jsonl, with_traces_from,
+                                     without_traces)
 from recordings.writer import metadata_differences
 from trees import _policies, cli, params_cli
 
@@ -117,7 +121,27 @@ def command_line_parser() -> argparse.ArgumentParser:
     parser.add_argument("--merge", nargs="+", metavar=("OUT.json", "PART"), default=None,
                         help="write OUT.json from the parts of one set run in several processes (results.json or "
                              ".trials.jsonl files), then exit; runs nothing")
+    parser.add_argument("--plot-trials", type=trial_list, default=(), metavar="I,J,...",
+                        help="the report also plots these trials' wrench traces (indices of the set, in this run)")
+    parser.add_argument("--from-results", metavar="OUT.json", default=None,
+                        help="with --plot-trials: write the report of this finished run again, running nothing")
     return parser
+
+
+def trial_list(text: str) -> tuple:
+    """--plot-trials: comma-separated trial indices (>= 0), e.g. '3,17'."""
+    try:
+        indices = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        indices = ()
+    if not indices or min(indices) < 0:
+        raise argparse.ArgumentTypeError(f"expected trial indices >= 0 separated by commas, e.g. 3,17; got {text!r}")
+    return indices
+
+
+def _not_in(chosen: tuple, indices: list) -> list:
+    """The indices of ``chosen`` that are not among ``indices``."""
+    return [i for i in chosen if i not in set(indices)]
 
 
 def _refuse(message: str) -> int:
@@ -129,8 +153,8 @@ def _refuse(message: str) -> int:
 def run_files(out: Path) -> list:
     """The files a run with ``--out out`` writes (besides its log)."""
     stem = out.with_suffix("")
-    return [out, out.with_suffix(".trials.jsonl"), out.with_suffix(".md"), Path(f"{stem}_tactile_errors.png"),
-            Path(f"{stem}_slowest_wrench.png")]
+    return [out, trials_jsonl(out), out.with_suffix(".md"), Path(f"{stem}_tactile_errors.png"),
+            Path(f"{stem}_slowest_wrench.png"), Path(f"{stem}_trials_wrench.png")]
 
 
 def previous_run(out: Path, args: argparse.Namespace):
@@ -160,15 +184,8 @@ def previous_run(out: Path, args: argparse.Namespace):
 def finished_trials(out: Path, prev: dict, indices: list) -> dict:
     """index -> record of the trials the run in ``out`` finished (its .trials.jsonl, else its results file),
     those of this run's ``indices``; a line cut short by a kill is dropped."""
-    jsonl, found = out.with_suffix(".trials.jsonl"), []
-    if jsonl.is_file():
-        for line in jsonl.read_text().splitlines():
-            try:
-                found.append(json.loads(line))
-            except ValueError:
-                pass  # the line in flight when the run was killed
-    else:
-        found = list(prev.get("trials", []))
+    jsonl = trials_jsonl(out)
+    found = read_jsonl(jsonl) if jsonl.is_file() else list(prev.get("trials", []))
     wanted = set(indices)
     return {int(t["index"]): t for t in found if isinstance(t, dict) and t.get("index") in wanted}
 
@@ -181,10 +198,16 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
     command = "python trees/evaluate.py " + " ".join(shlex.quote(a) for a in given)
     if args.merge is not None:
         return merge(parser, args)
+    if args.from_results is not None:
+        return report_again(parser, args)
     try:
         kind, n = parse_grasps(args.grasps)
     except ValueError as e:
         parser.error(str(e))
+    run_indices = list(range(n))[args.start:][:args.limit]
+    if run_indices and _not_in(args.plot_trials, run_indices):  # (an empty run: --start is refused below)
+        return _refuse(f"--plot-trials: trials {_not_in(args.plot_trials, run_indices)} are not in this run "
+                       f"(trials {run_indices[0]}..{run_indices[-1]} of {args.grasps})")
     if args.resume and args.overwrite:
         parser.error("--resume and --overwrite exclude each other")
     p = params_cli.resolve(parser, args, Algorithm1Params)
@@ -246,11 +269,11 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
         for f in run_files(out):
             f.unlink(missing_ok=True)
     out.parent.mkdir(parents=True, exist_ok=True)
-    trials, traces, interrupted, t_all = list(kept.values()), {}, None, time.perf_counter()
+    trials, interrupted, t_all = list(kept.values()), None, time.perf_counter()
     # one line per finished trial, flushed as it ends: an interrupted or killed evaluation keeps what it measured
-    partial = out.with_suffix(".trials.jsonl")
+    partial = trials_jsonl(out)
     partial.write_text("".join(json.dumps(t, default=float) + "\n" for t in trials))
-    write_results(out, trials, dict(meta, status="running", utc=_utc()), standin, None, kind)
+    write_results(out, trials, dict(meta, status="running", utc=_utc()), standin, kind)
     bar = _progress_bar(len(indexed), len(kept), args)
     successes, i = sum(bool(t["success"]) for t in trials), None
     try:
@@ -277,11 +300,10 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
                                        answer_pi_vis=answer_pi_vis, approach=args.approach)
             finally:
                 cell.close()
-            rec["index"] = i
+            rec["index"], rec[TRACE_KEY] = i, compact(trace)
             trials.append(rec)
             with partial.open("a") as f:
                 f.write(json.dumps(rec, default=float) + "\n")
-            traces[i] = trace
             successes += bool(rec["success"])
             if bar is not None:
                 bar.set_postfix_str(f"success {successes}/{len(trials)}")
@@ -297,7 +319,7 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
                                                  "trials_finished": len(trials), "trials_planned": len(indexed)}}
     meta.update(status, utc=_utc(), total_wall_s=time.perf_counter() - t_all,
                 resumed_trials=sorted(kept) if prev is not None else None)
-    s, files = write_results(out, trials, meta, standin, traces, kind)
+    s, files = write_results(out, trials, meta, standin, kind, report=True, plot_trials=args.plot_trials)
     if interrupted is not None:
         log.info(f"evaluate: INTERRUPTED ({interrupted.signal_name}) at trial {i}: {len(trials)} of {len(indexed)} "
                  "trials finished and kept; the interrupted trial is not counted; continue with the same command "
@@ -323,16 +345,44 @@ def _progress_bar(total: int, done: int, args: argparse.Namespace):
     return tqdm(total=total, initial=done, desc=f"evaluate {args.grasps}", unit="trial", disable=args.no_progress)
 
 
-def write_results(out: Path, trials: list, meta: dict, standin: bool, traces: Optional[dict], kind: str):
-    """The results file (and, given ``traces``, the report beside it); (summary, files written)."""
-    results = {"summary": summarise(trials, policy_results=not standin), "trials": trials, "meta": meta}
+def write_results(out: Path, trials: list, meta: dict, standin: bool, kind: str, *, report: bool = False,
+                  plot_trials: tuple = ()):
+    """The results file, its trials without their traces (those are in the .trials.jsonl), and with ``report``
+    the report beside it, plotting the trials ``plot_trials`` too; (summary, files written)."""
+    results = {"summary": summarise(trials, policy_results=not standin), "trials": without_traces(trials),
+               "meta": meta}
     tmp = out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(results, indent=1, default=float) + "\n")
     os.replace(tmp, out)
-    if traces is None:
+    if not report:
         return results["summary"], [out]
+    return results["summary"], _report(out, results, trials, kind, plot_trials)
+
+
+def _report(out: Path, results: dict, trials: list, kind: str, plot_trials: tuple) -> list:
+    """The report beside ``out`` (the success grid for paper45), from the ``trials`` with their traces."""
     grid = (PAPER45_BETAS, PAPER45_XS, PAPER45_ZS) if kind == "paper45" else None
-    return results["summary"], write_report(out.with_suffix(".md"), results, traces, success_grid=grid)
+    return write_report(out.with_suffix(".md"), results, traces_of(trials), success_grid=grid, plot_trials=plot_trials)
+
+
+def report_again(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """--plot-trials I,J --from-results OUT.json: the report of a finished run again, with those trials' wrench
+    traces (from its .trials.jsonl); runs nothing."""
+    if not args.plot_trials:
+        parser.error("--from-results: give the trials to plot with --plot-trials")
+    out = Path(args.from_results)
+    try:
+        results = json.loads(out.read_text())
+        trials = with_traces_from(results["trials"], trials_jsonl(out))
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return _refuse(f"--from-results {out}: not a results file of trees/evaluate.py ({type(e).__name__}: {e})")
+    missing = _not_in(args.plot_trials, [t.get("index") for t in trials])
+    if missing:
+        return _refuse(f"--plot-trials: trials {missing} are not in {out}")
+    kind = "paper45" if results.get("meta", {}).get("grasps") == "paper45" else "random"
+    files = _report(out, results, trials, kind, args.plot_trials)
+    params_cli.setup_logging("evaluate").info("evaluate: wrote " + ", ".join(str(f) for f in files))
+    return 0
 
 
 def merge(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
