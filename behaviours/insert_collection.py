@@ -83,7 +83,7 @@ class GraspInFlight:
     T_target: Optional[np.ndarray] = None  # T~_R_h(g)
     T_unplug: Optional[np.ndarray] = None
     next_pose: int = 0
-    #: The TCP pose measured once the gripper had closed on the seated part: where this grasp holds it seated.
+    #: The TCP pose measured before the unplug, the part still in the receptacle: where this grasp holds it seated.
     T_R_G_held: Optional[np.ndarray] = None
     #: Why the re-insertion at T~_R_h(g) missed, when it did and the part was put back at T_R_G_held instead.
     first_miss: Optional[str] = None
@@ -413,9 +413,10 @@ class ReachedTarget(Leaf):
 
 
 class RecordHeldPose(Leaf):
-    """After the gripper closed on the seated part: keep the measured TCP pose, where this grasp holds the part
-    seated (the compliant arm yields to the closing fingers, so it may lie a few tenths of a mm from the commanded
-    grasp pose); the re-insertion's recovery puts the part back there."""
+    """Before the unplug, the part still in the receptacle: keep the measured TCP pose, where the grasp as it is now
+    holds the part seated (the compliant arm yields to the closing fingers, so it may lie a few tenths of a mm from
+    the commanded grasp pose; a per-grasp refinement may turn the part in the grasp); the re-insertion's recovery
+    puts the part back there."""
 
     def __init__(self, name: str, arm):
         super().__init__(name)

@@ -27,9 +27,10 @@ A re-insertion that misses T~_R_h(g) (the TCP stopped further than ``reached_tol
 is the paper's ablation's failure (Sec. VI-A, Table II): the re-insertions at T~_R_h(g) before the first miss are
 the ZA / ZAWF / ZAWFG figure, kept in the store's root attribute ``insertions``. With ``--on-missed-reinsertion
 recover`` (the default, project) the collection goes on: the part is lifted to T_unplug(g) and put back where
-this grasp held it seated (the TCP pose measured once the gripper had closed on the seated part, RecordHeldPose;
-the compliant arm yields to the closing fingers by a few tenths of a mm, which can exceed the receptacle's
-clearance), and the insertion log says the grasp missed its target; ``stop`` ends the run at the miss, the
+this grasp held it seated (the TCP pose measured just before the unplug, the part still in the receptacle in the
+grasp as it is then, RecordHeldPose: the compliant arm yields to the closing fingers by a few tenths of a mm, which
+can exceed the receptacle's clearance, and a per-grasp refinement may turn the part in the grasp), and the
+insertion log says the grasp missed its target; ``stop`` ends the run at the miss, the
 paper's protocol. A recovery that fails too ends the run.
 
 Calibration (``--calibration``): ``state`` takes T_R_h, T~_R_h and z_min from the cell state file
@@ -55,9 +56,9 @@ Tree (checked when built; every motion under a WrenchGuard; the procedure under 
             Grasp (Sequence)
               NextGrasp                              k, g, first pose j (from the store and the log)
               Regrasp: OpenGripper, OutGuard -> MoveOut, OverGuard -> MoveOver, TareWrench,
-                       NearGuard -> MoveNear, InGuard -> MoveIn (slow), CloseGripper (70 N, must hold),
-                       RecordHeldPose
+                       NearGuard -> MoveNear, InGuard -> MoveIn (slow), CloseGripper (70 N, must hold)
               GraspTarget: SetRefineStart, RefineTargetPerGrasp, SetGraspTarget | SetGraspTarget
+              RecordHeldPose                         the TCP pose with the part still in the receptacle
               UnplugGuard -> Unplug                  straight up (+z of F_R) to the highest layer
               PoseLoop (until this grasp's poses are stored)
                 Pose: NextPose, AcrossGuard -> MoveAcross (at the higher height), PoseGuard -> MoveToPose
@@ -321,7 +322,6 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
         OpenGripper("OpenGripper", gripper, width_m=p.open_width_m),
         *regrasp_moves(arm, free_motion_limit, p, key=KEY_GRASP, grasp_pose=lambda g: g.T_R_G_grasp),
         CloseGripper("CloseGripper", gripper, force_n=p.grasp_force_n, require_object=True),
-        RecordHeldPose("RecordHeldPose", arm),
     ])
     top = float(max(p.height_range_m))
 
@@ -357,6 +357,7 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
         NextGrasp("NextGrasp", store, seed, p),
         regrasp,
         grasp_target(cell, p),
+        RecordHeldPose("RecordHeldPose", arm),
         guarded_move("UnplugGuard", MoveTo("Unplug", arm, unplug_limit, target_key=KEY_GRASP,
                                            convert=lambda g: unplug_pose(arm.pose(), g.T_unplug, top),
                                            speed_scale=p.approach_speed_scale), unplug_limit),
