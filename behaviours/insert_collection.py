@@ -1,6 +1,6 @@
 """Leaves of the insertion collection (trees/collect_insert.py, paper Sec. IV-B-3): the calibration, the grasp
-and the pose in flight, each grasp's target and T_unplug, the sample the store records, and the
-re-insertion that ends each grasp.
+and the pose in flight, each grasp's target and T_unplug, and the sample the store records; the re-insertion
+that ends each grasp is behaviours/reinsertion.py.
 
 The run's progress is the store itself: samples are appended in a fixed order (grasp_order k, pose j) and
 each finished re-insertion is logged (the store's insertion log), so ``progress`` reads k and j back and a
@@ -27,7 +27,7 @@ import py_trees
 from py_trees.common import Status
 
 from drivers import frames
-from drivers.protocol import Frame
+from drivers.protocol import Frame, WrenchLimit
 from recordings.cell_state import Calibration
 from recordings.collection_metadata import PAPER_NAMES
 
@@ -40,7 +40,7 @@ from .motion import MoveBy, MoveTo
 from .policies import gripper_in_h
 from .recording import StoreSample
 from .refine import RefineKeys, refinement_subtree, z_axis_aligned
-from .sensing import TareWrench, WaitWrenchSettled
+from .sensing import ReadCamera, TareWrench, WaitWrenchSettled
 from .teach import Teach
 from .zmin import ZminKeys, zmin_subtree
 
@@ -362,151 +362,17 @@ def store_insert_sample(name: str, store, arm) -> StoreSample:
                        lambda *values: insert_sample(arm, *values), stored=stored)
 
 
-# --- the re-insertion ----------------------------------------------------------------------------------------
-class DescentStopped(Leaf):
-    """After the guarded descent failed (reflex or guard): note why and SUCCEED, so that ReachedTarget judges
-    by where the TCP stopped (a part that slipped up in the grasp bottoms out before the TCP reaches T~_R_h(g)
-    and trips the reflex there, seated)."""
+def pose_subtree(cell, store, p, limit: WrenchLimit) -> py_trees.behaviour.Behaviour:
+    """Steps 4-5, one pose of the grasp in flight: "Pose" (NextPose, the guarded move across at the higher height and
+    straight down to the pose, both under ``limit``, the camera frame, the sample stored)."""
+    arm = cell.arm
+    return py_trees.composites.Sequence("Pose", memory=True, children=[
+        NextPose("NextPose", arm),
+        WrenchGuard("AcrossGuard", MoveTo("MoveAcross", arm, limit, target_key=KEY_POSE, convert=lambda v: v[1],
+                                          speed_scale=p.move_speed_scale), arm, limit),
+        WrenchGuard("PoseGuard", MoveTo("MoveToPose", arm, limit, target_key=KEY_POSE, convert=lambda v: v[2],
+                                        speed_scale=p.descent_speed_scale), arm, limit),
+        ReadCamera("ReadCamera", cell.camera, arm=arm),
+        store_insert_sample("StoreSample", store, arm),
+    ])
 
-    def __init__(self, name: str, descent: py_trees.behaviour.Behaviour):
-        super().__init__(name)
-        self.descent = descent
-        self.last: Optional[str] = None
-
-    def step(self) -> Status:
-        self.last = self.descent.feedback_message
-        self.feedback_message = f"the descent was stopped: {self.last}"
-        return Status.SUCCESS
-
-
-class ReachedTarget(Leaf):
-    """SUCCESS when the TCP is within ``tol`` of T~_R_h(g) (or of the pose ``target`` names: "T_R_G_held" for the
-    recovery) along the insertion axis (z of the target), however the descent ended; FAILURE (a miss or a jam:
-    the plug stopped short) otherwise."""
-
-    def __init__(self, name: str, arm, tol_m: float, stopped: Optional[DescentStopped] = None, *,
-                 target: str = "T_target"):
-        super().__init__(name)
-        self.arm, self.tol_m, self.stopped, self.target = arm, float(tol_m), stopped, target
-        self.last: Optional[tuple] = None  # (grasp_order, message) of the last check
-        self.reads(KEY_GRASP)
-
-    def step(self) -> Status:
-        g = self.read(KEY_GRASP)
-        T = check_pose(self.arm.pose(), "arm pose")
-        T_goal = check_pose(getattr(g, self.target), f"grasp {g.order}'s {self.target}")
-        err = float(np.dot(T[:3, 3] - T_goal[:3, 3], T_goal[:3, 2]))
-        g.reinsert_axis_error_m = err
-        ok = abs(err) <= self.tol_m
-        how = ""
-        if self.stopped is not None and self.stopped.status == Status.SUCCESS:
-            how = f" (the descent was stopped: {self.stopped.last})"
-        g.reinsert_how = "stopped at the bottom" if how else "reached"
-        where = "T~_R_h(g)" if self.target == "T_target" else self.target
-        if ok:
-            self.feedback_message = f"re-inserted: {err * 1e3:+.3f} mm from {where} along the axis{how}"
-        else:
-            self.feedback_message = (f"the descent ended {err * 1e3:+.3f} mm from {where} along the axis "
-                                     f"(tolerance {self.tol_m * 1e3:g} mm){how}")
-        self.last = (g.order, self.feedback_message)
-        return Status.SUCCESS if ok else Status.FAILURE
-
-
-class RecordHeldPose(Leaf):
-    """Before the unplug, the part still in the receptacle: keep the measured TCP pose, where the grasp as it is now
-    holds the part seated (the compliant arm yields to the closing fingers, so it may lie a few tenths of a mm from
-    the commanded grasp pose; a per-grasp refinement may turn the part in the grasp); the re-insertion's recovery
-    puts the part back there."""
-
-    def __init__(self, name: str, arm):
-        super().__init__(name)
-        self.arm = arm
-        self.reads(KEY_GRASP)
-
-    def step(self) -> Status:
-        g = self.read(KEY_GRASP)
-        g.T_R_G_held = check_pose(self.arm.pose(), "arm pose").copy()
-        d_mm = float(np.linalg.norm(g.T_R_G_held[:3, 3] - np.asarray(g.T_R_G_grasp)[:3, 3])) * 1e3
-        self.feedback_message = f"held pose kept, {d_mm:.3f} mm from the commanded grasp pose"
-        return Status.SUCCESS
-
-
-class NoteMissedReinsertion(Leaf):
-    """The re-insertion at T~_R_h(g) missed: log it in the rejected log, keep why on the grasp (the insertion
-    log's entry says the grasp was not re-inserted at its target: the ablation's figure counts it as the first
-    failure), and SUCCEED, so that the recovery puts the part back where the grasp held it seated."""
-
-    def __init__(self, name: str, store, clock, descent: py_trees.behaviour.Behaviour, reached: ReachedTarget):
-        super().__init__(name)
-        self.store, self.clock, self.descent, self.reached = store, clock, descent, reached
-        self.reads(KEY_GRASP)
-
-    def step(self) -> Status:
-        g = self.read(KEY_GRASP)
-        if g.T_R_G_held is None:
-            self.feedback_message = f"grasp {g.order}: no held pose to recover to"
-            return Status.FAILURE
-        g.first_miss = miss_reason(g, self.descent, self.reached)
-        try:
-            self.store.reject(REJECT_REINSERTION, dict(g.record(), why=g.first_miss, recovered_at="T_R_G_held",
-                                                       cell_time_s=float(self.clock.now()),
-                                                       T_target=np.asarray(g.T_target).tolist()))
-        except (ValueError, OSError) as e:
-            raise BadInput(f"store: {e}") from None
-        self.feedback_message = f"re-insertion of grasp {g.order} at T~_R_h(g) missed: {g.first_miss}; recovering"
-        return Status.SUCCESS
-
-
-def miss_reason(g: GraspInFlight, descent: py_trees.behaviour.Behaviour, reached: ReachedTarget) -> str:
-    """Why the re-insertion of ``g`` missed: the check's message, else how the descent ended."""
-    if reached.last is not None and reached.last[0] == g.order:
-        return reached.last[1]
-    return f"the descent was stopped: {descent.feedback_message}"
-
-
-class RecordFailedReinsertion(Leaf):
-    """Log the failed re-insertion (rejected log + insertion log) and FAIL: the run ends here. ``recovery``: the
-    recovery's (descent, check), whose failure is said after the first miss."""
-
-    def __init__(self, name: str, store, clock, descent: py_trees.behaviour.Behaviour, reached: ReachedTarget,
-                 recovery: Optional[tuple] = None):
-        super().__init__(name)
-        self.store, self.clock, self.descent, self.reached, self.recovery = store, clock, descent, reached, recovery
-        self.reads(KEY_GRASP)
-
-    def step(self) -> Status:
-        g = self.read(KEY_GRASP)
-        why = miss_reason(g, self.descent, self.reached)
-        if g.first_miss is not None and self.recovery is not None:
-            why = f"{g.first_miss}; the recovery at the held pose failed too: {miss_reason(g, *self.recovery)}"
-        rec = dict(g.record(), why=why, cell_time_s=float(self.clock.now()),
-                   T_target=np.asarray(g.T_target).tolist())
-        try:
-            self.store.reject(REJECT_REINSERTION, rec)
-            self.store.append_log(dict(g.record(), success=False, why=why, cell_time_s=float(self.clock.now())))
-        except (ValueError, OSError) as e:
-            raise BadInput(f"store: {e}") from None
-        self.feedback_message = f"re-insertion of grasp {g.order} (id {g.grasp_id}) failed: {why}"
-        return Status.FAILURE
-
-
-class RecordReinsertion(Leaf):
-    """Log the finished grasp (the part back in; the resume point moves past it), and whether it went in at
-    T~_R_h(g) or only by the recovery at the held pose."""
-
-    def __init__(self, name: str, store, clock):
-        super().__init__(name)
-        self.store, self.clock = store, clock
-        self.reads(KEY_GRASP)
-
-    def step(self) -> Status:
-        g = self.read(KEY_GRASP)
-        try:
-            self.store.append_log(dict(g.record(), success=True, reinserted_at_target=g.first_miss is None,
-                                       first_miss=g.first_miss, cell_time_s=float(self.clock.now()),
-                                       axis_error_m=getattr(g, "reinsert_axis_error_m", None),
-                                       how=getattr(g, "reinsert_how", None)))
-        except (ValueError, OSError) as e:
-            raise BadInput(f"insertion log: {e}") from None
-        self.feedback_message = f"grasp {g.order} re-inserted ({len(self.store.log_entries)} logged)"
-        return Status.SUCCESS

@@ -169,3 +169,17 @@ def insertions_summary(log_entries: list, p) -> dict:
             "first_failure": first_fail,
             # every planned grasp finished (a recovered one too), none failed for good
             "complete": all(e.get("success") for e in log) and len(log) >= int(p.grasps)}
+
+
+def insertions_line(summary: dict, grasps: int) -> str:
+    """The ablation's figure in one line for the collection's log (``summary``: :func:`insertions_summary`)."""
+    failure = summary["first_failure"]
+    line = (f"{summary['paper_name']}: {summary['successful_before_first_failure']} successful re-insertions at "
+            f"T~_R_h(g) before the first failure (of {grasps} grasps planned)")
+    if failure:
+        line += (f"; first failure: grasp {failure['grasp_order']} (id {failure['grasp_id']}): "
+                 f"{failure.get('first_miss') or failure.get('why')}")
+        if failure.get("success"):
+            line += "; recovered at the held pose, the collection went on"
+    return line
+

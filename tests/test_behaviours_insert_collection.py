@@ -11,11 +11,12 @@ from py_trees.common import Access, Status
 from behaviours import keys
 from behaviours.base import BadInput
 from behaviours.insert_collection import (KEY_CALIBRATION, KEY_GRASP, KEY_POSE, REJECT_REINSERTION,
-                                          CalibrationFromBlackboard, DescentStopped, GraspInFlight, GraspTool,
-                                          NextGrasp, NextPose, NoteMissedReinsertion, ReachedTarget,
-                                          RecordFailedReinsertion, RecordHeldPose, RecordReinsertion, SetCalibration, SetGraspTarget, SetRefineStart,
-                                          attach_tool, check_unplug_margin, grasps_done, poses_done, progress,
+                                          CalibrationFromBlackboard, GraspInFlight, GraspTool, NextGrasp, NextPose,
+                                          SetCalibration, SetGraspTarget, SetRefineStart, attach_tool,
+                                          check_unplug_margin, grasps_done, poses_done, progress,
                                           store_insert_sample)
+from behaviours.reinsertion import (DescentStopped, NoteMissedReinsertion, ReachedTarget, RecordFailedReinsertion,
+                                    RecordHeldPose, RecordReinsertion)
 from behaviours.insert_plan import PlannedPose, grasp_grid, grasp_order, label_action, pose_plan
 from behaviours.motion import MoveTo
 from behaviours.policies import gripper_in_h

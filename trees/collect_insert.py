@@ -83,7 +83,6 @@ the arm stopped, every stored sample kept, no failed re-insertion logged: ``--re
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import sys
 from dataclasses import dataclass, field
@@ -102,25 +101,22 @@ from behaviours.grasp_sets import TRAINING_BETA_RANGE_RAD, TRAINING_X_RANGE_M, T
 from behaviours.gripper import CloseGripper, OpenGripper
 from behaviours.guard_check import checked
 from behaviours.guards import WrenchGuard
-from behaviours.insert_collection import (KEY_CALIBRATION, KEY_GRASP, KEY_POSE, MISSED_REINSERTION_MODES,
-                                          REFINE_MODES, DescentStopped, NextGrasp, NextPose, NoteMissedReinsertion,
-                                          ReachedTarget,
-                                          RecordFailedReinsertion, RecordHeldPose, RecordReinsertion,
-                                          SetCalibration, check_unplug_margin, grasp_target,
-                                          grasps_done, in_tree_calibration, poses_done,
-                                          store_insert_sample)
+from behaviours.insert_collection import (KEY_CALIBRATION, KEY_GRASP, MISSED_REINSERTION_MODES,
+                                          REFINE_MODES, NextGrasp, SetCalibration, check_unplug_margin, grasp_target,
+                                          grasps_done, in_tree_calibration, pose_subtree, poses_done)
 from behaviours.insert_plan import unplug_pose, via_at_height
+from behaviours.reinsertion import RecordHeldPose, RecordReinsertion, reinsert_subtree
 from behaviours.motion import MoveBy, MoveTo
 from behaviours.params import GRASP_FORCE_N, INSERTION_FORCE_LIMIT_N, OPEN_WIDTH_M, SafetyParams
 from behaviours.refine import RefineParams
 from behaviours.retreat import guarded
 from behaviours.sampling import check_range
-from behaviours.sensing import ReadCamera
 from behaviours.zmin import ZminParams
 from drivers import frames
 from drivers.protocol import Frame, WrenchLimit
 from recordings import cell_state
-from recordings.collection_metadata import PAPER_NAMES, insert_metadata, insertions_summary, stored_calibration
+from recordings.collection_metadata import (PAPER_NAMES, insert_metadata, insertions_line, insertions_summary,
+                                           stored_calibration)
 from recordings.jsonio import jsonable
 from recordings.specs import INSERT, insert_arrays
 from recordings.store import MemoryStore, ZarrStore
@@ -301,7 +297,6 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
     arm, gripper, clock = cell.arm, cell.gripper, cell.clock
     free_motion_limit = WrenchLimit(force_n=p.free_motion_force_n, torque_nm=p.free_motion_torque_nm)
     unplug_limit = WrenchLimit(force_n=p.unplug_force_n, torque_nm=p.unplug_torque_nm)
-    reinsert_limit = WrenchLimit(force_n=p.reinsert_force_n, torque_nm=p.reinsert_torque_nm)
 
     stored = stored_calibration(store)
     if stored is not None:
@@ -325,34 +320,6 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
     ])
     top = float(max(p.height_range_m))
 
-    pose = py_trees.composites.Sequence("Pose", memory=True, children=[
-        NextPose("NextPose", arm),
-        guarded_move("AcrossGuard", MoveTo("MoveAcross", arm, free_motion_limit, target_key=KEY_POSE,
-                                           convert=lambda v: v[1], speed_scale=p.move_speed_scale)),
-        guarded_move("PoseGuard", MoveTo("MoveToPose", arm, free_motion_limit, target_key=KEY_POSE,
-                                         convert=lambda v: v[2], speed_scale=p.descent_speed_scale)),
-        ReadCamera("ReadCamera", cell.camera, arm=arm),
-        store_insert_sample("StoreSample", store, arm),
-    ])
-    descent = guarded_move("ReinsertGuard", MoveTo("DescendToTarget", arm, reinsert_limit, target_key=KEY_GRASP,
-                                                   convert=lambda g: g.T_target, speed_scale=p.reinsert_speed_scale),
-                           reinsert_limit)
-    stopped = DescentStopped("DescentStopped", descent)
-    reached = ReachedTarget("ReachedTarget", arm, p.reached_tolerance_m, stopped)
-
-    # the recovery of a missed re-insertion (on_missed_reinsertion "recover"): lift, put the part back at the held pose
-    to_held = guarded_move("RecoverGuard", MoveTo("DescendToHeld", arm, reinsert_limit, target_key=KEY_GRASP,
-                                                  convert=lambda g: g.T_R_G_held, speed_scale=p.reinsert_speed_scale),
-                           reinsert_limit)
-    held_stopped = DescentStopped("HeldDescentStopped", to_held)
-    held_reached = ReachedTarget("ReachedHeldPose", arm, p.reached_tolerance_m, held_stopped, target="T_R_G_held")
-    recover = py_trees.composites.Sequence("Recover", memory=True, children=[
-        NoteMissedReinsertion("NoteMissedReinsertion", store, clock, descent, reached),
-        guarded_move("LiftGuard", MoveTo("LiftToUnplug", arm, unplug_limit, target_key=KEY_GRASP,
-                                         convert=lambda g: g.T_unplug, speed_scale=p.descent_speed_scale),
-                     unplug_limit),
-        py_trees.composites.Selector("DescendToHeldOrStop", memory=True, children=[to_held, held_stopped]),
-        held_reached])
     grasp = py_trees.composites.Sequence("Grasp", memory=True, children=[
         NextGrasp("NextGrasp", store, seed, p),
         regrasp,
@@ -361,18 +328,14 @@ def build_tree(cell, params: Optional[InsertCollectionParams] = None, *, store=N
         guarded_move("UnplugGuard", MoveTo("Unplug", arm, unplug_limit, target_key=KEY_GRASP,
                                            convert=lambda g: unplug_pose(arm.pose(), g.T_unplug, top),
                                            speed_scale=p.approach_speed_scale), unplug_limit),
-        RepeatUntilDone("PoseLoop", pose, done=lambda: poses_done(store, p)),
+        RepeatUntilDone("PoseLoop", pose_subtree(cell, store, p, free_motion_limit),
+                        done=lambda: poses_done(store, p)),
         guarded_move("AboveGuard", MoveTo("MoveOverUnplug", arm, free_motion_limit, target_key=KEY_GRASP,
                                           convert=lambda g: via_at_height(g.T_unplug, arm.pose()),
                                           speed_scale=p.move_speed_scale)),
         guarded_move("UnplugHeightGuard", MoveTo("MoveToUnplug", arm, free_motion_limit, target_key=KEY_GRASP,
                                                  convert=lambda g: g.T_unplug, speed_scale=p.descent_speed_scale)),
-        py_trees.composites.Selector("Reinsert", memory=True, children=[
-            py_trees.composites.Sequence("ReinsertAndCheck", memory=True, children=[
-                py_trees.composites.Selector("DescendOrStop", memory=True, children=[descent, stopped]), reached]),
-            *([recover] if p.on_missed_reinsertion == "recover" else []),
-            RecordFailedReinsertion("RecordFailedReinsertion", store, clock, descent, reached,
-                                    recovery=(to_held, held_reached))]),
+        reinsert_subtree(arm, store, clock, p),
         OpenGripper("ResetPart", gripper, width_m=p.open_width_m),
         RecordReinsertion("RecordReinsertion", store, clock),
     ])
@@ -456,14 +419,8 @@ def main(argv=None) -> int:
         monitor.close()
         store.close({"insertions": summary} if summary is not None else None)
         cell.close()
-    failure = summary["first_failure"]
-    ablation = (f"  {PAPER_NAMES[p.refine]}: {summary['successful_before_first_failure']} successful re-insertions "
-                f"at T~_R_h(g) before the first failure (of {p.grasps} grasps planned)"
-                + (f"; first failure: grasp {failure['grasp_order']} (id {failure['grasp_id']}): "
-                   f"{failure.get('first_miss') or failure.get('why')}"
-                   + ("; recovered at the held pose, the collection went on" if failure.get("success") else "")
-                   if failure else ""))
-    log_summary(log, "collect_insert", result, args.out, store, monitor, extra=[ablation], per=100)
+    log_summary(log, "collect_insert", result, args.out, store, monitor,
+                extra=["  " + insertions_line(summary, p.grasps)], per=100)
     return exit_code(result, summary["complete"])
 
 
