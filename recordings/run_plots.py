@@ -64,6 +64,16 @@ def _shade(ax, spans) -> None:
         ax.text(t0, 1.0, name, transform=ax.get_xaxis_transform(), fontsize=7, rotation=90, va="top")
 
 
+def _time_pair(fig, axes, ylabels, spans, path: Path) -> Path:
+    """Label, shade (the phases) and save a figure of two axes over cell time."""
+    for ax, label in zip(axes, ylabels):
+        ax.set_ylabel(label)
+        _shade(ax, spans)
+        ax.legend(loc="upper left", fontsize=7)
+    axes[-1].set_xlabel("cell time, s")
+    return _save(fig, path)
+
+
 def plot_run(log: RunLog, out_dir) -> List[Path]:
     """Write wrench.png, pose.png and fz_depth.png of ``log`` into ``out_dir``; their paths."""
     out_dir = Path(out_dir)
@@ -79,25 +89,14 @@ def plot_run(log: RunLog, out_dir) -> List[Path]:
     peak = log.ticks("peak_force_n")
     if np.isfinite(peak).any():
         af.plot(t, peak, "k:", label="peak |f| (every control cycle)")
-    af.set_ylabel("force in F_G, N")
-    at.set_ylabel("torque in F_G, N·m")
-    at.set_xlabel("cell time, s")
-    for ax in (af, at):
-        _shade(ax, spans)
-        ax.legend(loc="upper left", fontsize=7)
-    written.append(_save(fig, out_dir / "wrench.png"))
+    written.append(_time_pair(fig, (af, at), ("force in F_G, N", "torque in F_G, N·m"), spans,
+                              out_dir / "wrench.png"))
 
     fig, (ap, aw) = plt.subplots(2, 1, sharex=True, figsize=FIGSIZE_IN)
     for k, name in enumerate("xyz"):
         ap.plot(t, (T[:, k, 3] - T[0, k, 3]) * M_TO_MM, label=f"{name} - {name}(0)")
     aw.plot(t, log.ticks("gripper_width_m") * M_TO_MM, label="gripper width")
-    ap.set_ylabel("TCP position in F_R, mm")
-    aw.set_ylabel("mm")
-    aw.set_xlabel("cell time, s")
-    for ax in (ap, aw):
-        _shade(ax, spans)
-        ax.legend(loc="upper left", fontsize=7)
-    written.append(_save(fig, out_dir / "pose.png"))
+    written.append(_time_pair(fig, (ap, aw), ("TCP position in F_R, mm", "mm"), spans, out_dir / "pose.png"))
 
     fig, ax = plt.subplots(figsize=FIGSIZE_IN)
     ax.plot((T[0, 2, 3] - T[:, 2, 3]) * M_TO_MM, w[:, 2], ".-", ms=2)
