@@ -108,8 +108,8 @@ class Algorithm1Params:
     descent_stop_at_seat_force: bool = True
     #: After line 13, the TCP must stand within this of the seated goal T~_R_h T_p_G along the insertion axis, m,
     #: or the seating force was met where the part does not seat (on the rim, jammed, a force spike): FAILURE and
-    #: the retreat (L14 AtSeatedHeight?); None: no check, the paper's loop (project). Only where pi_tac gives the
-    #: grasp: Vision Only does not know the seated height.
+    #: the retreat (L14 AtSeatedHeight?); None: no check, the paper's loop (project). Vision Only, without a grasp
+    #: estimate, takes it around the heights of the whole trained grasp range (behaviours/approaches.py).
     seated_height_tolerance_m: Optional[float] = 2e-3
     #: Cell-time budget of the whole procedure, s; on expiry: safe retreat, FAILURE (project).
     budget_s: float = 120.0
