@@ -94,6 +94,16 @@ def training_samples(data: LoadedSet, kind, cfg, ds) -> LoadedSet:
     return subset(data, unrotated_index(ds))
 
 
+def dataset_record(data_path: Path, ds, data: LoadedSet, train_set: LoadedSet, val_set: LoadedSet) -> dict:
+    """A checkpoint's ``meta["dataset"]``: the set, its split by grasp, and the target its labels are offsets from
+    (the execution compares that with the cell state's)."""
+    return {"path": str(data_path), "id": ds.dataset_id, "kind": ds.kind, "n_samples": len(data),
+            "n_train": len(train_set), "n_val": len(val_set),
+            "n_grasps_train": int(len(np.unique(train_set.grasp_ids))),
+            "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids)),
+            "collection_target": collection_target(ds.metadata)}
+
+
 def validation_loss(model, norm: Normalisation, data: LoadedSet, cfg: ModelConfig) -> float:
     """Mean MSE over at most ``cfg.eval_curve_max_samples`` evenly spread validation samples (no jitter)."""
     index = np.unique(np.linspace(0, len(data) - 1, min(len(data), cfg.eval_curve_max_samples)).astype(int))
@@ -237,12 +247,7 @@ def train(kind_name: str, data_path: Path, out: Path, cfg: ModelConfig, config_n
         "config_name": config_name, "config": dataclasses.asdict(cfg), "normalisation": norm.to_json(),
         "image_shape": list(ds.specs[kind.image_key].shape), "pose_keys": list(kind.pose_keys), "pose_sign": kind.pose_sign,
         "target_keys": list(kind.target_keys),
-        "dataset": {"path": str(data_path), "id": ds.dataset_id, "kind": ds.kind, "n_samples": len(data),
-                    "n_train": len(train_set), "n_val": len(val_set),
-                    "n_grasps_train": int(len(np.unique(train_set.grasp_ids))),
-                    "val_grasp_ids": sorted(int(g) for g in np.unique(val_set.grasp_ids)),
-                    # the target the labels are offsets from: the execution compares it with the cell state's
-                    "collection_target": collection_target(ds.metadata)},
+        "dataset": dataset_record(data_path, ds, data, train_set, val_set),
         "camera": camera_of(ds, kind),
         "tactile_pad_hw_m": list(pad_hw_m) or None, "head_refit": refit,
         "steps": steps_done, "steps_planned": cfg.steps, "stopped_by": stop["signal"], "seed": seed,

@@ -1,0 +1,50 @@
+"""Adapting a trained policy to a set collected against another target (models/adapt.py): the head takes up the
+labels' shift, the checkpoint names the new set and the one it came from."""
+import numpy as np
+import pytest
+
+from models import adapt
+from models.checkpoint import load_checkpoint
+from recordings import DatasetWriter, align_spec, open_dataset
+from tests.test_models import HW, TACTILE_META, _image, align_store, tac_ckpt  # noqa: F401 (fixtures)
+
+#: The labels' shift of the new set: a target re-refined this far along x of F_G (far beyond the tiny net's error).
+SHIFT_X_M = 0.02
+
+
+@pytest.fixture(scope="module")
+def shifted_store(tmp_path_factory):
+    """The same kind of images as ``align_store``, 16 grasps, each labelled SHIFT_X_M further along x."""
+    path = tmp_path_factory.mktemp("data") / "align_shifted"
+    rng = np.random.default_rng(5)
+    with DatasetWriter(path, align_spec(HW), TACTILE_META, kind="align") as w:
+        for g in range(16):
+            x, z, b = rng.uniform(-3e-3, 3e-3), rng.uniform(-8e-3, -2e-3), rng.uniform(-0.2, 0.2)
+            w.append(dict(tactile_rgb=_image(rng, x / 3e-3, (z + 5e-3) / 3e-3), x_m=x + SHIFT_X_M, z_m=z,
+                          beta_rad=b, T_R_G=np.eye(4), wrench_G=np.zeros(6), grasp_width_m=0.01, grasp_id=g))
+    return path
+
+
+def test_adapting_takes_up_the_shift_and_records_both_sets(tac_ckpt, align_store, shifted_store, tmp_path):
+    out = tmp_path / "adapted.pt"
+    report = adapt.adapt_checkpoint(tac_ckpt, shifted_store, out)
+    x_before = report["held_out_before"]["x_mm"]["mean"]
+    x_after = report["overall"]["x_mm"]["mean"]
+    assert x_before > 0.8 * SHIFT_X_M * 1e3 and x_after < 0.5 * x_before
+    _, meta = load_checkpoint(out, "tac")
+    new, old = open_dataset(shifted_store), open_dataset(align_store)
+    assert meta["dataset"]["id"] == new.dataset_id and meta["dataset"]["n_samples"] == 16
+    assert meta["dataset"]["n_train"] + meta["dataset"]["n_val"] == 16
+    assert meta["adapted_from"]["dataset"]["id"] == old.dataset_id and len(meta["adapted_from"]["sha256"]) == 64
+    assert meta["evaluation"] == report["overall"] and "models/adapt.py" in meta["head_refit"]["command"]
+    assert out.with_name("adapted.eval.json").stat().st_size > 0
+
+
+def test_adapting_to_its_own_set_or_a_bad_share_is_refused(tac_ckpt, align_store, tmp_path):
+    with pytest.raises(ValueError, match="head_refit.py"):
+        adapt.adapt_checkpoint(tac_ckpt, align_store, tmp_path / "x.pt")
+    with pytest.raises(SystemExit):
+        adapt.main(["--checkpoint", str(tac_ckpt), "--data", str(align_store), "--out", str(tmp_path / "x.pt")])
+    with pytest.raises(SystemExit):
+        adapt.main(["--checkpoint", str(tac_ckpt), "--data", str(align_store), "--out", str(tmp_path / "x.pt"),
+                    "--val-fraction", "1.5"])
