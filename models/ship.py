@@ -75,7 +75,7 @@ def checkpoint_entry(path: Path, kind: str) -> dict:
             "input_hw": meta["config"]["input_hw"], "steps": meta["steps"], "seed": meta["seed"],
             "train_wall_s": meta["train_wall_s"], "dataset": dataset,
             "tactile_shift_m": meta["config"].get("tactile_shift_m", 0.0) if kind == "tac" else None,
-            "head_refit": meta.get("head_refit"),
+            "head_refit": meta.get("head_refit"), "adapted_from": meta.get("adapted_from"),
             "evaluation_held_out_grasps": meta["evaluation"], "software": meta["software"]}
 
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from models import adapt
+from models.ship import checkpoint_entry
 from models.checkpoint import load_checkpoint
 from recordings import DatasetWriter, align_spec, open_dataset
 from tests.test_models import HW, TACTILE_META, _image, align_store, tac_ckpt  # noqa: F401 (fixtures)
@@ -38,6 +39,8 @@ def test_adapting_takes_up_the_shift_and_records_both_sets(tac_ckpt, align_store
     assert meta["adapted_from"]["dataset"]["id"] == old.dataset_id and len(meta["adapted_from"]["sha256"]) == 64
     assert meta["evaluation"] == report["overall"] and "models/adapt.py" in meta["head_refit"]["command"]
     assert out.with_name("adapted.eval.json").stat().st_size > 0
+    entry = checkpoint_entry(out, "tac")  # what models/ship.py writes into the manifest
+    assert entry["dataset"]["id"] == new.dataset_id and entry["adapted_from"] == meta["adapted_from"]
 
 
 def test_adapting_to_its_own_set_or_a_bad_share_is_refused(tac_ckpt, align_store, tmp_path):
