@@ -13,7 +13,12 @@ from dataclasses import dataclass, field, replace
 class PhysicsConfig:
     time_step_s: float = 1e-3  # 1 kHz: physics and the control loop
     solver_iterations: int = 150
+    #: Error reduction of the joints' constraints (the fingers' hold on the plug).
     erp: float = 0.8
+    #: Error reduction of the contacts: the share of a penetration corrected in one step. Near 1, a part jammed in
+    #: the tight receptacle is pushed out of its walls in one step and pops (a one-step force of 60-200 N, the
+    #: part turned in the grasp: models/EXPERIMENTS.md, "The simulated cell").
+    contact_erp: float = 0.5
     #: Friction and contact solving: no contact slop (a part held seated by the arm then rests instead of
     #: chattering in its contacts), a low friction ERP (a high one destabilises the final seating push) and
     #: cone friction (the pyramid approximation wedges a slightly tilted part). Measured figures:

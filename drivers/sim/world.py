@@ -50,7 +50,7 @@ class SimWorld:
         pb.resetSimulation(physicsClientId=self.client)
         pb.setTimeStep(pc.time_step_s, physicsClientId=self.client)
         pb.setGravity(0, 0, -pc.gravity_m_s2, physicsClientId=self.client)
-        pb.setPhysicsEngineParameter(numSolverIterations=pc.solver_iterations, erp=pc.erp, contactERP=pc.erp,
+        pb.setPhysicsEngineParameter(numSolverIterations=pc.solver_iterations, erp=pc.erp, contactERP=pc.contact_erp,
                                      frictionERP=pc.friction_erp, contactSlop=pc.contact_slop_m,
                                      enableConeFriction=int(pc.cone_friction), deterministicOverlappingPairs=1,
                                      physicsClientId=self.client)
