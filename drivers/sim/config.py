@@ -1,7 +1,8 @@
 """Every setting of the simulated cell, as named and documented defaults in one place.
 
 Physics facts measured on this project's machines (pybullet 3.2.7): 240 Hz fails (the plug is crushed
-into the fingers or slips); 1 kHz with ERP about 0.8 and 100-300 solver iterations behaves.
+into the fingers or slips); 1 kHz with the joints' ERP about 0.8, the contacts' 0.5 and 100-300 solver iterations
+behaves.
 """
 from __future__ import annotations
 
@@ -16,8 +17,8 @@ class PhysicsConfig:
     #: Error reduction of the joints' constraints (the fingers' hold on the plug).
     erp: float = 0.8
     #: Error reduction of the contacts: the share of a penetration corrected in one step. Near 1, a part jammed in
-    #: the tight receptacle is pushed out of its walls in one step and pops (a one-step force of 60-200 N, the
-    #: part turned in the grasp: models/EXPERIMENTS.md, "The simulated cell").
+    #: the tight receptacle is pushed out of its walls in one step: a force spike, and the part turned in the grasp
+    #: (models/EXPERIMENTS.md, "The simulated cell").
     contact_erp: float = 0.5
     #: Friction and contact solving: no contact slop (a part held seated by the arm then rests instead of
     #: chattering in its contacts), a low friction ERP (a high one destabilises the final seating push) and
