@@ -21,10 +21,9 @@ MAX_BYTES = 10 * 1024 * 1024
 FRESH_SAMPLES = 12
 FRESH_SEED = 9001
 MARGIN = 2.0
-#: The shift of this fresh set's x labels against the training collection's (mm): the part sits elsewhere
-#: in the receptacle's 0.25 mm clearance (measured: -0.117 mm with the shipped pi_tac, -0.122 mm with the
-#: one before it, both trained on out/ship/align; a separate 200-sample collection gives +0.004 mm).
-FRESH_SHIFT_X_MM = -0.12
+#: The shift of this fresh set's x labels against the training collection's (mm), as measured with the shipped
+#: pi_tac: the part sits elsewhere in the receptacle's 0.25 mm clearance (models/EXPERIMENTS.md, "The shipped pair").
+FRESH_SHIFT_X_MM = -0.11
 
 
 def manifest() -> dict:
