@@ -21,11 +21,9 @@ if __package__ in (None, ""):  # run as a script: python models/adapt.py
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-from models.augment import noisy_pose_columns
-from models.checkpoint import load_checkpoint, round_to_float16, save_checkpoint
+from models.checkpoint import load_checkpoint
 from models.data import load_set, split_by_grasp, subset
-from models.evaluate import error_report, predict_si, write_report
-from models.head_refit import refit_head
+from models.head_refit import held_out_report, refit_configured, save_refit
 from models.kinds import configured_kind, kind_for_dataset
 from models.normalisation import Normalisation
 from models.train import dataset_record, training_samples
@@ -50,15 +48,11 @@ def adapt_checkpoint(checkpoint: Path, data_path: Path, out: Path, seed: int | N
     data = training_samples(load_set(ds, kind, norm.input_hw, norm.crop), kind, cfg, ds)
     train_idx, val_idx = split_by_grasp(data.grasp_ids, val_fraction, seed)
     train_set, val_set = subset(data, train_idx), subset(data, val_idx)
-    before = error_report(kind.name, predict_si(model, norm, val_set, cfg["eval_batch_size"]), val_set,
-                          tuple(cfg["distance_bins_mm"]))
-    record = refit_head(model, norm, train_set, lambdas=tuple(cfg.get("head_refit_lambdas") or (0.1, 1.0, 10.0, 100.0)),
-                        folds=int(cfg.get("head_refit_folds") or 5), pose_columns=noisy_pose_columns(kind.pose_keys),
-                        noise_m=cfg.get("pose_xy_noise_m", 0.0), batch_size=cfg["eval_batch_size"], seed=seed)
-    if cfg.get("checkpoint_float16"):
-        round_to_float16(model)
-    report = error_report(kind.name, predict_si(model, norm, val_set, cfg["eval_batch_size"]), val_set,
-                          tuple(cfg["distance_bins_mm"]))
+    before = held_out_report(model, norm, kind, cfg, val_set)
+    record = refit_configured(model, norm, kind, cfg, train_set,
+                              lambdas=tuple(cfg.get("head_refit_lambdas") or (0.1, 1.0, 10.0, 100.0)),
+                              folds=int(cfg.get("head_refit_folds") or 5), seed=seed)
+    report = held_out_report(model, norm, kind, cfg, val_set)
     record["command"] = (f"python models/adapt.py --checkpoint {checkpoint} --data {data_path} --out {out} "
                          f"--seed {seed} --val-fraction {val_fraction:g}")
     adapted_from = {"path": str(checkpoint), "sha256": hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest(),
@@ -67,11 +61,8 @@ def adapt_checkpoint(checkpoint: Path, data_path: Path, out: Path, seed: int | N
     meta = {**meta, "dataset": dataset_record(data_path, ds, data, train_set, val_set), "seed": seed,
             "config": {**cfg, "val_fraction": val_fraction}, "head_refit": record, "adapted_from": adapted_from,
             "evaluation": report["overall"]}
-    save_checkpoint(out, kind.name, model, meta, float16_params=bool(cfg.get("checkpoint_float16")))
-    report["checkpoint"], report["dataset"], report["head_refit"] = str(out), str(data_path), record
     report["held_out_before"] = before["overall"]
-    write_report(report, out.with_name(out.stem + ".eval"))
-    return report
+    return save_refit(out, kind, model, meta, report, data_path, record)
 
 
 def main(argv=None):

@@ -104,6 +104,33 @@ def refit_head(model, norm, train_set: LoadedSet, *, lambdas: tuple, folds: int,
             "train_mse_after": float(((X @ W + b - Y) ** 2).mean())}
 
 
+def refit_configured(model, norm, kind, cfg: dict, train_set: LoadedSet, *, lambdas: tuple, folds: int,
+                     seed: int) -> dict:
+    """:func:`refit_head` with a checkpoint config's pose noise and batch size, then its float16 rounding; the
+    record."""
+    record = refit_head(model, norm, train_set, lambdas=lambdas, folds=folds,
+                        pose_columns=noisy_pose_columns(kind.pose_keys), noise_m=cfg.get("pose_xy_noise_m", 0.0),
+                        batch_size=cfg["eval_batch_size"], seed=seed)
+    if cfg.get("checkpoint_float16"):
+        round_to_float16(model)
+    return record
+
+
+def held_out_report(model, norm, kind, cfg: dict, val_set: LoadedSet) -> dict:
+    """The error report of ``model`` on ``val_set`` with a checkpoint config's batch size and distance bins."""
+    return error_report(kind.name, predict_si(model, norm, val_set, cfg["eval_batch_size"]), val_set,
+                        tuple(cfg["distance_bins_mm"]))
+
+
+def save_refit(out: Path, kind, model, meta: dict, report: dict, data_path: Path, record: dict) -> dict:
+    """Save the refit ``model`` with ``meta`` to ``out``, write ``report`` (naming the checkpoint, the set and the
+    refit) next to it as ``<stem>.eval``; the report."""
+    save_checkpoint(out, kind.name, model, meta, float16_params=bool(meta["config"].get("checkpoint_float16")))
+    report["checkpoint"], report["dataset"], report["head_refit"] = str(out), str(data_path), record
+    write_report(report, out.with_name(out.stem + ".eval"))
+    return report
+
+
 def refit_checkpoint(checkpoint: Path, data_path: Path, out: Path, lambdas: tuple | None = None,
                      folds: int | None = None) -> dict:
     """Refit the head of a saved checkpoint on the training split of the dataset it was trained on, save it to
@@ -126,22 +153,14 @@ def refit_checkpoint(checkpoint: Path, data_path: Path, out: Path, lambdas: tupl
     train_set, val_set = subset(data, np.flatnonzero(~is_val)), subset(data, np.flatnonzero(is_val))
     lambdas = tuple(lambdas or cfg.get("head_refit_lambdas") or (0.1, 1.0, 10.0, 100.0))
     folds = int(folds or cfg.get("head_refit_folds") or 5)
-    record = refit_head(model, norm, train_set, lambdas=lambdas, folds=folds,
-                        pose_columns=noisy_pose_columns(kind.pose_keys), noise_m=cfg.get("pose_xy_noise_m", 0.0),
-                        batch_size=cfg["eval_batch_size"], seed=meta["seed"])
-    if cfg.get("checkpoint_float16"):
-        round_to_float16(model)
-    report = error_report(kind.name, predict_si(model, norm, val_set, cfg["eval_batch_size"]), val_set,
-                          tuple(cfg["distance_bins_mm"]))
+    record = refit_configured(model, norm, kind, cfg, train_set, lambdas=lambdas, folds=folds, seed=meta["seed"])
+    report = held_out_report(model, norm, kind, cfg, val_set)
     record["command"] = f"python models/head_refit.py --checkpoint {checkpoint} --data {data_path} --out {out}"
     record["refit_of_sha256"] = hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest()
     meta = {**meta, "head_refit": record, "evaluation": report["overall"],
             "config": {**cfg, "head_refit": sorted({*cfg.get("head_refit", ()), kind.name}),
                        "head_refit_lambdas": list(lambdas), "head_refit_folds": folds}}
-    save_checkpoint(out, kind.name, model, meta, float16_params=bool(cfg.get("checkpoint_float16")))
-    report["checkpoint"], report["dataset"], report["head_refit"] = str(out), str(data_path), record
-    write_report(report, out.with_name(out.stem + ".eval"))
-    return report
+    return save_refit(out, kind, model, meta, report, data_path, record)
 
 
 def main(argv=None):
