@@ -40,9 +40,10 @@ SIM_ZMIN_M = 0.012
 
 
 def small_refine(**kw) -> RefineParams:
-    """A 3 x 3 x 1 refinement grid (the paper's is 5 x 5 x 4), without the project's fine pass if it has one."""
+    """A 5 x 5 x 1 refinement grid (the paper's x, y grid, one gamma of its 4), without the project's fine pass if it
+    has one: a coarser grid cannot place a grasp held high (z -8 mm) within the receptacle's clearance."""
     fields = {f.name for f in dataclasses.fields(RefineParams)}
-    kw = dict(dict(z_align=False, n_x=3, n_y=3, n_gamma=1), **kw)
+    kw = dict(dict(z_align=False, n_x=5, n_y=5, n_gamma=1), **kw)
     if "fine_pass" in fields:
         kw.setdefault("fine_pass", False)
     return RefineParams(**kw)

@@ -91,7 +91,7 @@ def test_the_legacy_camera_model_is_the_default_and_unchanged():
 
 def test_the_realsense_window_is_the_crop_of_the_full_frame_through_its_intrinsics():
     """The sim renders the window the RealSense driver cuts from the real frame (drivers/camera_window.py): the
-    same pixels, the same intrinsics."""
+    same pixels (to the rasteriser's rounding), the same intrinsics."""
     import pybullet as pb
 
     from drivers.camera_window import crop_window, window_intrinsics
@@ -108,7 +108,9 @@ def test_the_realsense_window_is_the_crop_of_the_full_frame_through_its_intrinsi
         assert (k.width, k.height) == (c.width_px, c.height_px) and (k.fx, k.fy) == c.focal_px
         assert (k.cx, k.cy) == pytest.approx((c.principal_px[0] - u0, c.principal_px[1] - v0))
         window = (c.roi_origin_px, (c.width_px, c.height_px))
-        assert np.array_equal(crop_window(full.read(), *window), cam.read())
+        # the same pixels, up to the rasteriser's rounding: the two projections put a few edge pixels a level apart
+        diff = np.abs(crop_window(full.read(), *window).astype(int) - cam.read().astype(int)).max(axis=2)
+        assert diff.max() <= 1 and np.count_nonzero(diff) <= 1e-3 * diff.size
         assert window_intrinsics(full.intrinsics, *window) == k
         # a red dot 0.1 m in front of the camera lands where the intrinsics put it (pixel centres at integers: a
         # half-pixel convention error would be 0.5 px; the dot's shading biases its centroid by up to ~0.15 px)
