@@ -20,10 +20,9 @@ from pathlib import Path
 if __package__ in (None, ""):  # run as a script: python models/adapt.py
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-
 from models.checkpoint import load_checkpoint
 from models.data import load_set, split_by_grasp, subset
-from models.head_refit import held_out_report, refit_configured, save_refit
+from models.head_refit import held_out_report, refit_configured, refit_settings, save_refit
 from models.kinds import configured_kind, kind_for_dataset
 from models.normalisation import Normalisation
 from models.train import dataset_record, training_samples
@@ -49,9 +48,8 @@ def adapt_checkpoint(checkpoint: Path, data_path: Path, out: Path, seed: int | N
     train_idx, val_idx = split_by_grasp(data.grasp_ids, val_fraction, seed)
     train_set, val_set = subset(data, train_idx), subset(data, val_idx)
     before = held_out_report(model, norm, kind, cfg, val_set)
-    record = refit_configured(model, norm, kind, cfg, train_set,
-                              lambdas=tuple(cfg.get("head_refit_lambdas") or (0.1, 1.0, 10.0, 100.0)),
-                              folds=int(cfg.get("head_refit_folds") or 5), seed=seed)
+    lambdas, folds = refit_settings(cfg)
+    record = refit_configured(model, norm, kind, cfg, train_set, lambdas=lambdas, folds=folds, seed=seed)
     report = held_out_report(model, norm, kind, cfg, val_set)
     record["command"] = (f"python models/adapt.py --checkpoint {checkpoint} --data {data_path} --out {out} "
                          f"--seed {seed} --val-fraction {val_fraction:g}")

@@ -24,6 +24,7 @@ import torch
 
 from models.augment import noisy_pose_columns, pose_noise
 from models.checkpoint import load_checkpoint, round_to_float16, save_checkpoint
+from models.config import ModelConfig
 from models.data import LoadedSet, load_set, subset, unrotated_index
 from models.evaluate import error_report, predict_si, write_report
 from models.kinds import configured_kind, kind_for_dataset
@@ -104,6 +105,13 @@ def refit_head(model, norm, train_set: LoadedSet, *, lambdas: tuple, folds: int,
             "train_mse_after": float(((X @ W + b - Y) ** 2).mean())}
 
 
+def refit_settings(cfg: dict, lambdas: tuple | None = None, folds: int | None = None) -> tuple:
+    """(ridge strengths, folds) of a refit: those given, else a checkpoint config's, else ModelConfig's defaults."""
+    default = ModelConfig()
+    return (tuple(lambdas or cfg.get("head_refit_lambdas") or default.head_refit_lambdas),
+            int(folds or cfg.get("head_refit_folds") or default.head_refit_folds))
+
+
 def refit_configured(model, norm, kind, cfg: dict, train_set: LoadedSet, *, lambdas: tuple, folds: int,
                      seed: int) -> dict:
     """:func:`refit_head` with a checkpoint config's pose noise and batch size, then its float16 rounding; the
@@ -151,8 +159,7 @@ def refit_checkpoint(checkpoint: Path, data_path: Path, out: Path, lambdas: tupl
                          "was trained; the refit needs the same training split")
     is_val = np.isin(data.grasp_ids, meta["dataset"]["val_grasp_ids"])
     train_set, val_set = subset(data, np.flatnonzero(~is_val)), subset(data, np.flatnonzero(is_val))
-    lambdas = tuple(lambdas or cfg.get("head_refit_lambdas") or (0.1, 1.0, 10.0, 100.0))
-    folds = int(folds or cfg.get("head_refit_folds") or 5)
+    lambdas, folds = refit_settings(cfg, lambdas, folds)
     record = refit_configured(model, norm, kind, cfg, train_set, lambdas=lambdas, folds=folds, seed=meta["seed"])
     report = held_out_report(model, norm, kind, cfg, val_set)
     record["command"] = f"python models/head_refit.py --checkpoint {checkpoint} --data {data_path} --out {out}"

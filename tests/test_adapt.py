@@ -1,13 +1,12 @@
 """Adapting a trained policy to a set collected against another target (models/adapt.py): the head takes up the
 labels' shift, the checkpoint names the new set and the one it came from."""
-import numpy as np
 import pytest
 
 from models import adapt
-from models.ship import checkpoint_entry
 from models.checkpoint import load_checkpoint
-from recordings import DatasetWriter, align_spec, open_dataset
-from tests.test_models import HW, TACTILE_META, _image, align_store, tac_ckpt  # noqa: F401 (fixtures)
+from models.ship import checkpoint_entry
+from recordings import open_dataset
+from tests.test_models import align_store, tac_ckpt, write_align_store  # noqa: F401 (fixtures)
 
 #: The labels' shift of the new set: a target re-refined this far along x of F_G (far beyond the tiny net's error).
 SHIFT_X_M = 0.02
@@ -16,14 +15,7 @@ SHIFT_X_M = 0.02
 @pytest.fixture(scope="module")
 def shifted_store(tmp_path_factory):
     """The same kind of images as ``align_store``, 16 grasps, each labelled SHIFT_X_M further along x."""
-    path = tmp_path_factory.mktemp("data") / "align_shifted"
-    rng = np.random.default_rng(5)
-    with DatasetWriter(path, align_spec(HW), TACTILE_META, kind="align") as w:
-        for g in range(16):
-            x, z, b = rng.uniform(-3e-3, 3e-3), rng.uniform(-8e-3, -2e-3), rng.uniform(-0.2, 0.2)
-            w.append(dict(tactile_rgb=_image(rng, x / 3e-3, (z + 5e-3) / 3e-3), x_m=x + SHIFT_X_M, z_m=z,
-                          beta_rad=b, T_R_G=np.eye(4), wrench_G=np.zeros(6), grasp_width_m=0.01, grasp_id=g))
-    return path
+    return write_align_store(tmp_path_factory.mktemp("data") / "align_shifted", grasps=16, seed=5, x_shift_m=SHIFT_X_M)
 
 
 def test_adapting_takes_up_the_shift_and_records_both_sets(tac_ckpt, align_store, shifted_store, tmp_path):

@@ -31,16 +31,21 @@ def _image(rng, u, v):
     return img
 
 
+def write_align_store(path, grasps: int, seed: int, x_shift_m: float = 0.0):
+    """A tiny alignment store at ``path``: one sample per grasp, its image encoding (x, z), its x label shifted by
+    ``x_shift_m`` (a set collected against a moved target)."""
+    rng = np.random.default_rng(seed)
+    with DatasetWriter(path, align_spec(HW), TACTILE_META, kind="align") as w:
+        for g in range(grasps):
+            x, z, b = rng.uniform(-3e-3, 3e-3), rng.uniform(-8e-3, -2e-3), rng.uniform(-0.2, 0.2)
+            w.append(dict(tactile_rgb=_image(rng, x / 3e-3, (z + 5e-3) / 3e-3), x_m=x + x_shift_m, z_m=z,
+                          beta_rad=b, T_R_G=np.eye(4), wrench_G=np.zeros(6), grasp_width_m=0.01, grasp_id=g))
+    return path
+
+
 @pytest.fixture(scope="module")
 def align_store(tmp_path_factory):
-    path = tmp_path_factory.mktemp("data") / "align"
-    rng = np.random.default_rng(0)
-    with DatasetWriter(path, align_spec(HW), TACTILE_META, kind="align") as w:
-        for g in range(12):
-            x, z, b = rng.uniform(-3e-3, 3e-3), rng.uniform(-8e-3, -2e-3), rng.uniform(-0.2, 0.2)
-            w.append(dict(tactile_rgb=_image(rng, x / 3e-3, (z + 5e-3) / 3e-3), x_m=x, z_m=z, beta_rad=b,
-                          T_R_G=np.eye(4), wrench_G=np.zeros(6), grasp_width_m=0.01, grasp_id=g))
-    return path
+    return write_align_store(tmp_path_factory.mktemp("data") / "align", grasps=12, seed=0)
 
 
 @pytest.fixture(scope="module")
