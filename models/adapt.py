@@ -13,14 +13,13 @@ python models/adapt.py --checkpoint OLD.pt --data NEW_STORE --out NEW.pt [--seed
 from __future__ import annotations
 
 import argparse
-import hashlib
 import sys
 from pathlib import Path
 
 if __package__ in (None, ""):  # run as a script: python models/adapt.py
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from models.checkpoint import load_checkpoint
+from models.checkpoint import file_sha256, load_checkpoint
 from models.data import load_set, split_by_grasp, subset
 from models.head_refit import held_out_report, refit_configured, refit_settings, save_refit
 from models.kinds import configured_kind, kind_for_dataset
@@ -53,7 +52,7 @@ def adapt_checkpoint(checkpoint: Path, data_path: Path, out: Path, seed: int | N
     report = held_out_report(model, norm, kind, cfg, val_set)
     record["command"] = (f"python models/adapt.py --checkpoint {checkpoint} --data {data_path} --out {out} "
                          f"--seed {seed} --val-fraction {val_fraction:g}")
-    adapted_from = {"path": str(checkpoint), "sha256": hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest(),
+    adapted_from = {"path": str(checkpoint), "sha256": file_sha256(checkpoint),
                     "dataset": meta["dataset"], "evaluation": meta.get("evaluation"),
                     "held_out_before": before["overall"]}
     meta = {**meta, "dataset": dataset_record(data_path, ds, data, train_set, val_set), "seed": seed,

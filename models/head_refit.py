@@ -12,7 +12,6 @@ is zero and the refit would discard what the image says.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import sys
 from pathlib import Path
 
@@ -23,7 +22,7 @@ import numpy as np
 import torch
 
 from models.augment import noisy_pose_columns, pose_noise
-from models.checkpoint import load_checkpoint, round_to_float16, save_checkpoint
+from models.checkpoint import file_sha256, load_checkpoint, round_to_float16, save_checkpoint
 from models.config import ModelConfig
 from models.data import LoadedSet, load_set, subset, unrotated_index
 from models.evaluate import error_report, predict_si, write_report
@@ -163,7 +162,7 @@ def refit_checkpoint(checkpoint: Path, data_path: Path, out: Path, lambdas: tupl
     record = refit_configured(model, norm, kind, cfg, train_set, lambdas=lambdas, folds=folds, seed=meta["seed"])
     report = held_out_report(model, norm, kind, cfg, val_set)
     record["command"] = f"python models/head_refit.py --checkpoint {checkpoint} --data {data_path} --out {out}"
-    record["refit_of_sha256"] = hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest()
+    record["refit_of_sha256"] = file_sha256(checkpoint)
     meta = {**meta, "head_refit": record, "evaluation": report["overall"],
             "config": {**cfg, "head_refit": sorted({*cfg.get("head_refit", ()), kind.name}),
                        "head_refit_lambdas": list(lambdas), "head_refit_folds": folds}}
