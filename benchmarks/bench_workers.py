@@ -1,11 +1,13 @@
 """What --workers buys on this machine, and what a paper-scale insertion set would cost on more cores.
 
-Run: python benchmarks/bench_workers.py [--eval-grasps N] [--seed S] [--poses A B]
+Run: python benchmarks/bench_workers.py [--eval-grasps N] [--seed S] [--repeats R] [--poses A B]
 [--refine MODE]. Times whole commands (``trees/evaluate.py`` and ``trees/collect_insert.py`` on the sim, each in
 its own process, as a user runs them), one after the other so that they do not share the cores, and prints:
 
-1. evaluate ``--grasps random:N --policy-threads 1`` with ``--workers 1`` and ``--workers 2``: wall time, their
-   ratio, and whether every trial's outcome and lateral error agree;
+1. evaluate ``--grasps random:N --policy-threads 1`` with ``--workers 1`` and ``--workers 2``, R pairs with the
+   order alternating (a shared machine's speed drifts): each pair's wall times and ratio, the median ratio, and
+   whether every trial's outcome and lateral error agree; and what a split of the serial run's own trial loop over
+   two workers with nothing else added would give (its fixed part, then half its loop): the floor of the ratio;
 2. collect_insert: ``--refine once`` at 1 grasp x A and x B poses (a sample's cost: their difference), ``--refine
    MODE`` at 1 x A and 2 x A (a grasp's setup: re-grasp, refinement, unplug, re-insertion; and the start-up), and
    ``--workers 2`` at 2 x A: wall times, and whether the sharded store holds the serial one's samples and how far its
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -69,13 +72,20 @@ def trial_outcomes(results: Path) -> list:
     return [(t["index"], t["success"], t.get("lateral_error_mm")) for t in json.loads(results.read_text())["trials"]]
 
 
-def bench_evaluate(tmp: Path, n: int, seed: int) -> dict:
+def bench_evaluate(tmp: Path, n: int, seed: int, repeats: int) -> dict:
+    """``repeats`` pairs of --workers 1 and 2, the order alternating; per pair the walls, and the serial run's
+    trial loop (meta.total_wall_s: its trials, from the first start to the last end)."""
     base = ["trees/evaluate.py", "--grasps", f"random:{n}", "--seed", str(seed), "--policy-threads", "1",
-            "--no-progress"]
-    walls = {w: timed(base + ["--out", str(tmp / f"eval{w}.json"), "--workers", str(w)], tmp / f"eval{w}.json")
-             for w in (1, 2)}
-    same = trial_outcomes(tmp / "eval1.json") == trial_outcomes(tmp / "eval2.json")
-    return {"walls": walls, "same": same}
+            "--no-progress", "--overwrite"]
+    pairs, same = [], True
+    for r in range(repeats):
+        walls = {}
+        for w in ((1, 2) if r % 2 == 0 else (2, 1)):
+            walls[w] = timed(base + ["--out", str(tmp / f"eval{w}.json"), "--workers", str(w)], tmp / f"eval{w}.json")
+        loop = json.loads((tmp / "eval1.json").read_text())["meta"]["total_wall_s"]
+        pairs.append({"walls": walls, "serial_loop_s": loop})
+        same = same and trial_outcomes(tmp / "eval1.json") == trial_outcomes(tmp / "eval2.json")
+    return {"pairs": pairs, "same": same}
 
 
 def bench_collect(tmp: Path, poses: tuple, seed: int, refine: str) -> dict:
@@ -124,6 +134,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--eval-grasps", type=int, default=10, help="trials of the evaluation (default 10)")
     parser.add_argument("--seed", type=int, default=11)
+    parser.add_argument("--repeats", type=int, default=3, help="pairs of evaluation runs (default 3)")
     parser.add_argument("--poses", type=int, nargs=2, default=(3, 30), metavar=("A", "B"),
                         help="poses per grasp of the collection runs (default 3 30)")
     parser.add_argument("--refine", default="per-grasp", help="the collection's --refine (default per-grasp)")
@@ -131,13 +142,18 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        ev = bench_evaluate(tmp, args.eval_grasps, args.seed)
-        w1, w2 = ev["walls"][1], ev["walls"][2]
-        print(f"{'run':58s} {'wall s':>8s}")
-        print(f"{f'evaluate random:{args.eval_grasps} --workers 1':58s} {w1:8.1f}")
-        print(f"{f'evaluate random:{args.eval_grasps} --workers 2':58s} {w2:8.1f}")
-        print(f"  ratio workers 2 / workers 1: {w2 / w1:.2f}; per-trial outcomes and lateral errors identical: "
-              f"{ev['same']}")
+        ev = bench_evaluate(tmp, args.eval_grasps, args.seed, args.repeats)
+        print(f"evaluate random:{args.eval_grasps} --seed {args.seed} --policy-threads 1")
+        print(f"{'pair':>5s} {'--workers 1 s':>14s} {'--workers 2 s':>14s} {'ratio':>7s} {'floor':>7s}")
+        ratios, floors = [], []
+        for k, pr in enumerate(ev["pairs"]):
+            w1, w2, loop = pr["walls"][1], pr["walls"][2], pr["serial_loop_s"]
+            ratios.append(w2 / w1)
+            floors.append((w1 - loop / 2) / w1)
+            print(f"{k:5d} {w1:14.1f} {w2:14.1f} {ratios[-1]:7.2f} {floors[-1]:7.2f}")
+        print(f"  median ratio workers 2 / workers 1: {statistics.median(ratios):.2f} (floor "
+              f"{statistics.median(floors):.2f}: the serial run's fixed part, then half its trial loop); per-trial "
+              f"outcomes and lateral errors identical: {ev['same']}")
         one, two = two_process_ceiling()
         print(f"  this machine's ceiling: a CPU-bound loop {one:.2f} s alone, {two:.2f} s twice at once "
               f"(ratio {two / (2 * one):.2f} of running them one after the other)")

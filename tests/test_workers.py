@@ -107,3 +107,37 @@ def test_a_signal_stops_every_worker_and_keeps_the_finished_trials(tmp_path, sig
     assert 5 <= len(kept) < 20000 and sorted(kept) == kept
     assert sorted(kept) == sorted(json.loads(ln)["index"] for ln in jsonl.read_text().splitlines())
     assert not set(stop["trials_in_flight"]) & set(kept) and "Traceback" not in text
+
+
+def test_a_ray_cluster_that_is_not_there_exits_2_before_a_results_file_is_written(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("ray")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    out = tmp_path / "r.json"
+    assert evaluate.main(FAKE + ["--grasps", "random:2", "--out", str(out), "--workers", "2",
+                                 "--ray-address", "auto"]) == 2
+    assert "Ray could not start at --ray-address auto" in capsys.readouterr().err
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["evaluate.log"]  # the run's log, no results
+
+
+def test_a_signal_while_ray_is_still_starting_ends_the_run(tmp_path):
+    """An address that does not answer keeps Ray's start retrying: SIGTERM then ends the run (143), and no file
+    is written."""
+    pytest.importorskip("ray")
+    out = tmp_path / "r.json"
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    proc = subprocess.Popen([sys.executable, "trees/evaluate.py", *FAKE, "--grasps", "random:2", "--out", str(out),
+                             "--workers", "2", "--ray-address", "127.0.0.1:1"], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        seen = ""
+        for line in proc.stdout:  # the policies are loaded: the run waits for Ray now
+            seen += line
+            if "DRY RUN" in line:
+                break
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert rc == 143, seen + proc.stdout.read()[-2000:]
+    assert not out.exists() and not out.with_suffix(".trials.jsonl").exists()

@@ -1,14 +1,15 @@
 """One evaluation trial of trees/evaluate.py, on a cell of its own: what each worker of ``--workers N`` runs.
 
-A trial is a pure function of its index, its grasp and the run's settings (:class:`TrialSpec`): a fresh cell
-seeded ``seed * 1000 + index`` with the part grasped so, the procedure of ``--approach`` on it, the record.
-So a trial gives the same record in this process, after other trials, or on any worker.
+A trial (:class:`Trial`: its index, its grasp and the run's settings, :class:`TrialSpec`) is a pure function of
+itself and the policies: a fresh cell seeded ``seed * 1000 + index`` with the part grasped so, the procedure of
+``--approach`` on it, the record. So a trial gives the same record in this process, after other trials, or on any
+worker; a worker needs only the policies before its first trial, and can load them while the run gets ready.
 """
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
-from typing import Callable, Optional, Tuple
+from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
@@ -42,19 +43,25 @@ class TrialSpec:
     gui: bool = False
 
 
+class Trial(NamedTuple):
+    """One trial of a run: what a worker is given."""
+
+    spec: TrialSpec
+    index: int
+    grasp: tuple
+
+
 class TrialRunner:
-    """Runs trial (index, grasp) of a run with the given policies: ``runner((i, g))`` -> the trial's record, with
-    its compacted wrench trace under ``TRACE_KEY``. ``own``: the policy of an approach with one of its own (TD3, BC)."""
+    """Runs a :class:`Trial` with the given policies: ``runner(trial)`` -> the trial's record, with its compacted
+    wrench trace under ``TRACE_KEY``. ``own``: the policy of an approach with one of its own (TD3, BC)."""
 
-    def __init__(self, spec: TrialSpec, pi_tac, pi_vis, answer_pi_vis: Optional[Callable] = None, own=None):
-        self.spec, self.pi_tac, self.pi_vis, self.answer_pi_vis = spec, pi_tac, pi_vis, answer_pi_vis
-        self.own = own
+    def __init__(self, pi_tac, pi_vis, answer_pi_vis: Optional[Callable] = None, own=None):
+        self.pi_tac, self.pi_vis, self.answer_pi_vis, self.own = pi_tac, pi_vis, answer_pi_vis, own
 
-    def __call__(self, job: Tuple[int, tuple]) -> dict:
-        i, g = job
-        s = self.spec
+    def __call__(self, trial: Trial) -> dict:
+        s, i, g = trial
         seed_i = s.seed * 1000 + i
-        cell = self._cell(i, g, seed_i)
+        cell = self._cell(s, i, g, seed_i)
         setup = TrialSetup(T_R_h=s.T_R_h, z_min_m=s.z_min_m, grasp_h=g, seed=seed_i,
                            target_noise_m=s.target_noise_m, policy=s.policy, teach_grasp=s.teach_grasp)
         try:
@@ -66,8 +73,8 @@ class TrialRunner:
         rec["index"], rec[TRACE_KEY] = i, compact(trace)
         return rec
 
-    def _cell(self, i: int, g: tuple, seed_i: int):
-        s = self.spec
+    @staticmethod
+    def _cell(s: TrialSpec, i: int, g: tuple, seed_i: int):
         if s.driver != "sim":
             return make_fake_insertion_cell()[0]
         from drivers.sim import make_sim_cell
@@ -80,12 +87,12 @@ class TrialRunner:
             raise TrialSetupError(f"trial {i}: cannot set up grasp {g} on the sim: {e}") from e
 
 
-def worker_runner(spec: TrialSpec, args: argparse.Namespace) -> TrialRunner:
-    """A worker's runner: the policies ``args`` name, loaded in the worker (the caller checked that they load)."""
+def worker_runner(args: argparse.Namespace) -> TrialRunner:
+    """A worker's runner: the policies ``args`` name, loaded in the worker (the caller checks that they load)."""
     from behaviours.approaches import get_approach
     from trees import _policies
 
     if get_approach(args.approach).policy is not None:  # a baseline's own policy (TD3, BC)
-        return TrialRunner(spec, None, None, own=_policies.own_policy(args)[0])
+        return TrialRunner(None, None, own=_policies.own_policy(args)[0])
     pi_tac, pi_vis, _ = _policies.get_policies(args)
-    return TrialRunner(spec, pi_tac, pi_vis)
+    return TrialRunner(pi_tac, pi_vis)

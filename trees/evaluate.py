@@ -59,6 +59,9 @@ install command), each trial on a cell of its own as above, so that every record
 gives with the same seed and ``--policy-threads`` (the wall time aside); the results are in trial order, one progress
 bar counts them all, Ctrl-C or SIGTERM kills every worker and keeps the finished trials (the ones in flight are not
 counted: ``meta.interrupted.trials_in_flight``). ``--ray-address ADDR`` runs them on a Ray cluster (README.md).
+Ray and its workers (each loading the policies) start as soon as the options are checked, while this process loads
+and checks the policies and the cell state; Ray that cannot start, or not within ``trees._workers.START_TIMEOUT_S``
+(an address that does not answer), is exit 2 before a results file is written.
 
 ``--policy standin`` is a DRY RUN / TEST AID: image-blind stand-in policies (behaviours.policies) that
 exercise the harness and the tree; their numbers are not policy results, and the files say so in the
@@ -95,7 +98,7 @@ from recordings.report import (approach_of, merge_results, summarise, summary_li
 from recordings.trial_traces import read_jsonl, traces_of, trials_jsonl, with_traces_from, without_traces
 from recordings.writer import metadata_differences
 from trees import _policies, _workers, cli, params_cli
-from trees._trials import TrialRunner, TrialSetupError, TrialSpec, worker_runner
+from trees._trials import Trial, TrialRunner, TrialSetupError, TrialSpec, worker_runner
 
 #: Default results file: in the project folder, whatever the working directory (as recordings/ and the checkpoints).
 DEFAULT_OUT = str(Path(__file__).resolve().parents[1] / "out" / "eval" / "results.json")
@@ -242,6 +245,20 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
         why = f"--state {args.state}: {problem}" if problem else None
     if why:
         return _refuse(why)
+    # Ray and its workers (each loading the policies) start now, while this process loads and checks them too
+    pool = _workers.RayPool(partial(worker_runner, args), args.workers, args.ray_address) if args.workers > 1 else None
+    try:
+        return _run(args, p, (kind, n), out, prev, command, pool, answer_pi_vis)
+    finally:
+        if pool is not None:
+            pool.close()
+
+
+def _run(args: argparse.Namespace, p: Algorithm1Params, grasp_set: tuple, out: Path, prev: Optional[dict],
+         command: str, pool, answer_pi_vis: Optional[Callable]) -> int:
+    """The checked run of ``grasp_set`` (kind, size): policies, cell state, the trials on ``pool`` (None: in this
+    process), the results."""
+    kind, n = grasp_set
     log = params_cli.setup_logging("evaluate", out.parent)
     noise_warning = _policies.target_noise_warning(args)
     if noise_warning:
@@ -292,6 +309,12 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
             "sim_camera": cli.sim_camera_model(args) if args.driver == "sim" else None,
             "sim_camera_px": list(args.sim_camera_px) if args.driver == "sim" and args.sim_camera_px else None,
             "command": command, "params": jsonable(p)}
+    if pool is None:
+        pool = _workers.InProcess(partial(TrialRunner, pi_tac, pi_vis, answer_pi_vis, own))
+    try:  # before a file is written or replaced: a Ray that cannot start is bad input
+        pool.wait_started()
+    except _workers.PoolStartError as e:
+        return _refuse(str(e))
     kept = {}
     if prev is not None:
         before = {k: prev["meta"].get(k) for k in RUN_IDENTITY}
@@ -310,18 +333,15 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
                      approach=args.approach, policy=policy_desc, target_noise_m=args.target_noise_mm * 1e-3,
                      period_s=args.period, max_ticks=args.max_ticks,
                      sim_config=cli.sim_config(args) if args.driver == "sim" else None, gui=args.gui)
-    factory = (partial(TrialRunner, spec, pi_tac, pi_vis, answer_pi_vis, own) if args.workers < 2
-               else partial(worker_runner, spec, args))
     trials, interrupted, t_all = list(kept.values()), None, time.perf_counter()
     # one line per finished trial, flushed as it ends: an interrupted or killed evaluation keeps what it measured
     partial_file = trials_jsonl(out)
     partial_file.write_text("".join(json.dumps(t, default=float) + "\n" for t in trials))
     write_results(out, trials, dict(meta, status="running", utc=_utc()), standin, kind)
     bar = _progress_bar(len(indexed), len(kept), args)
-    successes, pool = sum(bool(t["success"]) for t in trials), None
+    successes = sum(bool(t["success"]) for t in trials)
     try:
-        pool = _workers.open_pool(factory, args)
-        for _, rec in pool.map([(i, g) for i, g in indexed if i not in kept]):
+        for _, rec in pool.map([Trial(spec, i, g) for i, g in indexed if i not in kept]):
             trials.append(rec)
             with partial_file.open("a") as f:
                 f.write(json.dumps(rec, default=float) + "\n")
@@ -335,9 +355,8 @@ def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
         interrupted = Interrupted.of(e)
     finally:
         done = {t["index"] for t in trials}
-        in_flight = sorted(i for i, _ in pool.in_flight if i not in done) if pool is not None else []
-        if pool is not None:
-            pool.close()
+        in_flight = sorted(t.index for t in pool.in_flight if t.index not in done)
+        pool.close(wait=False)  # every worker stops now; main waits for Ray to end after the results are written
         if bar is not None:
             bar.close()
     trials.sort(key=lambda t: t["index"])
