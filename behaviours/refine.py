@@ -296,8 +296,8 @@ class NextGridPose(Leaf):
 
 
 class GridMoveStoppedByForce(Leaf):
-    """The grid move was stopped on a force (its reflex or its guard), not by another fault: SUCCESS, the stop
-    wrench written as this pose's wrench, marked not settled and blocked. Else FAILURE (a fault)."""
+    """The grid pose's move or settle was stopped on a force (the reflex or the guard), not by another fault:
+    SUCCESS, the stop wrench written as this pose's wrench, marked not settled and blocked. Else FAILURE (a fault)."""
 
     def __init__(self, name: str, arm, guard: WrenchGuard, k: "RefineKeys"):
         super().__init__(name)
@@ -540,20 +540,20 @@ def _relieve(cell, p: "RefineParams", k: RefineKeys, back: MoveTo) -> py_trees.b
 
 def _grid_stage(cell, p: "RefineParams", k: RefineKeys, name: str, stage: str, offsets: list, center_from: str,
                 first: bool, pick: PickArgmin) -> py_trees.behaviour.Behaviour:
-    """LayOutGrid, then for each grid pose: next pose, guarded move, settle, record; then the argmin."""
+    """LayOutGrid, then for each grid pose: next pose, move and settle under one guard (the part is in contact
+    while the arm holds the pose too), record; then the argmin."""
     arm, clock = cell.arm, cell.clock
     move = MoveTo("MoveToGridPose", arm, p.move_limit, target_key=k.goal, speed_scale=p.speed_scale,
                   stiffness=p.stiffness)
-    guard = WrenchGuard("GridMoveGuard", move, arm, p.move_limit)
+    settle = SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled)
+    guard = WrenchGuard("GridPoseGuard", py_trees.composites.Sequence("MoveAndSettle", memory=True,
+                                                                      children=[move, settle]), arm, p.move_limit)
     back = MoveTo("MoveBackToLastGridPose", arm, p.move_limit, target_key=k.last_pose, speed_scale=p.speed_scale,
                   stiffness=p.backoff_stiffness)
     grid_pose = py_trees.composites.Sequence("GridPose", memory=True, children=[
         NextGridPose("NextGridPose", k, p.measure_lift_m),
         py_trees.composites.Selector("MeasureOrBlocked", memory=True, children=[
-            py_trees.composites.Sequence("Measure", memory=True, children=[
-                guard,
-                SettleOrTimeout("WaitWrenchSettled", arm, clock, settle=p.settle, key=k.wrench, flag_key=k.settled),
-            ]),
+            guard,
             py_trees.composites.Sequence("Blocked", memory=True, children=[
                 GridMoveStoppedByForce("GridMoveStoppedByForce?", arm, guard, k),
                 _relieve(cell, p, k, back),

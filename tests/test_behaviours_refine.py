@@ -175,6 +175,47 @@ def test_a_grid_move_stopped_on_a_force_is_recorded_blocked_and_the_arm_backs_of
     assert best not in blocked and m[best]["dx_m"] == pytest.approx(0.5e-3)
 
 
+def test_a_force_spike_while_the_arm_holds_a_grid_pose_is_caught_and_the_pose_recorded_blocked():
+    """Tick level, fake cell: the move to one grid pose (x = +1 mm, y = -1 mm, first gamma) ends normally, then,
+    while the arm holds it to settle, the wrench jumps beyond the guard's limit for a few readings (a seated part
+    that pops): the guard over move and settle stops the arm, the spike is that pose's measurement (blocked, not
+    settled), the arm backs off to the last pose measured and the grid goes on; the argmin is never that pose."""
+    from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+    from drivers.protocol import Wrench
+
+    T0 = DEFAULT_START_POSE
+    p = RefineParams()
+    limit = p.move_limit.force_n
+    spike = {"held": 0, "readings": 0}  # readings at that pose while held; of them, the spike's
+
+    def wrench(arm):
+        e = frames.inv(T0) @ arm.pose()
+        dx, dy = float(e[0, 3]), float(e[1, 3])
+        f = [4000.0 * (dx - 0.5e-3), 3000.0 * dy, 0.0]  # a bowl around x = +0.5 mm
+        held = arm.motion_state().status.value != "running"
+        if dx > 0.9e-3 and dy < -0.9e-3 and held:
+            spike["held"] += 1
+            if spike["held"] > 10 and spike["readings"] < 3:  # well into the settle, after the move ended
+                spike["readings"] += 1
+                f[2] = 2 * limit
+        return Wrench(f, [0.0, 0.0, 0.0])
+
+    cell = make_fake_cell(arm=dict(start_pose=T0, motion_ticks=2, wrench_fn=wrench))
+    py_trees.blackboard.Blackboard.clear()
+    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, T0)
+    r = run(refine_target_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=200_000)
+    assert r.succeeded, str(r)
+    assert spike["readings"] > 0  # the spike came while the pose was held
+    k = RefineKeys.with_prefix()
+    bb = py_trees.blackboard.Blackboard
+    m, best = bb.get(k.measurements), bb.get(k.best)
+    assert len(m) == p.n_grid
+    blocked = [i for i, e in enumerate(m) if e["blocked"]]
+    assert len(blocked) == 1 and m[blocked[0]]["dx_m"] > 0.9e-3 and m[blocked[0]]["dy_m"] < -0.9e-3
+    assert m[blocked[0]]["force_n"][2] == pytest.approx(2 * limit) and not m[blocked[0]]["settled"]
+    assert best != blocked[0] and m[best]["dx_m"] == pytest.approx(0.5e-3)
+
+
 def test_a_blocked_grid_pose_that_cannot_back_off_is_a_fault():
     from drivers.fake import DEFAULT_START_POSE, make_fake_cell
     from drivers.protocol import Wrench

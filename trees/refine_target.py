@@ -18,10 +18,10 @@ Tree (every motion under a WrenchGuard; checked when built):
             GridPose (Sequence)
               NextGridPose              goal = T_R_h_aligned @ T_delta[i]
               MeasureOrBlocked (Selector)
-                Measure (Sequence)
-                  GridMoveGuard -> MoveToGridPose
+                GridPoseGuard -> MoveAndSettle (Sequence)   the part is in contact while held at the pose too
+                  MoveToGridPose
                   WaitWrenchSettled     (at the timeout the window mean is taken, marked unsettled)
-                Blocked (Sequence)      (project) the move was stopped on a force (the part wedged):
+                Blocked (Sequence)      (project) the move or the settle was stopped on a force (a wedge):
                   GridMoveStoppedByForce?   the stop wrench is this pose's measurement, marked blocked
                   Relieve (Selector)
                     BackOff (Sequence)
