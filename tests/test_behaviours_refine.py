@@ -135,11 +135,24 @@ def test_fit_seated_pose_takes_x_y_from_the_walls_and_gamma_from_the_long_wall_p
     assert all(bb.get(k.wall_fit)[a]["used"] for a in ("x", "y", "gamma"))
 
 
+def _refine_on_fake(wrench_fn, p: RefineParams):
+    """refine_target_tree on the fake cell from DEFAULT_START_POSE with ``wrench_fn`` as its wrench: (result, cell,
+    the grid's measurements, the argmin's index)."""
+    from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+
+    cell = make_fake_cell(arm=dict(start_pose=DEFAULT_START_POSE, motion_ticks=2, wrench_fn=wrench_fn))
+    py_trees.blackboard.Blackboard.clear()
+    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, DEFAULT_START_POSE)
+    r = run(refine_target_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=200_000)
+    k = RefineKeys.with_prefix()
+    return r, cell, py_trees.blackboard.Blackboard.get(k.measurements), py_trees.blackboard.Blackboard.get(k.best)
+
+
 def test_a_grid_move_stopped_on_a_force_is_recorded_blocked_and_the_arm_backs_off():
     """Tick level, fake cell: the seated part wedges at one grid pose (x = +1 mm, y = -1 mm, first gamma);
     the reflex stops that move, the stop wrench is its measurement (marked blocked), the arm moves back to
     the last pose measured, and the grid goes on to the argmin; the argmin is never the blocked pose."""
-    from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+    from drivers.fake import DEFAULT_START_POSE
     from drivers.protocol import Wrench
 
     T0 = DEFAULT_START_POSE
@@ -154,14 +167,8 @@ def test_a_grid_move_stopped_on_a_force_is_recorded_blocked_and_the_arm_backs_of
             f[0] = 2 * limit  # wedged on the way there
         return Wrench(f, [0.0, 0.0, 0.0])
 
-    cell = make_fake_cell(arm=dict(start_pose=T0, motion_ticks=2, wrench_fn=wrench))
-    py_trees.blackboard.Blackboard.clear()
-    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, T0)
-    r = run(refine_target_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=200_000)
+    r, cell, m, best = _refine_on_fake(wrench, p)
     assert r.succeeded, str(r)
-    k = RefineKeys.with_prefix()
-    bb = py_trees.blackboard.Blackboard
-    m, best = bb.get(k.measurements), bb.get(k.best)
     assert len(m) == p.n_grid
     blocked = [i for i, e in enumerate(m) if e["blocked"]]
     assert blocked and all(m[i]["dx_m"] > 0.9e-3 and m[i]["dy_m"] < -0.9e-3 for i in blocked)
@@ -180,7 +187,7 @@ def test_a_force_spike_while_the_arm_holds_a_grid_pose_is_caught_and_the_pose_re
     while the arm holds it to settle, the wrench jumps beyond the guard's limit for a few readings (a seated part
     that pops): the guard over move and settle stops the arm, the spike is that pose's measurement (blocked, not
     settled), the arm backs off to the last pose measured and the grid goes on; the argmin is never that pose."""
-    from drivers.fake import DEFAULT_START_POSE, make_fake_cell
+    from drivers.fake import DEFAULT_START_POSE
     from drivers.protocol import Wrench
 
     T0 = DEFAULT_START_POSE
@@ -200,15 +207,9 @@ def test_a_force_spike_while_the_arm_holds_a_grid_pose_is_caught_and_the_pose_re
                 f[2] = 2 * limit
         return Wrench(f, [0.0, 0.0, 0.0])
 
-    cell = make_fake_cell(arm=dict(start_pose=T0, motion_ticks=2, wrench_fn=wrench))
-    py_trees.blackboard.Blackboard.clear()
-    py_trees.blackboard.Blackboard.set(keys.TARGET_T_R_H, T0)
-    r = run(refine_target_tree(cell, p), cell.clock, arm=cell.arm, max_ticks=200_000)
+    r, _, m, best = _refine_on_fake(wrench, p)
     assert r.succeeded, str(r)
     assert spike["readings"] > 0  # the spike came while the pose was held
-    k = RefineKeys.with_prefix()
-    bb = py_trees.blackboard.Blackboard
-    m, best = bb.get(k.measurements), bb.get(k.best)
     assert len(m) == p.n_grid
     blocked = [i for i, e in enumerate(m) if e["blocked"]]
     assert len(blocked) == 1 and m[blocked[0]]["dx_m"] > 0.9e-3 and m[blocked[0]]["dy_m"] < -0.9e-3
