@@ -90,7 +90,8 @@ class WrenchGuard(py_trees.decorators.Decorator):
             return
         yield from self.decorated.tick()
         new_status = self.decorated.status
-        self.feedback_message = f"ok: {self.decorated.feedback_message}" if self.decorated.feedback_message else "ok"
+        said = _said(self.decorated)
+        self.feedback_message = f"ok: {said}" if said else "ok"
         if new_status != Status.RUNNING:
             self.stop(new_status)
         self.status = new_status
@@ -98,6 +99,14 @@ class WrenchGuard(py_trees.decorators.Decorator):
 
     def update(self) -> Status:  # not used by tick(); defined for completeness
         return self.decorated.status
+
+
+def _said(node: py_trees.behaviour.Behaviour) -> str:
+    """What ``node`` says of its last tick: its own message, else (a composite) that of the child it ended on."""
+    if node.feedback_message:
+        return node.feedback_message
+    tip = node.tip()
+    return tip.feedback_message if tip is not None else ""
 
 
 class CellTimeout(py_trees.decorators.Decorator):

@@ -41,6 +41,23 @@ def test_guard_passes_child_through(tick):
     assert guard.limit is GUARD
 
 
+def test_a_guard_over_a_sequence_says_what_the_child_it_ended_on_said(tick):
+    """A guard over several leaves (a move and the settle after it) passes on the message of the leaf that ended
+    the sequence: a fault inside it is named, not just 'ok'."""
+    cell = make_fake_cell(arm=dict(motion_ticks=2))
+    move = MoveBy("Move", cell.arm, REFLEX, offset=frames.translation(z_m=0.01))
+    class Refused(py_trees.behaviour.Behaviour):
+        def update(self):
+            self.feedback_message = "motion refused by the driver"
+            return F
+
+    failing = Refused("Refused")
+    guard = WrenchGuard("Guard", py_trees.composites.Sequence("MoveAndMore", memory=True, children=[move, failing]),
+                        cell.arm, GUARD)
+    statuses = tick(guard, cell.clock, 3)
+    assert statuses[-1] == F and guard.feedback_message == "ok: motion refused by the driver"
+
+
 def test_guard_trip_mid_motion_stops_arm_in_same_tick():
     # the wrench crosses the guard (not the reflex) at tick index 3
     cell = make_fake_cell(arm=dict(motion_ticks=10, wrench_sequence=[push(0)] * 3 + [push(12.0)]))
