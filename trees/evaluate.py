@@ -72,7 +72,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shlex
 import sys
 import time
@@ -91,22 +90,16 @@ from behaviours.grasp_sets import (PAPER45_BETAS, PAPER45_XS, PAPER45_ZS, paper4
                                    random_grasps)
 from behaviours.runner import Interrupted
 from drivers.fake import make_fake_insertion_cell
-from recordings import cell_state
+from recordings import cell_state, eval_results
 from recordings.jsonio import jsonable
-from recordings.report import (approach_of, merge_results, summarise, summary_line, trials_in_flight,
-                               write_report)
-from recordings.trial_traces import read_jsonl, traces_of, trials_jsonl, with_traces_from, without_traces
-from recordings.writer import metadata_differences
+from recordings.report import approach_of, merge_results, summary_line, trials_in_flight, write_report
+from recordings.trial_traces import traces_of, trials_jsonl, with_traces_from
 from trees import _policies, _workers, cli, params_cli
 from trees._trials import Trial, TrialRunner, TrialSetupError, TrialSpec, worker_runner
 
 #: Default results file: in the project folder, whatever the working directory (as recordings/ and the checkpoints).
 DEFAULT_OUT = str(Path(__file__).resolve().parents[1] / "out" / "eval" / "results.json")
 
-
-#: The meta fields that make two runs the same evaluation: --resume keeps the finished trials only when they match.
-RUN_IDENTITY = ("grasps", "seed", "driver", "approach", "policy", "target_noise_mm", "set_size", "trial_indices",
-                "teach_grasp_sim", "sim_camera", "sim_camera_px", "params")
 
 
 def command_line_parser() -> argparse.ArgumentParser:
@@ -170,44 +163,12 @@ def _refuse(message: str) -> int:
     return 2
 
 
-def run_files(out: Path) -> list:
-    """The files a run with ``--out out`` writes (besides its log)."""
-    stem = out.with_suffix("")
-    return [out, trials_jsonl(out), out.with_suffix(".md"), Path(f"{stem}_tactile_errors.png"),
-            Path(f"{stem}_slowest_wrench.png"), Path(f"{stem}_trials_wrench.png")]
-
-
 def previous_run(out: Path, args: argparse.Namespace):
     """(the results of the run in ``out`` to resume or None, why this run may not start or None)."""
     why = cli.output_problem(out, folder=False)
     if why:
         return None, f"--out {out}: {why}"
-    jsonl = out.with_suffix(".trials.jsonl")
-    if args.resume:
-        if not out.is_file():
-            return None, (f"--resume: no results file {out} to resume"
-                          + (f" ({jsonl} alone does not say how it was run: --merge it, or --overwrite)"
-                             if jsonl.exists() else " (check the path)"))
-        try:
-            prev = json.loads(out.read_text())
-            prev["meta"]["trial_indices"]
-        except (ValueError, KeyError, TypeError) as e:
-            return None, f"--resume: {out} is not a results file of trees/evaluate.py ({type(e).__name__}: {e})"
-        return prev, None
-    existing = [str(f) for f in (out, jsonl) if f.exists()]
-    if existing and not args.overwrite:
-        return None, (f"--out {out}: an earlier run's results exist ({', '.join(existing)}); pass --resume to "
-                      "continue it, --overwrite to replace it, or choose another --out")
-    return None, None
-
-
-def finished_trials(out: Path, prev: dict, indices: list) -> dict:
-    """index -> record of the trials the run in ``out`` finished (its .trials.jsonl, else its results file),
-    those of this run's ``indices``; a line cut short by a kill is dropped."""
-    jsonl = trials_jsonl(out)
-    found = read_jsonl(jsonl) if jsonl.is_file() else list(prev.get("trials", []))
-    wanted = set(indices)
-    return {int(t["index"]): t for t in found if isinstance(t, dict) and t.get("index") in wanted}
+    return eval_results.earlier_run(out, args.resume, args.overwrite)
 
 
 def main(argv=None, *, answer_pi_vis: Optional[Callable] = None) -> int:
@@ -317,16 +278,14 @@ def _run(args: argparse.Namespace, p: Algorithm1Params, grasp_set: tuple, out: P
         return _refuse(str(e))
     kept = {}
     if prev is not None:
-        before = {k: prev["meta"].get(k) for k in RUN_IDENTITY}
-        before["approach"] = approach_of(prev["meta"])  # a run from before the approaches ran Algorithm 1
-        differ = metadata_differences(before, {k: meta[k] for k in RUN_IDENTITY})
+        differ = eval_results.identity_differences(prev["meta"], meta)
         if differ:
             return _refuse(f"--resume: {out} was run with other settings; differences: " + "; ".join(differ[:6])
                            + (" ..." if len(differ) > 6 else ""))
-        kept = finished_trials(out, prev, meta["trial_indices"])
+        kept = eval_results.finished_trials(out, prev, meta["trial_indices"])
         log.info(f"evaluate: resuming {out}: {len(kept)} of {len(indexed)} trials finished earlier and kept")
     elif args.overwrite:
-        for f in run_files(out):
+        for f in eval_results.run_files(out):
             f.unlink(missing_ok=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     spec = TrialSpec(driver=args.driver, seed=args.seed, T_R_h=T_R_h, z_min_m=z_min, teach_grasp=teach_g, params=p,
@@ -335,16 +294,14 @@ def _run(args: argparse.Namespace, p: Algorithm1Params, grasp_set: tuple, out: P
                      sim_config=cli.sim_config(args) if args.driver == "sim" else None, gui=args.gui)
     trials, interrupted, t_all = list(kept.values()), None, time.perf_counter()
     # one line per finished trial, flushed as it ends: an interrupted or killed evaluation keeps what it measured
-    partial_file = trials_jsonl(out)
-    partial_file.write_text("".join(json.dumps(t, default=float) + "\n" for t in trials))
-    write_results(out, trials, dict(meta, status="running", utc=_utc()), standin, kind)
+    eval_results.start_trial_log(out, trials)
+    eval_results.write_results(out, trials, dict(meta, status="running", utc=eval_results.utc()), standin)
     bar = _progress_bar(len(indexed), len(kept), args)
     successes = sum(bool(t["success"]) for t in trials)
     try:
         for _, rec in pool.map([Trial(spec, i, g) for i, g in indexed if i not in kept]):
             trials.append(rec)
-            with partial_file.open("a") as f:
-                f.write(json.dumps(rec, default=float) + "\n")
+            eval_results.log_trial(out, rec)
             successes += bool(rec["success"])
             if bar is not None:
                 bar.set_postfix_str(f"success {successes}/{len(trials)}")
@@ -365,9 +322,10 @@ def _run(args: argparse.Namespace, p: Algorithm1Params, grasp_set: tuple, out: P
                                                  "at_trial": in_flight[0] if in_flight else None,
                                                  "trials_in_flight": in_flight,
                                                  "trials_finished": len(trials), "trials_planned": len(indexed)}}
-    meta.update(status, utc=_utc(), total_wall_s=time.perf_counter() - t_all,
+    meta.update(status, utc=eval_results.utc(), total_wall_s=time.perf_counter() - t_all,
                 resumed_trials=sorted(kept) if prev is not None else None)
-    s, files = write_results(out, trials, meta, standin, kind, report=True, plot_trials=args.plot_trials)
+    results = eval_results.write_results(out, trials, meta, standin)
+    s, files = results["summary"], _report(out, results, trials, kind, args.plot_trials)
     if interrupted is not None:
         log.info(f"evaluate: INTERRUPTED ({interrupted.signal_name}) at {trials_in_flight(meta['interrupted'])}: "
                  f"{len(trials)} of {len(indexed)} trials finished and kept; the interrupted trials are not counted; "
@@ -381,30 +339,12 @@ def _run(args: argparse.Namespace, p: Algorithm1Params, grasp_set: tuple, out: P
     return 0 if s["successes"] == s["trials"] else 1
 
 
-def _utc() -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-
-
 def _progress_bar(total: int, done: int, args: argparse.Namespace):
     try:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover
         return None
     return tqdm(total=total, initial=done, desc=f"evaluate {args.grasps}", unit="trial", disable=args.no_progress)
-
-
-def write_results(out: Path, trials: list, meta: dict, standin: bool, kind: str, *, report: bool = False,
-                  plot_trials: tuple = ()):
-    """The results file, its trials without their traces (those are in the .trials.jsonl), and with ``report``
-    the report beside it, plotting the trials ``plot_trials`` too; (summary, files written)."""
-    results = {"summary": summarise(trials, policy_results=not standin), "trials": without_traces(trials),
-               "meta": meta}
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(results, indent=1, default=float) + "\n")
-    os.replace(tmp, out)
-    if not report:
-        return results["summary"], [out]
-    return results["summary"], _report(out, results, trials, kind, plot_trials)
 
 
 def _report(out: Path, results: dict, trials: list, kind: str, plot_trials: tuple) -> list:
