@@ -280,6 +280,43 @@ def test_a_held_seated_part_rests_in_its_contacts():
         cell.close()
 
 
+#: Least indentation of every contact point of a held part into each pad, m.
+PAD_INDENTATION_MIN_M = 2e-5
+
+
+def test_a_held_part_is_pressed_into_both_pads():
+    """At the paper's 70 N every contact point of the held part with each pad is pressed in by at least
+    PAD_INDENTATION_MIN_M, and the gel's indentation stays well inside the collision box. A rigid flat pad holds
+    the part at about zero distance, where the few micrometres a press moves it lift points off the pad and the
+    contact can drop out for a step: the ZAWFG refinement's one-step pops of the part through the grasp
+    (models/EXPERIMENTS.md, "The grasp's one-step pops")."""
+    import pybullet as pb
+
+    cell = make_sim_cell(seed=0, initial_grasp=(0.0, 0.0, 0.0))
+    try:
+        world = cell.info["world"]
+        world.advance(0.3)
+        gc = world.config.gripper
+        for name, link in (("gel", world.gel_link), ("flat", world.flat_link)):
+            d_m = [c[8] for c in pb.getContactPoints(bodyA=world.plug, bodyB=world.robot, linkIndexB=link,
+                                                    physicsClientId=world.client)]
+            print(f"\n[{name}] {len(d_m)} points, distance {min(d_m) * 1e3:+.4f} to {max(d_m) * 1e3:+.4f} mm")
+            assert len(d_m) == 4 and max(d_m) < -PAD_INDENTATION_MIN_M
+            assert -min(d_m) < gc.pad_collision_depth_m / 4
+    finally:
+        cell.close()
+
+
+def test_pad_collision_boxes_shallower_than_the_pads_are_refused():
+    from dataclasses import replace
+
+    from drivers.sim.config import GripperConfig
+    from drivers.sim.panda_urdf import write_panda_urdf
+
+    with pytest.raises(ValueError, match="gripper.pad_collision_depth_m"):
+        write_panda_urdf(replace(GripperConfig(), pad_collision_depth_m=0.001), np.eye(4), False)
+
+
 def test_a_part_let_go_of_is_not_felt_at_the_wrist_but_still_scored():
     """The seated part pushed 1 mm sideways into the receptacle's wall, then let go of: while held, its wall
     contact is in the wrist reading; once the fingers are clear it is not (the part still rests in the

@@ -89,6 +89,16 @@ class GripperConfig:
     gel_lateral_friction: float = 1.0
     flat_pad_thickness_m: float = 0.0015
     flat_pad_lateral_friction: float = 1.5
+    #: The flat pad's contact is compliant too (the sandpaper on its finger), about 0.05 mm of indentation at 70 N:
+    #: a rigid pad's contact is driven to zero penetration, so a held part rests about on it, and a press that moves
+    #: the part a few micrometres can lift the points off and drop the contact for a step, when the gel's 70 N throws
+    #: the part through the grasp (models/EXPERIMENTS.md, "The grasp's one-step pops").
+    flat_pad_contact_stiffness_n_per_m: float = 3e5
+    flat_pad_contact_damping: float = 500.0
+    #: Depth of both pads' collision boxes from the contact face into the finger, m: deeper than the pads' 1.5 mm
+    #: (their visuals and the tactile model keep that), so that a part pressed 0.2-0.4 mm into the gel stays far from
+    #: the box's far half; with 1.5 mm boxes the same pops came sooner (same section).
+    pad_collision_depth_m: float = 0.008
     #: Torsional friction about the pad normal per newton of grip, m (about mu * contact radius):
     #: 70 N on two pads resists about 0.4 N·m of twist before the part rotates in the grasp.
     pad_torsional_friction_m: float = 0.003

@@ -198,6 +198,8 @@ class SimWorld:
                           contactDamping=gc.gel_contact_damping, physicsClientId=self.client)
         pb.changeDynamics(self.robot, self.flat_link, lateralFriction=gc.flat_pad_lateral_friction,
                           spinningFriction=gc.pad_torsional_friction_m, physicsClientId=self.client)
+        pb.changeDynamics(self.robot, self.flat_link, contactStiffness=gc.flat_pad_contact_stiffness_n_per_m,
+                          contactDamping=gc.flat_pad_contact_damping, physicsClientId=self.client)
         # Friction anchors keep static friction from creeping under a sustained load (a held part
         # otherwise slides slowly through the grasp).
         for link in (self.gel_link, self.flat_link):
