@@ -46,6 +46,7 @@ def test_a_guard_over_a_sequence_says_what_the_child_it_ended_on_said(tick):
     the sequence: a fault inside it is named, not just 'ok'."""
     cell = make_fake_cell(arm=dict(motion_ticks=2))
     move = MoveBy("Move", cell.arm, REFLEX, offset=frames.translation(z_m=0.01))
+
     class Refused(py_trees.behaviour.Behaviour):
         def update(self):
             self.feedback_message = "motion refused by the driver"

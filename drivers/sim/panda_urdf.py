@@ -128,10 +128,10 @@ def write_panda_urdf(gripper: GripperConfig, T_G_C: np.ndarray, keep_arm_visuals
     gel.append(_inertial(0.005))
     gel.append(_box_element("visual", pad_size_gel, (0, 0, 0), (0.75, 0.75, 0.8, 1)))
     # The collision boxes reach pad_collision_depth_m from the contact face into the finger (the visuals do not).
-    back = gripper.pad_collision_depth_m
-    if back < max(gripper.gel_thickness_m, gripper.flat_pad_thickness_m):
-        raise ValueError(f"gripper.pad_collision_depth_m: expected at least the pads' thickness "
-                         f"({max(gripper.gel_thickness_m, gripper.flat_pad_thickness_m)} m), got {back}")
+    back, thickest = gripper.pad_collision_depth_m, max(gripper.gel_thickness_m, gripper.flat_pad_thickness_m)
+    if back < thickest:
+        raise ValueError(f"gripper.pad_collision_depth_m: expected at least the pads' thickness ({thickest} m), "
+                         f"got {back}")
     gel.append(_box_element("collision", (pad_size_gel[0], back, pad_size_gel[2]),
                             (0, back / 2 - gripper.gel_thickness_m / 2, 0)))
     robot.append(_fixed_joint("tactile_gel_joint", "panda_leftfinger", GEL_LINK,
